@@ -1,0 +1,216 @@
+"""The ``windcli`` command line: thin click commands over library functions.
+
+Every command reports a problem with an input as one line ``windcli: error: FILE: problem``
+and exit code 2; an unexpected failure is one line asking for a bug report and exit code 3.
+"""
+
+from __future__ import annotations
+
+import functools
+import sys
+from pathlib import Path
+
+import click
+
+from windcli import __version__
+from windcli.errors import WindcliError
+
+EXIT_BAD_INPUT = 2
+EXIT_INTERNAL = 3
+
+
+def fail(message: str, code: int = EXIT_BAD_INPUT) -> None:
+    click.echo(f"windcli: error: {message}", err=True)
+    sys.exit(code)
+
+
+def guarded(func):
+    """Turn WindcliError into one line + exit 2, anything unexpected into one line + exit 3."""
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        try:
+            return func(*args, **kwargs)
+        except WindcliError as e:
+            fail(str(e))
+        except (click.exceptions.Exit, click.ClickException, click.Abort, SystemExit):
+            raise
+        except KeyboardInterrupt:
+            fail("interrupted", 130)
+        except Exception as e:  # never a traceback for users; WINDCLI_DEBUG=1 shows it
+            import os
+
+            if os.environ.get("WINDCLI_DEBUG"):
+                raise
+            fail(
+                f"internal error: {type(e).__name__}: {e} (rerun with WINDCLI_DEBUG=1 and "
+                "report it at the project's issue tracker)",
+                EXIT_INTERNAL,
+            )
+
+    return wrapper
+
+
+class Progress:
+    """A click progress bar fed with fractions; silent for small files or off a terminal."""
+
+    def __init__(self, label: str, size: int, threshold: int = 8 << 20):
+        self.bar = None
+        if size >= threshold:
+            self.bar = click.progressbar(length=1000, label=label, file=sys.stderr)
+            self.bar.__enter__()
+        self.done = 0
+
+    def __call__(self, fraction: float) -> None:
+        if self.bar is not None:
+            n = int(1000 * min(max(fraction, 0.0), 1.0))
+            if n > self.done:
+                self.bar.update(n - self.done)
+                self.done = n
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.__exit__(None, None, None)
+            self.bar = None
+
+
+# reader options shared by ingest and info
+def reader_options(f):
+    from windcli.io import READERS
+
+    opts = [
+        click.option(
+            "--format",
+            "fmt",
+            type=click.Choice(list(READERS)),
+            help="Force the input format (default: detected from the content).",
+        ),
+        click.option("--aircraft", type=int, help="Paparazzi: the aircraft id to read (ac_id)."),
+        click.option(
+            "--orientuv",
+            type=click.Choice(["std", "ati", "otsm"]),
+            help="TriSonica: the instrument's U/V convention (default otsm).",
+        ),
+        click.option(
+            "--bearing",
+            type=float,
+            help="TriSonica: bearing of the N mark, degrees clockwise from true north (default 0).",
+        ),
+        click.option(
+            "--on-vehicle",
+            is_flag=True,
+            default=None,
+            help="TriSonica: the anemometer rides on the vehicle (measures relative air velocity).",
+        ),
+        click.option("--height", type=float, help="Tower CSV: the measurement height to keep (m)."),
+        click.option(
+            "--columns",
+            type=click.Path(exists=True, dir_okay=False),
+            help="Tower/TriSonica CSV: TOML file mapping this file's column names to windcli's.",
+        ),
+        click.option(
+            "--time-offset",
+            type=float,
+            help="Truth files: seconds to add to the file's time stamps (a known clock offset).",
+        ),
+    ]
+    for o in reversed(opts):
+        f = o(f)
+    return f
+
+
+def _options(kw: dict) -> dict:
+    keys = ("aircraft", "orientuv", "bearing", "on_vehicle", "height", "columns", "time_offset")
+    return {k: kw.get(k) for k in keys}
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+@click.version_option(__version__, prog_name="windcli")
+def main():
+    """windcli: small-UAV flight logs to wind measurements.
+
+    Reads ArduPilot (.bin, .tlog), Paparazzi (.log + .data, CSV export), PX4 (.ulg),
+    TriSonica Mini and tower anemometer files into Parquet flight folders.
+
+    \b
+    Examples:
+      windcli ingest flight.bin -o flights/
+      windcli info flights/flight
+      windcli ingest --help
+    """
+
+
+@main.command()
+@click.argument("logs", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option(
+    "-o",
+    "--out",
+    "out_dir",
+    default="flights",
+    show_default=True,
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Folder receiving one flight folder per log.",
+)
+@click.option("--force", is_flag=True, help="Replace flight folders that already exist.")
+@reader_options
+@guarded
+def ingest(logs, out_dir, force, fmt, **kw):
+    """Read logs into flight folders (one Parquet file per sensor stream).
+
+    Prints, per stream, rows, rate, duration and columns. A log that cannot be read is
+    reported in one line; the others are still ingested, and the exit code is 2.
+
+    \b
+    Examples:
+      windcli ingest 00000042.BIN                      # -> flights/00000042/
+      windcli ingest flight.tlog hover.ulg -o out/
+      windcli ingest 09_05_13__14_38_13.log --aircraft 4
+      windcli ingest anemo.txt --format trisonica --bearing 90
+      windcli ingest tower.csv --height 30 --columns tower_columns.toml
+    """
+    from windcli.ingest import format_summary
+    from windcli.ingest import ingest as do_ingest
+
+    failed = 0
+    for log in logs:
+        size = log.stat().st_size if log.is_file() else 0
+        bar = Progress(f"reading {log.name}", size)
+        try:
+            flight, target = do_ingest(log, out_dir, format=fmt, force=force, progress=bar, **_options(kw))
+        except WindcliError as e:
+            bar.close()
+            click.echo(f"windcli: error: {e}", err=True)
+            failed += 1
+            continue
+        bar.close()
+        click.echo(format_summary(flight, f"{log} -> {target}"))
+    if failed:
+        sys.exit(EXIT_BAD_INPUT)
+
+
+@main.command()
+@click.argument("path", type=click.Path(path_type=Path))
+@reader_options
+@guarded
+def info(path, fmt, **kw):
+    """Summarise a log or an ingested flight folder, without writing anything.
+
+    \b
+    Examples:
+      windcli info flight.bin
+      windcli info flights/flight
+      windcli info 20_06_02__14_19_30.data
+    """
+    from windcli.ingest import format_summary, load
+
+    size = path.stat().st_size if path.is_file() else 0
+    bar = Progress(f"reading {path.name}", size)
+    try:
+        flight = load(path, format=fmt, progress=bar, **_options(kw))
+    finally:
+        bar.close()
+    click.echo(format_summary(flight, str(path)))
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

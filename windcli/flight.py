@@ -1,0 +1,416 @@
+"""The Flight data model: the contract between readers, filters and the comparison.
+
+A :class:`Flight` is a set of named :class:`Stream` tables, each with its own rate, plus
+:class:`FlightMeta`. Conventions (stated here once, used everywhere):
+
+* every stream has a ``t`` column, float64 seconds, on **one clock per flight** (time since
+  boot, or since the first record when the log has no boot clock), strictly increasing after
+  :func:`clean_time`;
+* ``FlightMeta.utc_epoch`` is the Unix time (UTC seconds) of ``t = 0`` when the log can tell;
+* units are SI (m, m/s, m/s^2, rad, rad/s, Pa, V, A, kg, s) with three deliberate exceptions
+  that users expect: ``lat``/``lon`` in degrees, magnetic field in gauss, temperatures in degC;
+* navigation frame NED, body frame FRD; wind is the velocity of the air mass (blowing TO);
+* a stream a log does not have is absent, never filled with zeros.
+
+Several instances of one sensor: the primary is ``imu``, the others ``imu_1``, ``imu_2``...
+(the suffix is the instance number in the log); ``Stream.attrs`` carries ``instance`` and
+``primary``.
+
+On disk a flight is a folder with one Parquet file per stream. Each file carries the flight
+metadata (JSON under the key ``windcli.flight``), the stream attributes (``windcli.stream``)
+and a ``unit`` entry in the metadata of every field, so the files open unchanged in pandas,
+polars, duckdb or pyarrow.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import shutil
+import tempfile
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+SCHEMA_VERSION = 1
+
+#: Units of the standard column names. Readers may add others through ``Stream(units=...)``.
+STANDARD_UNITS: dict[str, str] = {
+    "t": "s",
+    **{f"gyro_{a}": "rad/s" for a in "xyz"},
+    **{f"accel_{a}": "m/s^2" for a in "xyz"},
+    **{f"mag_{a}": "gauss" for a in "xyz"},
+    "lat": "deg",
+    "lon": "deg",
+    "alt": "m",
+    **{f"vel_{a}": "m/s" for a in "ned"},
+    **{f"pos_{a}": "m" for a in "ned"},
+    **{f"wind_{a}": "m/s" for a in "ned"},
+    "speed": "m/s",
+    "ground_speed": "m/s",
+    "course": "rad",
+    "direction_from": "rad",
+    "fix": "1",
+    "num_sats": "1",
+    "hdop": "1",
+    "h_acc": "m",
+    "v_acc": "m",
+    "s_acc": "m/s",
+    "gps_week": "week",
+    "gps_tow": "s",
+    "pressure": "Pa",
+    "diff_pressure": "Pa",
+    "temperature": "degC",
+    "humidity": "%",
+    "roll": "rad",
+    "pitch": "rad",
+    "yaw": "rad",
+    "qw": "1",
+    "qx": "1",
+    "qy": "1",
+    "qz": "1",
+    "roll_rate": "rad/s",
+    "pitch_rate": "rad/s",
+    "yaw_rate": "rad/s",
+    "airspeed": "m/s",
+    "airspeed_true": "m/s",
+    "alpha": "rad",
+    "beta": "rad",
+    "voltage": "V",
+    "current": "A",
+    "throttle": "1",
+    "height": "m",
+}
+
+
+def default_unit(name: str) -> str:
+    """Unit of a standard column name; ``pwm_3`` -> us, ``cmd_3`` -> 1, unknown -> ''."""
+    if name in STANDARD_UNITS:
+        return STANDARD_UNITS[name]
+    if name.startswith("pwm_"):
+        return "us"
+    if name.startswith("cmd_"):
+        return "1"
+    return ""
+
+
+class Stream:
+    """One sensor stream: equal-length 1-D numpy columns, ``t`` first.
+
+    Parameters
+    ----------
+    name
+        Stream name (``imu``, ``gps``, ``imu_1`` ...).
+    columns
+        Mapping column name -> 1-D array. Must contain ``t`` (s). Arrays are not copied.
+    units
+        Units of the non-standard columns (standard ones come from :data:`STANDARD_UNITS`).
+    attrs
+        JSON-serialisable stream attributes (``instance``, ``primary``, ``source`` message...).
+    """
+
+    __slots__ = ("name", "columns", "units", "attrs")
+
+    def __init__(
+        self,
+        name: str,
+        columns: Mapping[str, Any],
+        units: Mapping[str, str] | None = None,
+        attrs: Mapping[str, Any] | None = None,
+    ):
+        if "t" not in columns:
+            raise ValueError(f"stream {name!r} has no 't' column")
+        cols = {"t": np.asarray(columns["t"], dtype=np.float64)}
+        for k, v in columns.items():
+            if k != "t":
+                cols[k] = np.asarray(v)
+        n = len(cols["t"])
+        for k, v in cols.items():
+            if v.ndim != 1 or len(v) != n:
+                raise ValueError(f"stream {name!r}: column {k!r} has shape {v.shape}, expected ({n},)")
+        self.name = name
+        self.columns: dict[str, np.ndarray] = cols
+        units = dict(units or {})
+        self.units: dict[str, str] = {k: units.get(k, default_unit(k)) for k in cols}
+        self.attrs: dict[str, Any] = dict(attrs or {})
+
+    def __len__(self) -> int:
+        return len(self.columns["t"])
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return self.columns[key]
+
+    def __contains__(self, key: str) -> bool:
+        return key in self.columns
+
+    def __repr__(self) -> str:
+        return f"Stream({self.name!r}, rows={len(self)}, columns={list(self.columns)})"
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.columns["t"]
+
+    def duration(self) -> float:
+        """Seconds between the first and last sample (0 for fewer than two rows)."""
+        t = self.t
+        return float(t[-1] - t[0]) if len(t) > 1 else 0.0
+
+    def rate(self) -> float:
+        """Mean sample rate in Hz (median spacing is fooled by batched logging)."""
+        d = self.duration()
+        return (len(self) - 1) / d if d > 0 else float("nan")
+
+    def select(self, mask: np.ndarray) -> Stream:
+        """A new stream with the rows where ``mask`` is true (or at the given indices)."""
+        return Stream(self.name, {k: v[mask] for k, v in self.columns.items()}, self.units, self.attrs)
+
+    def to_pandas(self):
+        """A pandas DataFrame of the columns (units in ``df.attrs['units']``)."""
+        import pandas as pd
+
+        df = pd.DataFrame(self.columns, copy=False)
+        df.attrs["units"] = dict(self.units)
+        df.attrs.update({"stream": self.name, **self.attrs})
+        return df
+
+    def equals(self, other: Stream) -> bool:
+        """Same name, columns (dtype and values, NaN equal NaN), units and attrs."""
+        if (self.name, list(self.columns), self.units, self.attrs) != (
+            other.name,
+            list(other.columns),
+            other.units,
+            other.attrs,
+        ):
+            return False
+        for k, a in self.columns.items():
+            b = other.columns[k]
+            if a.dtype != b.dtype or not np.array_equal(a, b, equal_nan=a.dtype.kind in "fc"):
+                return False
+        return True
+
+
+@dataclass
+class FlightMeta:
+    """What a flight says about itself.
+
+    Attributes
+    ----------
+    source_path : str
+        The log file read (absolute path at ingest time).
+    source_sha256 : str
+        SHA-256 of the source file's bytes.
+    format : str
+        Detected (or forced) format name, e.g. ``dataflash``, ``tlog``, ``paparazzi``.
+    vehicle_type : str or None
+        ``multirotor``, ``fixedwing``, ``vtol`` ... when the log tells.
+    parameters : dict
+        Autopilot parameters (name -> value).
+    utc_epoch : float or None
+        Unix time (s, UTC) of ``t = 0``.
+    origin : dict or None
+        Origin of the local NED frame: ``{"lat": deg, "lon": deg, "alt": m}``.
+    warnings : list of str
+        Reader warnings (salvaged records, ignored streams, assumed scalings).
+    skipped_records : int
+        Records the reader could not decode and skipped.
+    info : dict
+        Format-specific extras (firmware version, aircraft id, definitions used...).
+    schema_version : int
+        Version of this on-disk schema.
+    """
+
+    source_path: str = ""
+    source_sha256: str = ""
+    format: str = ""
+    vehicle_type: str | None = None
+    parameters: dict[str, Any] = field(default_factory=dict)
+    utc_epoch: float | None = None
+    origin: dict[str, float] | None = None
+    warnings: list[str] = field(default_factory=list)
+    skipped_records: int = 0
+    info: dict[str, Any] = field(default_factory=dict)
+    schema_version: int = SCHEMA_VERSION
+
+    def to_json(self) -> str:
+        return json.dumps(dataclasses.asdict(self), default=_json_default, allow_nan=True)
+
+    @classmethod
+    def from_json(cls, text: str) -> FlightMeta:
+        d = json.loads(text)
+        names = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in names})
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+class Flight:
+    """Streams on one clock plus metadata. ``flight['imu']['gyro_x']`` is a numpy array."""
+
+    def __init__(self, streams: Mapping[str, Stream] | None = None, meta: FlightMeta | None = None):
+        self.streams: dict[str, Stream] = {}
+        self.meta = meta or FlightMeta()
+        for s in (streams or {}).values():
+            self.add(s)
+
+    def add(self, stream: Stream) -> None:
+        """Add (or replace) a stream; empty streams are dropped, never stored."""
+        if len(stream) == 0:
+            self.streams.pop(stream.name, None)
+            return
+        self.streams[stream.name] = stream
+
+    def warn(self, message: str) -> None:
+        """Record a reader warning (shown by ``ingest``/``info`` and kept in the metadata)."""
+        if message not in self.meta.warnings:
+            self.meta.warnings.append(message)
+
+    def __getitem__(self, name: str) -> Stream:
+        try:
+            return self.streams[name]
+        except KeyError:
+            have = ", ".join(self.streams) or "none"
+            raise KeyError(f"flight has no stream {name!r} (it has: {have})") from None
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.streams
+
+    def __repr__(self) -> str:
+        return f"Flight(format={self.meta.format!r}, streams={list(self.streams)})"
+
+    def time_range(self) -> tuple[float, float]:
+        """Earliest and latest ``t`` over all streams."""
+        lo = min((s.t[0] for s in self.streams.values()), default=math.nan)
+        hi = max((s.t[-1] for s in self.streams.values()), default=math.nan)
+        return float(lo), float(hi)
+
+    def equals(self, other: Flight) -> bool:
+        """Same metadata and identical streams (see :meth:`Stream.equals`)."""
+        return (
+            dataclasses.asdict(self.meta) == dataclasses.asdict(other.meta)
+            and list(self.streams) == list(other.streams)
+            and all(s.equals(other.streams[k]) for k, s in self.streams.items())
+        )
+
+    # ------------------------------------------------------------------ disk
+    def write(self, folder: str | os.PathLike, force: bool = False) -> Path:
+        """Write the flight as ``folder/<stream>.parquet``, atomically.
+
+        The files are written into a temporary sibling folder which is then renamed, so a
+        crash never leaves a half-written flight. An existing folder is replaced only with
+        ``force`` (and then only after the new one is complete).
+        """
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        folder = Path(folder)
+        if folder.exists() and not force:
+            raise FileExistsError(f"{folder} exists (use --force to replace it)")
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".tmp", dir=folder.parent))
+        try:
+            meta_json = self.meta.to_json()
+            for name, s in self.streams.items():
+                fields = [
+                    pa.field(k, pa.from_numpy_dtype(v.dtype), metadata={"unit": s.units[k]})
+                    for k, v in s.columns.items()
+                ]
+                schema = pa.schema(
+                    fields,
+                    metadata={
+                        "windcli.flight": meta_json,
+                        "windcli.stream": json.dumps({"name": name, "attrs": s.attrs}),
+                        "windcli.schema_version": str(SCHEMA_VERSION),
+                    },
+                )
+                table = pa.Table.from_arrays([pa.array(v) for v in s.columns.values()], schema=schema)
+                pq.write_table(table, tmp / f"{name}.parquet", compression="zstd")
+            order = json.dumps(list(self.streams))
+            (tmp / "streams.json").write_text(order + "\n")
+            if folder.exists():
+                trash = folder.with_name(f".{folder.name}.old")
+                shutil.rmtree(trash, ignore_errors=True)
+                folder.rename(trash)
+                tmp.rename(folder)
+                shutil.rmtree(trash, ignore_errors=True)
+            else:
+                tmp.rename(folder)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        return folder
+
+    @classmethod
+    def read(cls, folder: str | os.PathLike) -> Flight:
+        """Read a flight folder written by :meth:`write`."""
+        import pyarrow.parquet as pq
+
+        folder = Path(folder)
+        order_file = folder / "streams.json"
+        if order_file.exists():
+            names = json.loads(order_file.read_text())
+        else:
+            names = sorted(p.stem for p in folder.glob("*.parquet"))
+        if not names:
+            raise FileNotFoundError(f"{folder}: no stream files (*.parquet) in this folder")
+        flight = cls()
+        for name in names:
+            table = pq.read_table(folder / f"{name}.parquet")
+            md = table.schema.metadata or {}
+            if b"windcli.flight" in md and not flight.meta.format:
+                flight.meta = FlightMeta.from_json(md[b"windcli.flight"].decode())
+            sinfo = json.loads(md.get(b"windcli.stream", b'{"attrs": {}}').decode())
+            units = {
+                f.name: (f.metadata or {}).get(b"unit", b"").decode() for f in table.schema
+            }
+            cols = {c: table.column(c).to_numpy() for c in table.column_names}
+            flight.add(Stream(name, cols, units, sinfo.get("attrs", {})))
+        return flight
+
+
+def is_flight_folder(path: str | os.PathLike) -> bool:
+    """True if ``path`` is a folder written by :meth:`Flight.write`."""
+    p = Path(path)
+    return p.is_dir() and ((p / "streams.json").exists() or any(p.glob("*.parquet")))
+
+
+def clean_time(columns: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], int]:
+    """Make ``t`` finite and strictly increasing by dropping the offending rows.
+
+    Rows whose time is not finite, repeats the previous time, or goes back before the
+    latest time seen (a clock jump or a corrupted record) are dropped. Returns the cleaned
+    columns and the number of rows dropped; readers report that number as a warning.
+    """
+    t = np.asarray(columns["t"], dtype=np.float64)
+    finite = np.isfinite(t)
+    if finite.all() and (len(t) < 2 or np.all(np.diff(t) > 0)):
+        return columns, 0
+    # keep a row only if its time exceeds every earlier kept time
+    tf = np.where(finite, t, -np.inf)
+    prev_max = np.maximum.accumulate(np.concatenate([[-np.inf], tf[:-1]]))
+    keep = finite & (tf > prev_max)
+    return {k: np.asarray(v)[keep] for k, v in columns.items()}, int(len(t) - keep.sum())
+
+
+def summary_rows(flight: Flight) -> list[dict[str, Any]]:
+    """Per-stream summary: name, rows, rate (Hz), duration (s), columns."""
+    return [
+        {
+            "stream": name,
+            "rows": len(s),
+            "rate_hz": s.rate(),
+            "duration_s": s.duration(),
+            "columns": [c for c in s.columns if c != "t"],
+        }
+        for name, s in flight.streams.items()
+    ]

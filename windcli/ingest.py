@@ -1,0 +1,92 @@
+"""``windcli ingest`` and ``windcli info``: logs -> flight folders, and their summaries."""
+
+from __future__ import annotations
+
+import datetime as dt
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+from windcli import io
+from windcli.errors import LogError
+from windcli.flight import Flight, is_flight_folder, summary_rows
+
+
+def output_name(path: Path) -> str:
+    """Folder name of the flight ingested from ``path`` (its stem; ``.tlog`` etc. dropped)."""
+    return path.stem or path.name
+
+
+def load(
+    path: str | os.PathLike,
+    format: str | None = None,
+    progress: Callable[[float], None] | None = None,
+    **options,
+) -> Flight:
+    """A flight from a log file or from an already ingested flight folder."""
+    path = Path(path)
+    if is_flight_folder(path):
+        try:
+            return Flight.read(path)
+        except Exception as e:  # a damaged folder: pyarrow raises many kinds
+            raise LogError(path, f"is not a readable flight folder ({e})") from None
+    return io.read(path, format=format, progress=progress, **options)
+
+
+def ingest(
+    path: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    format: str | None = None,
+    force: bool = False,
+    progress: Callable[[float], None] | None = None,
+    name: str | None = None,
+    **options,
+) -> tuple[Flight, Path]:
+    """Read one log and write it as ``out_dir/<name>/`` (one Parquet file per stream).
+
+    The folder is written atomically; an existing one is replaced only with ``force``
+    (checked before the log is read, so no time is wasted).
+    """
+    path = Path(path)
+    target = Path(out_dir) / (name or output_name(path))
+    if target.exists() and not force:
+        raise LogError(path, f"output {target} exists; use --force to replace it")
+    flight = io.read(path, format=format, progress=progress, **options)
+    flight.write(target, force=force)
+    return flight, target
+
+
+def format_summary(flight: Flight, title: str) -> str:
+    """The per-stream table printed by ``ingest`` and ``info``."""
+    m = flight.meta
+    head = [f"{title}"]
+    bits = [m.format or "?"]
+    if m.vehicle_type:
+        bits.append(m.vehicle_type)
+    if m.info.get("firmware"):
+        bits.append(str(m.info["firmware"]))
+    t0, t1 = flight.time_range()
+    if flight.streams:
+        bits.append(f"t {t0:.2f}..{t1:.2f} s")
+    if m.utc_epoch is not None:
+        start = dt.datetime.fromtimestamp(m.utc_epoch + t0, tz=dt.UTC)
+        bits.append("UTC start " + start.strftime("%Y-%m-%d %H:%M:%S"))
+    if m.parameters:
+        bits.append(f"{len(m.parameters)} parameters")
+    head.append("  " + ", ".join(bits))
+    rows = summary_rows(flight)
+    w = max([len(r["stream"]) for r in rows] + [6])
+    head.append(f"  {'stream':<{w}} {'rows':>9} {'rate_Hz':>8} {'dur_s':>8}  columns")
+    for r in rows:
+        rate = "-" if r["rate_hz"] != r["rate_hz"] else f"{r['rate_hz']:.1f}"
+        cols = " ".join(r["columns"])
+        if len(cols) > 70:
+            cols = cols[:67] + "..."
+        head.append(f"  {r['stream']:<{w}} {r['rows']:>9} {rate:>8} {r['duration_s']:>8.1f}  {cols}")
+    if not rows:
+        head.append("  (no streams)")
+    if m.skipped_records:
+        head.append(f"  skipped records: {m.skipped_records}")
+    for wmsg in m.warnings:
+        head.append(f"  warning: {wmsg}")
+    return "\n".join(head)

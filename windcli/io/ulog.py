@@ -1,0 +1,14 @@
+"""Placeholder: being written."""
+
+from windcli.errors import LogError
+
+NAME = "ulog"
+DESCRIPTION = "(not yet implemented)"
+
+
+def detect(path, head):
+    return 0
+
+
+def read(path, *, progress=None, **options):
+    raise LogError(path, "reader not implemented yet")
