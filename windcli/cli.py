@@ -109,6 +109,11 @@ def reader_options(f):
             help="Tower/TriSonica CSV: TOML file mapping this file's column names to windcli's.",
         ),
         click.option(
+            "--rate",
+            type=float,
+            help="Truth files without time stamps: the sample rate (Hz) to assume.",
+        ),
+        click.option(
             "--time-offset",
             type=float,
             help="Truth files: seconds to add to the file's time stamps (a known clock offset).",
@@ -120,7 +125,16 @@ def reader_options(f):
 
 
 def _options(kw: dict) -> dict:
-    keys = ("aircraft", "orientuv", "bearing", "on_vehicle", "height", "columns", "time_offset")
+    keys = (
+        "aircraft",
+        "orientuv",
+        "bearing",
+        "on_vehicle",
+        "height",
+        "columns",
+        "rate",
+        "time_offset",
+    )
     return {k: kw.get(k) for k in keys}
 
 
