@@ -190,7 +190,9 @@ def ingest(logs, out_dir, force, fmt, **kw):
         size = log.stat().st_size if log.is_file() else 0
         bar = Progress(f"reading {log.name}", size)
         try:
-            flight, target = do_ingest(log, out_dir, format=fmt, force=force, progress=bar, **_options(kw))
+            flight, target = do_ingest(
+                log, out_dir, format=fmt, force=force, progress=bar, **_options(kw)
+            )
         except WindcliError as e:
             bar.close()
             click.echo(f"windcli: error: {e}", err=True)

@@ -132,7 +132,9 @@ class Stream:
         n = len(cols["t"])
         for k, v in cols.items():
             if v.ndim != 1 or len(v) != n:
-                raise ValueError(f"stream {name!r}: column {k!r} has shape {v.shape}, expected ({n},)")
+                raise ValueError(
+                    f"stream {name!r}: column {k!r} has shape {v.shape}, expected ({n},)"
+                )
         self.name = name
         self.columns: dict[str, np.ndarray] = cols
         units = dict(units or {})
@@ -167,7 +169,9 @@ class Stream:
 
     def select(self, mask: np.ndarray) -> Stream:
         """A new stream with the rows where ``mask`` is true (or at the given indices)."""
-        return Stream(self.name, {k: v[mask] for k, v in self.columns.items()}, self.units, self.attrs)
+        return Stream(
+            self.name, {k: v[mask] for k, v in self.columns.items()}, self.units, self.attrs
+        )
 
     def to_pandas(self):
         """A pandas DataFrame of the columns (units in ``df.attrs['units']``)."""
@@ -333,7 +337,9 @@ class Flight:
                         "windcli.schema_version": str(SCHEMA_VERSION),
                     },
                 )
-                table = pa.Table.from_arrays([pa.array(v) for v in s.columns.values()], schema=schema)
+                table = pa.Table.from_arrays(
+                    [pa.array(v) for v in s.columns.values()], schema=schema
+                )
                 pq.write_table(table, tmp / f"{name}.parquet", compression="zstd")
             order = json.dumps(list(self.streams))
             (tmp / "streams.json").write_text(order + "\n")
@@ -370,10 +376,9 @@ class Flight:
             if b"windcli.flight" in md and not flight.meta.format:
                 flight.meta = FlightMeta.from_json(md[b"windcli.flight"].decode())
             sinfo = json.loads(md.get(b"windcli.stream", b'{"attrs": {}}').decode())
-            units = {
-                f.name: (f.metadata or {}).get(b"unit", b"").decode() for f in table.schema
-            }
-            cols = {c: table.column(c).to_numpy() for c in table.column_names}
+            units = {f.name: (f.metadata or {}).get(b"unit", b"").decode() for f in table.schema}
+            # copies: arrow's zero-copy views are read-only, and users edit columns in place
+            cols = {c: np.array(table.column(c).to_numpy()) for c in table.column_names}
             flight.add(Stream(name, cols, units, sinfo.get("attrs", {})))
         return flight
 

@@ -69,7 +69,7 @@ def geodetic_to_ecef(lat_deg, lon_deg, alt):
 
 
 def ecef_to_geodetic(x, y, z):
-    """ECEF (m) -> latitude, longitude (deg), ellipsoidal height (m); Bowring, then 3 Newton steps."""
+    """ECEF (m) -> latitude, longitude (deg), ellipsoidal height (m), by fixed-point iteration."""
     x, y, z = (np.asarray(v, dtype=np.float64) for v in (x, y, z))
     lon = np.arctan2(y, x)
     p = np.hypot(x, y)

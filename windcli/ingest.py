@@ -82,7 +82,9 @@ def format_summary(flight: Flight, title: str) -> str:
         cols = " ".join(r["columns"])
         if len(cols) > 70:
             cols = cols[:67] + "..."
-        head.append(f"  {r['stream']:<{w}} {r['rows']:>9} {rate:>8} {r['duration_s']:>8.1f}  {cols}")
+        head.append(
+            f"  {r['stream']:<{w}} {r['rows']:>9} {rate:>8} {r['duration_s']:>8.1f}  {cols}"
+        )
     if not rows:
         head.append("  (no streams)")
     if m.skipped_records:

@@ -134,7 +134,10 @@ def read(
     flight.meta.format = fmt
     if accepted:
         flight.meta.info.setdefault("reader_options", {}).update(
-            {k: v if isinstance(v, int | float | str | bool) else str(v) for k, v in accepted.items()}
+            {
+                k: v if isinstance(v, int | float | str | bool) else str(v)
+                for k, v in accepted.items()
+            }
         )
     for k in ignored:
         flight.warn(f"option {k!r} does not apply to {fmt} files and was ignored")

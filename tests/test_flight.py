@@ -1,0 +1,157 @@
+"""The Flight data model: Parquet round trip, readability by the usual tools, atomic writes."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+
+from windcli.flight import Flight, FlightMeta, Stream, clean_time, default_unit, is_flight_folder
+
+
+def make_flight(seed: int = 0) -> Flight:
+    rng = np.random.default_rng(seed)
+    n = 500
+    t = np.cumsum(rng.uniform(0.004, 0.006, n))
+    imu = Stream(
+        "imu",
+        {
+            "t": t,
+            **{f"gyro_{a}": rng.normal(size=n) for a in "xyz"},
+            "accel_z": -9.8 + rng.normal(size=n),
+        },
+        attrs={"instance": 0, "primary": True, "source": "IMU"},
+    )
+    gps = Stream(
+        "gps",
+        {
+            "t": t[::40],
+            "lat": 43.46 + rng.normal(size=len(t[::40])) * 1e-5,
+            "lon": np.full(len(t[::40]), 1.27),
+            "vel_n": np.full(len(t[::40]), np.nan),  # NaN must survive the trip
+            "fix": np.full(len(t[::40]), 3, dtype=np.int8),
+            "odd": np.arange(len(t[::40]), dtype=np.uint16),
+        },
+        units={"odd": "count"},
+    )
+    meta = FlightMeta(
+        source_path="/x/y.bin",
+        source_sha256="ab" * 32,
+        format="dataflash",
+        vehicle_type="multirotor",
+        parameters={"MOT_PWM_MIN": 1000.0, "NAME": "x"},
+        utc_epoch=1.6e9 + 0.25,
+        origin={"lat": 43.46, "lon": 1.27, "alt": 150.0},
+        warnings=["something salvaged"],
+        skipped_records=3,
+        info={"firmware": "ArduCopter V4.5.1"},
+    )
+    return Flight({"imu": imu, "gps": gps}, meta)
+
+
+def test_round_trip_is_identical(tmp_path):
+    f = make_flight()
+    out = f.write(tmp_path / "flight")
+    g = Flight.read(out)
+    assert f.equals(g)
+    assert g["gps"]["fix"].dtype == np.int8
+    assert np.isnan(g["gps"]["vel_n"]).all()
+    assert g.meta.utc_epoch == f.meta.utc_epoch
+    assert list(g.streams) == ["imu", "gps"]
+
+
+def test_equals_detects_a_change(tmp_path):
+    f = make_flight()
+    g = Flight.read(f.write(tmp_path / "flight"))
+    g["imu"]["gyro_x"][3] += 1e-12
+    assert not f.equals(g)
+    h = Flight.read(tmp_path / "flight")
+    h.meta.parameters["MOT_PWM_MIN"] = 1100.0
+    assert not f.equals(h)
+
+
+def test_units_in_schema_and_readable_by_pandas_and_pyarrow(tmp_path):
+    out = make_flight().write(tmp_path / "flight")
+    schema = pq.read_schema(out / "imu.parquet")
+    assert schema.field("gyro_x").metadata[b"unit"] == b"rad/s"
+    assert schema.field("t").metadata[b"unit"] == b"s"
+    meta = json.loads(schema.metadata[b"windcli.flight"])
+    assert meta["format"] == "dataflash" and meta["schema_version"] == 1
+    df = pd.read_parquet(out / "imu.parquet")
+    assert list(df.columns) == ["t", "gyro_x", "gyro_y", "gyro_z", "accel_z"]
+    assert len(df) == 500
+    gps = pq.read_table(out / "gps.parquet")
+    assert gps.schema.field("odd").metadata[b"unit"] == b"count"
+
+
+def test_readable_by_polars_and_duckdb(tmp_path):
+    out = make_flight().write(tmp_path / "flight")
+    pl = pytest.importorskip("polars", reason="polars not installed (optional)")
+    assert pl.read_parquet(out / "imu.parquet").height == 500
+    duckdb = pytest.importorskip("duckdb", reason="duckdb not installed (optional)")
+    n = duckdb.sql(f"select count(*) from '{out / 'gps.parquet'}'").fetchall()[0][0]
+    assert n == len(make_flight()["gps"])
+
+
+def test_write_refuses_existing_folder_without_force(tmp_path):
+    f = make_flight()
+    f.write(tmp_path / "flight")
+    with pytest.raises(FileExistsError):
+        f.write(tmp_path / "flight")
+    g = make_flight(seed=1)
+    g.write(tmp_path / "flight", force=True)
+    assert Flight.read(tmp_path / "flight").equals(g)
+    # nothing but the flight folder is left behind
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["flight"]
+
+
+def test_failed_write_leaves_nothing(tmp_path, monkeypatch):
+    import pyarrow.parquet
+
+    f = make_flight()
+    calls = {"n": 0}
+    real = pyarrow.parquet.write_table
+
+    def boom(*a, **k):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise OSError("disk full")
+        return real(*a, **k)
+
+    monkeypatch.setattr(pyarrow.parquet, "write_table", boom)
+    with pytest.raises(OSError):
+        f.write(tmp_path / "flight")
+    assert list(tmp_path.iterdir()) == []
+    assert not is_flight_folder(tmp_path / "flight")
+
+
+def test_stream_validation():
+    with pytest.raises(ValueError, match="no 't'"):
+        Stream("x", {"a": [1, 2]})
+    with pytest.raises(ValueError, match="shape"):
+        Stream("x", {"t": [0.0, 1.0], "a": [1.0]})
+    s = Stream("motors", {"t": [0.0, 0.5, 1.0], "pwm_1": [1000, 1500, 2000], "cmd_1": [0, 0.5, 1]})
+    assert s.units == {"t": "s", "pwm_1": "us", "cmd_1": "1"}
+    assert s.rate() == pytest.approx(2.0)
+    assert default_unit("nonsense") == ""
+
+
+def test_empty_stream_is_absent():
+    f = Flight()
+    f.add(Stream("mag", {"t": np.array([])}))
+    assert "mag" not in f
+    with pytest.raises(KeyError, match="no stream 'mag'"):
+        f["mag"]
+
+
+def test_clean_time_drops_nan_repeats_and_backward_jumps():
+    t = np.array([0.0, 0.1, np.nan, 0.2, 0.2, 0.15, 0.3, 5.0, 0.4, 5.1])
+    cols, dropped = clean_time({"t": t, "v": np.arange(len(t))})
+    assert cols["t"].tolist() == [0.0, 0.1, 0.2, 0.3, 5.0, 5.1]
+    assert cols["v"].tolist() == [0, 1, 3, 6, 7, 9]
+    assert dropped == 4
+    same, zero = clean_time({"t": np.array([0.0, 1.0])})
+    assert zero == 0 and same["t"].tolist() == [0.0, 1.0]
