@@ -38,6 +38,14 @@ def test_ned_of_small_offsets():
     assert e == pytest.approx(111319.49 * np.cos(np.radians(43.46)) * 1e-4, rel=3e-3)
 
 
+def test_ned_to_geodetic_inverts_geodetic_to_ned():
+    rng = np.random.default_rng(3)
+    n, e, d = rng.uniform(-2000, 2000, (3, 50))
+    lat, lon, h = g.ned_to_geodetic(n, e, d, 52.0, 4.37, 12.0)
+    n2, e2, d2 = g.geodetic_to_ned(lat, lon, h, 52.0, 4.37, 12.0)
+    assert np.allclose([n2, e2, d2], [n, e, d], atol=1e-6)
+
+
 def test_utm_to_geodetic_against_forward_projection():
     # forward-projected with the standard Kruger series (independent implementation below)
     lat, lon = 48.858370, 2.294481

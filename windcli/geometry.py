@@ -108,6 +108,16 @@ def geodetic_to_ned(lat_deg, lon_deg, alt, lat0_deg: float, lon0_deg: float, alt
     return ned[0].reshape(shape), ned[1].reshape(shape), ned[2].reshape(shape)
 
 
+def ned_to_geodetic(n, e, d, lat0_deg: float, lon0_deg: float, alt0: float):
+    """Inverse of :func:`geodetic_to_ned`: local NED (m) -> latitude, longitude (deg), height (m)."""
+    ned = np.stack([np.asarray(n, dtype=np.float64), np.asarray(e), np.asarray(d)]).reshape(3, -1)
+    dx = ecef_to_ned_matrix(lat0_deg, lon0_deg).T @ ned
+    x0, y0, z0 = geodetic_to_ecef(lat0_deg, lon0_deg, alt0)
+    lat, lon, h = ecef_to_geodetic(dx[0] + x0, dx[1] + y0, dx[2] + z0)
+    shape = np.shape(n)
+    return lat.reshape(shape), lon.reshape(shape), h.reshape(shape)
+
+
 def utm_to_geodetic(east, north, zone, northern: bool = True):
     """UTM (m) on WGS-84 -> latitude, longitude (deg). Kruger series, sub-mm in the zone.
 

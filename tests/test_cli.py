@@ -1,0 +1,148 @@
+"""The command line through click's CliRunner: help, happy paths, and bad input."""
+
+from __future__ import annotations
+
+import os
+import shutil
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from conftest import ROOT, real_log
+from windcli import __version__
+from windcli.cli import main
+from windcli.flight import Flight
+
+SAMPLES = ROOT / "sample_logs"
+
+
+def run(*args):
+    return CliRunner().invoke(main, [os.fspath(a) for a in args])
+
+
+def one_error_line(result, *fragments):
+    """The output is exactly one 'windcli: error:' line containing the fragments."""
+    lines = [ln for ln in result.output.splitlines() if ln.strip()]
+    assert len(lines) == 1, result.output
+    assert lines[0].startswith("windcli: error: "), result.output
+    for frag in fragments:
+        assert frag in lines[0], result.output
+    assert "Traceback" not in result.output
+
+
+def test_version_and_help():
+    r = run("--version")
+    assert r.exit_code == 0 and __version__ in r.output
+    r = run("--help")
+    assert r.exit_code == 0 and "ingest" in r.output and "info" in r.output
+
+
+@pytest.mark.parametrize("command", ["ingest", "info"])
+def test_every_command_has_help_with_examples(command):
+    r = run(command, "--help")
+    assert r.exit_code == 0
+    assert "Examples:" in r.output and f"windcli {command}" in r.output
+
+
+def test_missing_file(tmp_path):
+    r = run("info", tmp_path / "nope.bin")
+    assert r.exit_code == 2
+    one_error_line(r, "nope.bin", "no such file")
+
+
+def test_empty_file(tmp_path):
+    p = tmp_path / "empty.bin"
+    p.write_bytes(b"")
+    r = run("ingest", p, "-o", tmp_path / "out")
+    assert r.exit_code == 2
+    one_error_line(r, "empty.bin", "empty")
+    assert not (tmp_path / "out" / "empty").exists()
+
+
+def test_random_bytes_unknown_format(tmp_path):
+    p = tmp_path / "noise.dat"
+    p.write_bytes(np.random.default_rng(0).integers(0, 256, 5000, dtype=np.uint8).tobytes())
+    r = run("info", p)
+    assert r.exit_code == 2
+    one_error_line(r, "noise.dat", "unknown format")
+
+
+def test_forced_wrong_format_is_one_line(tmp_path):
+    p = tmp_path / "text.bin"
+    p.write_text("hello world\n" * 50)
+    r = run("info", p, "--format", "dataflash")
+    assert r.exit_code == 2
+    one_error_line(r, "text.bin")
+
+
+def test_internal_error_is_one_line_and_exit_3(tmp_path, monkeypatch):
+    import windcli.ingest
+
+    def boom(*a, **k):
+        raise RuntimeError("kaboom")
+
+    monkeypatch.setattr(windcli.ingest, "load", boom)
+    p = tmp_path / "x.bin"
+    p.write_bytes(b"x")
+    r = run("info", p)
+    assert r.exit_code == 3
+    one_error_line(r, "internal error", "kaboom")
+
+
+def _a_log():
+    """A readable log: the bundled DataFlash sample, else the real one."""
+    for p in sorted(SAMPLES.glob("*.bin")):
+        return p
+    return real_log("ardupilot/plane_3.8.2_ground.BIN")
+
+
+def test_ingest_then_info_round_trip(tmp_path):
+    log = _a_log()
+    r = run("ingest", log, "-o", tmp_path / "out")
+    assert r.exit_code == 0, r.output
+    folder = tmp_path / "out" / log.stem
+    assert (folder / "imu.parquet").exists()
+    assert "imu" in r.output and "rate_Hz" in r.output
+    f = Flight.read(folder)
+    assert f.meta.format == "dataflash" and len(f.meta.source_sha256) == 64
+    r2 = run("info", folder)
+    assert r2.exit_code == 0
+    # the same per-stream table whether from the log or the folder
+    table = [ln for ln in r.output.splitlines()[1:]]
+    assert table == r2.output.splitlines()[1:]
+
+
+def test_ingest_refuses_to_overwrite_without_force(tmp_path):
+    log = _a_log()
+    out = tmp_path / "out"
+    assert run("ingest", log, "-o", out).exit_code == 0
+    stamp = (out / log.stem / "imu.parquet").stat().st_mtime_ns
+    r = run("ingest", log, "-o", out)
+    assert r.exit_code == 2
+    one_error_line(r, "exists", "--force")
+    assert (out / log.stem / "imu.parquet").stat().st_mtime_ns == stamp
+    r = run("ingest", log, "-o", out, "--force")
+    assert r.exit_code == 0
+    assert sorted(p.name for p in out.iterdir()) == [log.stem]
+
+
+def test_one_bad_log_does_not_stop_the_others(tmp_path):
+    log = _a_log()
+    good = tmp_path / log.name
+    shutil.copy(log, good)
+    bad = tmp_path / "bad.bin"
+    bad.write_bytes(b"")
+    r = run("ingest", bad, good, "-o", tmp_path / "out")
+    assert r.exit_code == 2
+    assert "windcli: error:" in r.output and "bad.bin" in r.output
+    assert (tmp_path / "out" / good.stem / "imu.parquet").exists()
+
+
+def test_input_is_never_modified(tmp_path):
+    log = _a_log()
+    copy = tmp_path / log.name
+    shutil.copy(log, copy)
+    before = copy.read_bytes()
+    run("ingest", copy, "-o", tmp_path / "out")
+    assert copy.read_bytes() == before
