@@ -109,7 +109,7 @@ def geodetic_to_ned(lat_deg, lon_deg, alt, lat0_deg: float, lon0_deg: float, alt
 
 
 def ned_to_geodetic(n, e, d, lat0_deg: float, lon0_deg: float, alt0: float):
-    """Inverse of :func:`geodetic_to_ned`: local NED (m) -> latitude, longitude (deg), height (m)."""
+    """Inverse of :func:`geodetic_to_ned`: local NED (m) -> lat, lon (deg), height (m)."""
     ned = np.stack([np.asarray(n, dtype=np.float64), np.asarray(e), np.asarray(d)]).reshape(3, -1)
     dx = ecef_to_ned_matrix(lat0_deg, lon0_deg).T @ ned
     x0, y0, z0 = geodetic_to_ecef(lat0_deg, lon0_deg, alt0)
