@@ -56,8 +56,14 @@ def smoothstep(x):
 
 
 def rotation_matrices(roll, pitch, yaw):
-    cr, sr, cp, sp, cy, sy = (np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch),
-                              np.cos(yaw), np.sin(yaw))  # fmt: skip
+    cr, sr, cp, sp, cy, sy = (
+        np.cos(roll),
+        np.sin(roll),
+        np.cos(pitch),
+        np.sin(pitch),
+        np.cos(yaw),
+        np.sin(yaw),
+    )
     return np.stack(
         [
             np.stack([cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy], -1),
@@ -114,8 +120,22 @@ def simulate(seed=7, duration=120.0, imu_hz=200.0, wind_speed=6.0, wind_from_deg
     k = 40.0
     p = np.sqrt(np.clip(thrust / 4 / (k * volt / 24.0), 0, 1))
     pwm = np.where(flying, 1000 + 1000 * p, 1000.0)
-    return dict(t=t, pos=pos, vel=vel, wind=wind, roll=roll, pitch=pitch, yaw=yaw, gyro=gyro,
-                accel=accel, mag=mag, volt=volt, pwm=pwm, thrust=thrust, rng=rng)  # fmt: skip
+    return dict(
+        t=t,
+        pos=pos,
+        vel=vel,
+        wind=wind,
+        roll=roll,
+        pitch=pitch,
+        yaw=yaw,
+        gyro=gyro,
+        accel=accel,
+        mag=mag,
+        volt=volt,
+        pwm=pwm,
+        thrust=thrust,
+        rng=rng,
+    )
 
 
 def write_bin(sim, path):
@@ -124,13 +144,33 @@ def write_bin(sim, path):
     w = DataFlashWriter()
     w.add_format("MSG", "QZ", "TimeUS,Message")
     w.add_messages("MSG", TimeUS=[us[0]], Message=["ArduCopter V4.5.7 (windcli sample)"])
-    w.add_format("IMU", "QBffffffIIfBBHH",
-                 "TimeUS,I,GyrX,GyrY,GyrZ,AccX,AccY,AccZ,EG,EA,T,GH,AH,GHz,AHz",
-                 units="s#EEEooo--O--zz", mults="F-000000-----00")  # fmt: skip
+    w.add_format(
+        "IMU",
+        "QBffffffIIfBBHH",
+        "TimeUS,I,GyrX,GyrY,GyrZ,AccX,AccY,AccZ,EG,EA,T,GH,AH,GHz,AHz",
+        units="s#EEEooo--O--zz",
+        mults="F-000000-----00",
+    )
     g, a = sim["gyro"], sim["accel"]
     n = len(t)
-    w.add_messages("IMU", TimeUS=us, I=0, GyrX=g[0], GyrY=g[1], GyrZ=g[2], AccX=a[0], AccY=a[1],
-                   AccZ=a[2], EG=0, EA=0, T=35.0, GH=1, AH=1, GHz=200, AHz=200)  # fmt: skip
+    w.add_messages(
+        "IMU",
+        TimeUS=us,
+        I=0,
+        GyrX=g[0],
+        GyrY=g[1],
+        GyrZ=g[2],
+        AccX=a[0],
+        AccY=a[1],
+        AccZ=a[2],
+        EG=0,
+        EA=0,
+        T=35.0,
+        GH=1,
+        AH=1,
+        GHz=200,
+        AHz=200,
+    )
     # GPS at 5 Hz
     gi = np.arange(0, n, 40)
     lat, lon, alt = ned_to_geodetic(*sim["pos"][:, gi], *HOME)
@@ -138,45 +178,144 @@ def write_bin(sim, path):
     v = sim["vel"][:, gi] + rng.normal(0, 0.08, (3, len(gi)))
     utc = START_UTC.timestamp() + us[gi] * 1e-6
     gps_s = utc + gps_leap_seconds(utc[0]) - GPS_EPOCH.timestamp()
-    w.add_format("GPS", "QBBIHBcLLeffffB",
-                 "TimeUS,I,Status,GMS,GWk,NSats,HDop,Lat,Lng,Alt,Spd,GCrs,VZ,Yaw,U",
-                 units="s#-s-S-DUmnhnh-", mults="F--C--0GGB000--")  # fmt: skip
-    w.add_messages("GPS", TimeUS=us[gi], I=0, Status=3, GMS=np.round((gps_s % 604800) * 1e3),
-                   GWk=(gps_s // 604800).astype(int), NSats=14, HDop=0.7, Lat=lat + pn[0],
-                   Lng=lon + pn[1], Alt=alt + rng.normal(0, 0.3, len(gi)),
-                   Spd=np.hypot(v[0], v[1]), GCrs=np.degrees(np.arctan2(v[1], v[0])) % 360,
-                   VZ=v[2], Yaw=0.0, U=1)  # fmt: skip
+    w.add_format(
+        "GPS",
+        "QBBIHBcLLeffffB",
+        "TimeUS,I,Status,GMS,GWk,NSats,HDop,Lat,Lng,Alt,Spd,GCrs,VZ,Yaw,U",
+        units="s#-s-S-DUmnhnh-",
+        mults="F--C--0GGB000--",
+    )
+    w.add_messages(
+        "GPS",
+        TimeUS=us[gi],
+        I=0,
+        Status=3,
+        GMS=np.round((gps_s % 604800) * 1e3),
+        GWk=(gps_s // 604800).astype(int),
+        NSats=14,
+        HDop=0.7,
+        Lat=lat + pn[0],
+        Lng=lon + pn[1],
+        Alt=alt + rng.normal(0, 0.3, len(gi)),
+        Spd=np.hypot(v[0], v[1]),
+        GCrs=np.degrees(np.arctan2(v[1], v[0])) % 360,
+        VZ=v[2],
+        Yaw=0.0,
+        U=1,
+    )
     # 10 Hz streams
     si = np.arange(0, n, 20)
-    w.add_format("ATT", "QccccCCCCB", "TimeUS,DesRoll,Roll,DesPitch,Pitch,DesYaw,Yaw,ErrRP,ErrYaw,AEKF",
-                 units="sddddhhdd-", mults="F000000000")  # fmt: skip
+    w.add_format(
+        "ATT",
+        "QccccCCCCB",
+        "TimeUS,DesRoll,Roll,DesPitch,Pitch,DesYaw,Yaw,ErrRP,ErrYaw,AEKF",
+        units="sddddhhdd-",
+        mults="F000000000",
+    )
     r, pi_, y = (np.degrees(sim[k][si]) for k in ("roll", "pitch", "yaw"))
-    w.add_messages("ATT", TimeUS=us[si], DesRoll=r, Roll=r, DesPitch=pi_, Pitch=pi_,
-                   DesYaw=y % 360, Yaw=y % 360, ErrRP=0.01, ErrYaw=0.02, AEKF=3)  # fmt: skip
+    w.add_messages(
+        "ATT",
+        TimeUS=us[si],
+        DesRoll=r,
+        Roll=r,
+        DesPitch=pi_,
+        Pitch=pi_,
+        DesYaw=y % 360,
+        Yaw=y % 360,
+        ErrRP=0.01,
+        ErrYaw=0.02,
+        AEKF=3,
+    )
     m = sim["mag"][:, si] * 1000.0  # mGauss
-    w.add_format("MAG", "QBhhhhhhhhhBI", "TimeUS,I,MagX,MagY,MagZ,OfsX,OfsY,OfsZ,MOX,MOY,MOZ,Health,S",
-                 units="s#GGGGGGGGG-s", mults="FCCCCCCCCCC-F")  # fmt: skip
-    w.add_messages("MAG", TimeUS=us[si], I=0, MagX=m[0], MagY=m[1], MagZ=m[2], OfsX=0, OfsY=0,
-                   OfsZ=0, MOX=0, MOY=0, MOZ=0, Health=1, S=us[si])  # fmt: skip
+    w.add_format(
+        "MAG",
+        "QBhhhhhhhhhBI",
+        "TimeUS,I,MagX,MagY,MagZ,OfsX,OfsY,OfsZ,MOX,MOY,MOZ,Health,S",
+        units="s#GGGGGGGGG-s",
+        mults="FCCCCCCCCCC-F",
+    )
+    w.add_messages(
+        "MAG",
+        TimeUS=us[si],
+        I=0,
+        MagX=m[0],
+        MagY=m[1],
+        MagZ=m[2],
+        OfsX=0,
+        OfsY=0,
+        OfsZ=0,
+        MOX=0,
+        MOY=0,
+        MOZ=0,
+        Health=1,
+        S=us[si],
+    )
     balt = -sim["pos"][2, si] + rng.normal(0, 0.1, len(si))
-    w.add_format("BARO", "QBfffcIffB", "TimeUS,I,Alt,Press,Temp,CRt,SMS,Offset,GndTemp,Health",
-                 units="s#mPOnsmO-", mults="F-00B0C?0-")  # fmt: skip
-    w.add_messages("BARO", TimeUS=us[si], I=0, Alt=balt, Press=101325.0 - 12.0 * balt,
-                   Temp=21.0, CRt=0.0, SMS=(us[si] // 1000), Offset=0.0, GndTemp=21.0, Health=1)  # fmt: skip
+    w.add_format(
+        "BARO",
+        "QBfffcIffB",
+        "TimeUS,I,Alt,Press,Temp,CRt,SMS,Offset,GndTemp,Health",
+        units="s#mPOnsmO-",
+        mults="F-00B0C?0-",
+    )
+    w.add_messages(
+        "BARO",
+        TimeUS=us[si],
+        I=0,
+        Alt=balt,
+        Press=101325.0 - 12.0 * balt,
+        Temp=21.0,
+        CRt=0.0,
+        SMS=(us[si] // 1000),
+        Offset=0.0,
+        GndTemp=21.0,
+        Health=1,
+    )
     pwm = np.round(sim["pwm"][si]).astype(int)
-    w.add_format("RCOU", "QHHHHHHHHHHHHHH", "TimeUS," + ",".join(f"C{i}" for i in range(1, 15)),
-                 units="sYYYYYYYYYYYYYY", mults="F00000000000000")  # fmt: skip
+    w.add_format(
+        "RCOU",
+        "QHHHHHHHHHHHHHH",
+        "TimeUS," + ",".join(f"C{i}" for i in range(1, 15)),
+        units="sYYYYYYYYYYYYYY",
+        mults="F00000000000000",
+    )
     chans = {f"C{i}": (pwm + rng.integers(-6, 7, len(si)) if i <= 4 else 0) for i in range(1, 15)}
     w.add_messages("RCOU", TimeUS=us[si], **chans)
     curr = 2.0 + 0.16 * sim["thrust"][si]
-    w.add_format("BAT", "QBfffffcfBB", "TimeUS,Inst,Volt,VoltR,Curr,CurrTot,EnrgTot,Temp,Res,RemPct,H",
-                 units="s#vvAaXOw%-", mults="F-000!/000-")  # fmt: skip
-    w.add_messages("BAT", TimeUS=us[si], Inst=0, Volt=sim["volt"][si], VoltR=sim["volt"][si],
-                   Curr=curr, CurrTot=np.cumsum(curr) * 0.1 / 3.6, EnrgTot=0.0, Temp=0.0,
-                   Res=0.012, RemPct=90, H=1)  # fmt: skip
-    w.params.update({"MOT_PWM_MIN": 1000, "MOT_PWM_MAX": 2000, "MOT_SPIN_MIN": 0.15,
-                     "FRAME_CLASS": 1, "SERVO1_FUNCTION": 33, "SERVO2_FUNCTION": 34,
-                     "SERVO3_FUNCTION": 35, "SERVO4_FUNCTION": 36, "INS_GYRO_FILTER": 20})  # fmt: skip
+    w.add_format(
+        "BAT",
+        "QBfffffcfBB",
+        "TimeUS,Inst,Volt,VoltR,Curr,CurrTot,EnrgTot,Temp,Res,RemPct,H",
+        units="s#vvAaXOw%-",
+        mults="F-000!/000-",
+    )
+    w.add_messages(
+        "BAT",
+        TimeUS=us[si],
+        Inst=0,
+        Volt=sim["volt"][si],
+        VoltR=sim["volt"][si],
+        Curr=curr,
+        CurrTot=np.cumsum(curr) * 0.1 / 3.6,
+        EnrgTot=0.0,
+        Temp=0.0,
+        Res=0.012,
+        RemPct=90,
+        H=1,
+    )
+    w.params.update(
+        {
+            "MOT_PWM_MIN": 1000,
+            "MOT_PWM_MAX": 2000,
+            "MOT_SPIN_MIN": 0.15,
+            "FRAME_CLASS": 1,
+            "SERVO1_FUNCTION": 33,
+            "SERVO2_FUNCTION": 34,
+            "SERVO3_FUNCTION": 35,
+            "SERVO4_FUNCTION": 36,
+            "INS_GYRO_FILTER": 20,
+        }
+    )
     w.write(path)
 
 
