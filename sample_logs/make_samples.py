@@ -1,6 +1,6 @@
 """Regenerate the bundled sample logs (seeded, deterministic).
 
-    python sample_logs/make_samples.py            # writes sample_logs/quad_hover.*
+    python sample_logs/make_samples.py [OUT_DIR]     # default: writes sample_logs/quad_hover.*
 
 An interim generator until ``windcli simulate`` (the simulator issue) replaces it: a
 kinematically consistent quadcopter hover in a gusty wind, written as an ArduCopter 4.x
@@ -359,12 +359,18 @@ def write_trisonica(sim, path, rate=5.0):
     Path(path).write_text("\n".join(lines) + "\n")
 
 
-def main():
+def main(out: Path = HERE) -> list[Path]:
+    """Write the samples into ``out``; returns the paths written."""
+    out = Path(out)
     sim = simulate()
-    write_bin(sim, HERE / "quad_hover.bin")
-    write_trisonica(sim, HERE / "quad_hover_trisonica.txt")
-    print("wrote", HERE / "quad_hover.bin", "and", HERE / "quad_hover_trisonica.txt")
+    paths = [out / "quad_hover.bin", out / "quad_hover_trisonica.txt"]
+    write_bin(sim, paths[0])
+    write_trisonica(sim, paths[1])
+    return paths
 
 
 if __name__ == "__main__":
-    main()
+    import sys
+
+    for p in main(Path(sys.argv[1]) if len(sys.argv) > 1 else HERE):
+        print("wrote", p)
