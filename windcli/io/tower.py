@@ -326,6 +326,7 @@ def read(
         header_line=mapping.get("header_line"),
         data_line=mapping.get("data_line"),
         delimiter=mapping.get("delimiter"),
+        text_columns=lambda names: tc.time_indices(path, names, mapping),
     )
     if progress is not None:
         progress(0.5)

@@ -311,7 +311,7 @@ def read(
     for tag, x in clean.items():
         key = "raw_" + re.sub(r"\W", "_", tag.lower())
         cols[key] = x
-        units[key] = units_of.get(tag) or TAGS.get(tag, ("",))[0]
+        units[key] = TAGS[tag][0] if tag in TAGS else units_of.get(tag, "")
     out = {"t": t, **cols}
     name = "air_relative" if on_vehicle else "wind_truth"
     attrs = {"instance": 0, "primary": True, "source": f"TriSonica Mini ({form})"}
@@ -594,6 +594,7 @@ def _read_csv(path, flight, lines, mapping):
         header_line=mapping.get("header_line"),
         data_line=mapping.get("data_line"),
         delimiter=mapping.get("delimiter"),
+        text_columns=lambda names: tc.time_indices(path, names, mapping),
     )
     if table.skipped:
         flight.meta.skipped_records += table.skipped
@@ -637,7 +638,7 @@ def _read_csv(path, flight, lines, mapping):
         flight.meta.info["time_column"] = " + ".join(table.names[i] for i in tidx)
     if len(table) == 0:
         raise LogError(path, "has a header but no complete data line")
-    return vals, {}, stamps, table.row_index
+    return vals, units, stamps, table.row_index
 
 
 # ---------------------------------------------------------------------------------- wind

@@ -1,0 +1,682 @@
+"""Shared parts of the ground-truth readers (:mod:`windcli.io.trisonica`, :mod:`windcli.io.tower`).
+
+What both readers need, written once:
+
+* reading a text file whatever its bytes (:func:`read_text`) and splitting a delimited table
+  with salvage of bad lines (:func:`read_table`);
+* time columns: ISO 8601 (UTC when the stamp carries no offset; ``Z`` and ``+hh:mm`` offsets
+  honoured), Unix epoch seconds (or milliseconds), or seconds since an arbitrary start
+  (:func:`parse_times`, :func:`time_base`);
+* the ``--columns`` TOML mapping file (:func:`load_mapping`);
+* error sentinels and impossible values -> NaN, counted per column (:class:`Tally`);
+* NED "blowing-to" wind from instrument components with a mounting bearing, and the
+  ``wind_truth`` columns ``speed`` / ``direction_from`` (:func:`rotate`, :func:`wind_columns`);
+* adding a stream through :func:`windcli.flight.clean_time` with a warning (:func:`add_stream`).
+
+Common keys of a ``--columns`` TOML file (each reader adds its own, see its docstring)::
+
+    time = "TIMESTAMP"     # the time column; a list ["Date", "Time"] joins columns with a space
+    time_format = "auto"   # auto | iso | epoch | epoch_ms | relative
+    utc_offset = 0.0       # hours the logger clock is ahead of UTC (naive ISO stamps only)
+    delimiter = ","        # "," ";" "\\t" or "whitespace" (default: from the header line)
+    header_line = 1        # 1-based line holding the column names (TOA5 files: found alone)
+    data_line = 2          # 1-based first data line (default: the line after the header)
+    missing = [-9999.0]    # extra values meaning "no data" (-99.x and <= -999 always are)
+"""
+
+from __future__ import annotations
+
+import csv
+import io as _io
+import math
+import os
+import re
+import tomllib
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from windcli.errors import LogError
+from windcli.flight import Flight, Stream, clean_time
+from windcli.geometry import direction_from
+
+#: Column names (lower case) taken for a time column when no mapping names one.
+TIME_NAMES = {
+    "time",
+    "timestamp",
+    "datetime",
+    "date_time",
+    "time_utc",
+    "utc",
+    "utc_time",
+    "unix_time",
+    "unixtime",
+    "epoch",
+    "host_time",
+    "time_s",
+}
+
+#: Cell texts read as "no value" (besides pandas' defaults: '', NaN, nan, NA, NULL...).
+NA_STRINGS = ["NAN", "Nan", "-NAN", "INF", "-INF", "inf", "-inf", "Inf", "-Inf"]
+
+TIME_FORMATS = ("auto", "iso", "epoch", "epoch_ms", "relative")
+
+#: Time-stamp kinds that give an absolute (UTC) time.
+ABSOLUTE_KINDS = ("iso", "epoch", "epoch_ms")
+
+# ISO 8601 date-time as loggers write it (T or space, optional fraction with . or , and zone)
+ISO_RE = re.compile(
+    r"\d{4}-\d{2}-\d{2}(?:[T ]\d{2}:\d{2}(?::\d{2}(?:[.,]\d+)?)?)?(?:Z|[+-]\d{2}(?::?\d{2})?)?"
+)
+_ZONE_RE = r"(?:Z|[+-]\d{2}(?::?\d{2})?)$"
+
+COMMON_KEYS: dict[str, tuple[type, ...]] = {
+    "time": (str, list),
+    "time_format": (str,),
+    "utc_offset": (int, float),
+    "delimiter": (str,),
+    "header_line": (int,),
+    "data_line": (int,),
+    "missing": (list,),
+}
+
+
+# ---------------------------------------------------------------------------------- text
+def read_text(path: Path) -> str:
+    """The file's text: UTF-8 (BOM dropped), undecodable bytes replaced, NUL bytes removed.
+
+    Truth files are ASCII in practice; decoding never fails so that a few damaged bytes
+    cost only the lines they sit on.
+    """
+    try:
+        data = Path(path).read_bytes()
+    except OSError as e:
+        raise LogError(path, f"cannot be opened: {e.strerror or e}") from None
+    text = data.decode("utf-8", errors="replace")
+    if text.startswith("\ufeff"):
+        text = text[1:]
+    return text.replace("\x00", "")
+
+
+def split_lines(text: str) -> list[str]:
+    """Lines split on ``\\n``, ``\\r\\n`` or a lone ``\\r`` (serial captures use all three)."""
+    return text.replace("\r\n", "\n").replace("\r", "\n").split("\n")
+
+
+def is_data_line(line: str) -> bool:
+    """False for blank lines and ``#`` comments."""
+    s = line.strip()
+    return bool(s) and not s.startswith("#")
+
+
+def head_lines(head: bytes, limit: int = 40) -> list[str]:
+    """Up to ``limit`` data lines of a file's first bytes (a cut last line dropped)."""
+    lines = split_lines(head.decode("utf-8", errors="replace").replace("\x00", ""))
+    if len(head) >= 65536 and len(lines) > 1:
+        lines = lines[:-1]  # the head may end inside a line
+    return [ln for ln in lines if is_data_line(ln)][:limit]
+
+
+# ---------------------------------------------------------------------------------- tables
+def guess_delimiter(header: str) -> str:
+    """``,``, ``;`` or tab (the most frequent in the header line), else ``whitespace``."""
+    counts = {d: header.count(d) for d in (",", ";", "\t")}
+    best = max(counts, key=counts.get)
+    return best if counts[best] > 0 else "whitespace"
+
+
+def split_fields(line: str, delimiter: str) -> list[str]:
+    """The fields of one line, stripped of blanks and double quotes."""
+    parts = line.split() if delimiter == "whitespace" else line.split(delimiter)
+    return [p.strip().strip('"').strip() for p in parts]
+
+
+class Table:
+    """A delimited text table as string cells, after dropping lines of the wrong width.
+
+    Attributes
+    ----------
+    names : list of str
+        Column names from the header line (quotes and blanks stripped).
+    cells : list of numpy.ndarray
+        One array per column: float64 where every cell was a number or empty, else an
+        object array of ``str``.
+    row_index : numpy.ndarray
+        Ordinal of each kept row among all data lines (gaps where lines were dropped), so
+        that a rate-based time stays right across damaged lines.
+    skipped : int
+        Data lines dropped because their field count differed from the header's.
+    units : list of str or None
+        The units line of a Campbell TOA5 file.
+    delimiter : str
+    """
+
+    def __init__(self, names, cells, row_index, skipped, units, delimiter):
+        self.names: list[str] = names
+        self.cells: list[np.ndarray] = cells
+        self.row_index: np.ndarray = row_index
+        self.skipped: int = skipped
+        self.units: list[str] | None = units
+        self.delimiter: str = delimiter
+
+    def __len__(self) -> int:
+        return len(self.row_index)
+
+    def column(self, name: str) -> np.ndarray:
+        return self.cells[self.names.index(name)]
+
+
+def is_toa5(line: str) -> bool:
+    """True for the first line of a Campbell Scientific TOA5 file."""
+    return line.strip().lstrip('"').startswith("TOA5")
+
+
+def read_table(
+    path: Path,
+    lines: Sequence[str],
+    *,
+    header_line: int | None = None,
+    data_line: int | None = None,
+    delimiter: str | None = None,
+    with_header: bool = True,
+    ncols: int | None = None,
+    text_columns: Callable[[list[str]], Sequence[int]] | None = None,
+) -> Table:
+    """Parse the lines of a delimited file into a :class:`Table`.
+
+    Parameters
+    ----------
+    path
+        The file (for error messages).
+    lines
+        Its lines (:func:`split_lines`).
+    header_line, data_line
+        1-based line numbers of the column names and of the first data line (default: the
+        first data line holds the names, data follows; TOA5: line 2 names, line 3 units,
+        data from line 5).
+    delimiter
+        ``,`` ``;`` ``\\t`` or ``whitespace``; guessed from the header line when ``None``.
+    with_header
+        False for files without a header line (``ncols`` then gives the width).
+    text_columns
+        Function of the column names giving the columns to keep as text (time stamps:
+        epoch seconds re-read by the float parser would lose their last digit).
+    """
+    import pandas as pd
+
+    units = None
+    if header_line is not None:
+        h = header_line - 1
+    else:
+        h = next((i for i, ln in enumerate(lines) if is_data_line(ln)), None)
+        if h is None:
+            raise LogError(path, "has no data lines (only blank or comment lines)")
+    if with_header and header_line is None and is_toa5(lines[h]) and h + 1 < len(lines):
+        # TOA5: environment line, names, units, processing, then data
+        if h + 2 < len(lines):
+            units = lines[h + 2]
+        h += 1
+        start = h + 3 if data_line is None else data_line - 1
+    elif with_header:
+        start = h + 1 if data_line is None else data_line - 1
+    else:
+        start = h if data_line is None else data_line - 1
+    if not 0 <= h < len(lines):
+        raise LogError(path, f"has no line {h + 1} to read the column names from")
+    if delimiter is None:
+        delimiter = guess_delimiter(lines[h])
+    elif delimiter in ("\\t", "tab"):
+        delimiter = "\t"
+    if with_header:
+        names = split_fields(lines[h], delimiter)
+    else:
+        names = [f"col{i + 1}" for i in range(ncols or len(split_fields(lines[h], delimiter)))]
+    n = len(names)
+    if n < 2:
+        raise LogError(path, "is not a delimited table: its header line has fewer than two columns")
+    if units is not None:
+        units = split_fields(units, delimiter)
+        if len(units) != n:
+            units = None
+
+    good: list[str] = []
+    index: list[int] = []
+    skipped = 0
+    k = 0
+    for ln in lines[max(start, 0) :]:
+        s = ln.strip()
+        if not s or s.startswith("#"):
+            continue
+        # quotes only wrap whole fields in these files (TOA5 "NAN", time stamps); a stray
+        # one left to the CSV parser would swallow the lines that follow it
+        s = s.replace('"', "")
+        if delimiter == "whitespace":
+            parts = s.split()
+            ok = len(parts) == n
+            s = ",".join(parts)
+        else:
+            if s.endswith(delimiter) and s.count(delimiter) == n:
+                s = s[:-1]  # a trailing delimiter is common and harmless
+            ok = s.count(delimiter) == n - 1
+        if ok:
+            good.append(s)
+            index.append(k)
+        else:
+            skipped += 1
+        k += 1
+    sep = "," if delimiter == "whitespace" else delimiter
+    as_text = {i: str for i in (text_columns(names) if text_columns else [])}
+    if good:
+        try:
+            # numbers are typed by the C parser itself (a float64 column costs nothing more);
+            # a column with any unreadable cell stays text and is coerced in to_float
+            df = pd.read_csv(
+                _io.StringIO("\n".join(good)),
+                sep=sep,
+                header=None,
+                names=list(range(n)),
+                dtype=as_text or None,
+                na_values=NA_STRINGS,
+                keep_default_na=True,
+                quoting=csv.QUOTE_NONE,
+                skip_blank_lines=False,
+                low_memory=False,
+                engine="c",
+            )
+        except Exception as e:  # the C parser's errors are many; all mean "not this table"
+            raise LogError(path, f"cannot be parsed as a delimited table ({e})") from None
+        cells = []
+        for i in range(n):
+            col = df[i]
+            if col.dtype.kind in "fiub":
+                cells.append(np.array(col.to_numpy(dtype=np.float64, na_value=np.nan)))
+            else:
+                cells.append(np.asarray(col.to_numpy(dtype=object, na_value=""), dtype=object))
+        if len(df) != len(good):  # never expected after the width check; stay honest
+            m = min(len(df), len(good))
+            cells = [c[:m] for c in cells]
+            skipped += len(good) - m
+            index = index[:m]
+    else:
+        cells = [np.array([], dtype=object) for _ in range(n)]
+    return Table(names, cells, np.asarray(index, dtype=np.int64), skipped, units, delimiter)
+
+
+def to_float(cells: np.ndarray) -> tuple[np.ndarray, int]:
+    """Cells -> float64, with the number of cells that were empty, ``NAN`` or unreadable.
+
+    Infinite values count as unreadable and become NaN.
+    """
+    import pandas as pd
+
+    if len(cells) == 0:
+        return np.array([], dtype=np.float64), 0
+    if cells.dtype.kind in "fiub":
+        x = np.array(cells, dtype=np.float64)
+        bad = ~np.isfinite(x)
+        x[bad] = np.nan
+        return x, int(bad.sum())
+    s = pd.Series(cells, dtype=object).astype(str).str.strip().str.strip('"')
+    x = np.array(pd.to_numeric(s, errors="coerce").to_numpy(dtype=np.float64, na_value=np.nan))
+    bad = ~np.isfinite(x)
+    x[bad] = np.nan
+    return x, int(bad.sum())
+
+
+# ---------------------------------------------------------------------------------- time
+def is_time_name(name: str) -> bool:
+    """True for a column name that means a time stamp (``time``, ``TIMESTAMP``, ``utc``...).
+
+    A lone lower-case ``t`` is time too; ``T`` is left for temperature.
+    """
+    if name.strip() == "t":
+        return True
+    n = re.sub(r"\s*[\(\[].*?[\)\]]\s*$", "", name.strip()).lower().replace(" ", "_")
+    return n in TIME_NAMES
+
+
+def parse_times(
+    values: Sequence[str] | np.ndarray,
+    time_format: str = "auto",
+    utc_offset: float = 0.0,
+) -> tuple[np.ndarray, float, str]:
+    """Time stamps (strings) -> seconds since the first readable stamp, that stamp, the kind.
+
+    Parameters
+    ----------
+    values
+        Time-stamp strings: ISO 8601 (``2023-05-01T12:00:00.1Z``, ``2023-05-01 12:00:00``,
+        ``...+02:00``) or numbers.
+    time_format
+        ``auto`` (ISO when the stamps look like dates; numbers above 1e11 are epoch
+        milliseconds, above 1e8 epoch seconds, smaller ones seconds since some start),
+        ``iso``, ``epoch``, ``epoch_ms`` or ``relative``.
+    utc_offset
+        Hours the logger clock was ahead of UTC; subtracted from ISO stamps without a zone.
+
+    Returns
+    -------
+    rel : numpy.ndarray
+        Seconds since the first readable stamp (NaN where unreadable). ISO stamps are
+        differenced as integers, so 10 Hz stamps give exactly 0.1 s steps.
+    t0 : float
+        The first readable stamp: Unix UTC seconds (kinds ``iso``, ``epoch``,
+        ``epoch_ms``) or seconds since an unknown start (``relative``); NaN if none.
+    kind : str
+    """
+    import pandas as pd
+
+    s = pd.Series(np.asarray(values, dtype=object), dtype=object).astype(str).str.strip()
+    s = s.str.strip("\"'[]").str.strip()  # loggers quote or bracket their stamps
+    n = len(s)
+    kind = time_format
+    if kind == "auto":
+        sample = [v for v in s.iloc[:200] if v][:50]
+        n_iso = sum(1 for v in sample if ISO_RE.fullmatch(v))
+        kind = "iso" if sample and n_iso * 2 >= len(sample) else "number"
+    if kind == "iso":
+        s2 = s.str.replace(",", ".", regex=False)
+        try:
+            dt = pd.to_datetime(s2, format="ISO8601", utc=True, errors="coerce")
+            ok = dt.notna().to_numpy(dtype=bool)
+            if not ok.any():
+                return np.full(n, np.nan), math.nan, "iso"
+            dt0 = dt[ok.argmax()]
+            rel = np.array((dt - dt0).dt.total_seconds().to_numpy(np.float64, na_value=np.nan))
+            t0 = (dt0 - pd.Timestamp(0, tz="UTC")).total_seconds()
+        except (ValueError, OverflowError, TypeError):
+            return np.full(n, np.nan), math.nan, "iso"
+        if utc_offset:
+            naive = ~s2.str.contains(_ZONE_RE, regex=True).to_numpy(dtype=bool, na_value=False)
+            adj = np.where(naive, -float(utc_offset) * 3600.0, 0.0)
+            first = int(ok.argmax())
+            rel = rel + (adj - adj[first])  # exactly 0 for stamps like the first
+            t0 += adj[first]
+        return rel, float(t0), "iso"
+    x = np.array(pd.to_numeric(s, errors="coerce").to_numpy(dtype=np.float64, na_value=np.nan))
+    x[~np.isfinite(x)] = np.nan
+    if kind == "number":
+        fin = x[np.isfinite(x)]
+        med = float(np.median(np.abs(fin))) if len(fin) else 0.0
+        kind = "epoch_ms" if med > 1e11 else "epoch" if med > 1e8 else "relative"
+    scale = 1000.0 if kind == "epoch_ms" else 1.0
+    fin = np.flatnonzero(np.isfinite(x))
+    if len(fin) == 0:
+        return x, math.nan, kind
+    x0 = float(x[fin[0]])
+    rel = (x - x0) / scale
+    # 1682942400.1 is not a binary fraction: differences come out as 0.0999999. Round them
+    # to the stamps' own decimals (up to microseconds), which the float error never reaches.
+    txt = s[np.isfinite(x)]
+    if not txt.str.contains("[eE]", regex=True).any():
+        pos = txt.str.find(".").to_numpy(dtype=np.int64)
+        dec = np.where(pos >= 0, txt.str.len().to_numpy(dtype=np.int64) - pos - 1, 0)
+        k = int(dec.max()) + (3 if kind == "epoch_ms" else 0)
+        if k <= 6:
+            rel = np.round(rel, k)
+    return rel, x0 / scale, kind
+
+
+def time_base(
+    flight: Flight,
+    path: Path,
+    n: int,
+    *,
+    times: tuple[np.ndarray, float, str] | None,
+    rate: float | None,
+    time_offset: float | None,
+    row_index: np.ndarray | None = None,
+    rate_hint: str = "--rate",
+) -> np.ndarray:
+    """The ``t`` column (s since the first record) and ``flight.meta.utc_epoch``.
+
+    With time stamps (:func:`parse_times`): ``t = stamp - first readable stamp``;
+    ``utc_epoch`` is that first stamp
+    plus ``time_offset`` when the stamps are absolute. Without: ``t = row / rate`` (row
+    ordinals keep gaps for dropped lines) and no ``utc_epoch``; no rate is a LogError.
+    """
+    info = flight.meta.info
+    if times is not None:
+        rel, t0, kind = times
+        if rate is not None:
+            flight.warn(f"option rate={rate:g} Hz ignored: the file has time stamps")
+        if not math.isfinite(t0):
+            raise LogError(path, "none of its time stamps could be read")
+        info["time_source"] = f"file time stamps ({kind})"
+        if kind in ABSOLUTE_KINDS:
+            flight.meta.utc_epoch = t0 + float(time_offset or 0.0)
+            if time_offset:
+                info["time_offset"] = float(time_offset)
+        else:
+            flight.warn("the time stamps are seconds since an unknown start, not UTC: no utc_epoch")
+            if time_offset:
+                flight.warn("option time_offset ignored: the time stamps are not absolute")
+        return rel
+    if rate is None:
+        raise LogError(
+            path,
+            f"has no time stamps; give the sample rate in Hz with {rate_hint} "
+            "(the anemometer's output rate, e.g. 10)",
+        )
+    if not (isinstance(rate, int | float) and math.isfinite(rate) and rate > 0):
+        raise LogError(path, f"rate must be a positive number of Hz, not {rate!r}")
+    idx = np.arange(n, dtype=np.float64) if row_index is None else row_index.astype(np.float64)
+    if len(idx):
+        idx = idx - idx[0]
+    info["time_source"] = f"row number / rate ({float(rate):g} Hz)"
+    flight.warn(
+        f"no time stamps: t = row / {float(rate):g} Hz and no utc_epoch "
+        "(truth cannot be matched to a flight by clock)"
+    )
+    if time_offset:
+        flight.warn("option time_offset ignored: the file has no time stamps")
+    return idx / float(rate)
+
+
+# ---------------------------------------------------------------------------------- mapping
+def load_mapping(
+    columns: str | os.PathLike | None,
+    extra_keys: Mapping[str, tuple[type, ...]],
+) -> dict[str, Any]:
+    """Read and check a ``--columns`` TOML mapping file (``{}`` when ``columns`` is None).
+
+    Unknown keys are refused (a misspelt key silently ignored would give wrong truth).
+    Errors are LogErrors naming the TOML file.
+    """
+    if columns is None:
+        return {}
+    mpath = Path(columns)
+    try:
+        text = mpath.read_bytes().decode("utf-8")
+        m = tomllib.loads(text)
+    except OSError as e:
+        raise LogError(mpath, f"column mapping cannot be opened: {e.strerror or e}") from None
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as e:
+        raise LogError(mpath, f"is not a valid TOML column mapping: {e}") from None
+    allowed = {**COMMON_KEYS, **extra_keys}
+    for k, v in m.items():
+        if k not in allowed:
+            raise LogError(
+                mpath, f"unknown key {k!r} in the column mapping; allowed: {', '.join(allowed)}"
+            )
+        if not isinstance(v, allowed[k]) or isinstance(v, bool) and bool not in allowed[k]:
+            want = " or ".join(t.__name__ for t in allowed[k])
+            raise LogError(mpath, f"key {k!r} must be a {want}, not {type(v).__name__}")
+    tf = m.get("time_format", "auto")
+    if tf not in TIME_FORMATS:
+        raise LogError(mpath, f"time_format must be one of {', '.join(TIME_FORMATS)}, not {tf!r}")
+    t = m.get("time")
+    if isinstance(t, list) and not (t and all(isinstance(x, str) for x in t)):
+        raise LogError(mpath, "key 'time' must be a column name or a list of column names")
+    miss = m.get("missing", [])
+    if not all(isinstance(x, int | float) and not isinstance(x, bool) for x in miss):
+        raise LogError(mpath, "key 'missing' must be a list of numbers")
+    for k in ("header_line", "data_line"):
+        if k in m and m[k] < 1:
+            raise LogError(mpath, f"key {k!r} is a 1-based line number (>= 1)")
+    m["_path"] = str(mpath)
+    return m
+
+
+def find_column(path: Path, names: Sequence[str], wanted: str, mapping: Mapping[str, Any]) -> int:
+    """Index of the column named ``wanted`` by a mapping (exact name, else case-insensitive)."""
+    if wanted in names:
+        return list(names).index(wanted)
+    low = [n.lower() for n in names]
+    if wanted.lower() in low:
+        return low.index(wanted.lower())
+    src = Path(mapping.get("_path", "the column mapping")).name
+    have = ", ".join(names[:40]) + (" ..." if len(names) > 40 else "")
+    raise LogError(path, f"has no column {wanted!r} (named in {src}); its columns: {have}")
+
+
+def time_indices(path: Path, names: Sequence[str], mapping: Mapping[str, Any]) -> list[int]:
+    """Indices of the time column(s): the mapping's ``time`` (a name, or a list of names to
+    join with a space), else the first column with a time-like name, else a ``Date`` +
+    ``Time`` pair; ``[]`` when there is none."""
+    want = mapping.get("time")
+    if want is not None:
+        wanted = [want] if isinstance(want, str) else list(want)
+        return [find_column(path, names, w, mapping) for w in wanted]
+    idx = [i for i, n in enumerate(names) if is_time_name(n)][:1]
+    if not idx:
+        low = [n.strip().lower() for n in names]
+        if "date" in low and "time" in low:
+            idx = [low.index("date"), low.index("time")]
+    return idx
+
+
+def time_column_cells(
+    path: Path, table: Table, mapping: Mapping[str, Any]
+) -> tuple[np.ndarray | None, list[int]]:
+    """The time-stamp strings of a table and the indices of the column(s) they came from
+    (see :func:`time_indices`); ``(None, [])`` when there is no time column."""
+    idx = time_indices(path, table.names, mapping)
+    if not idx:
+        return None, []
+    cells = table.cells[idx[0]].astype(str)
+    for i in idx[1:]:
+        cells = np.char.add(np.char.add(cells, " "), table.cells[i].astype(str))
+    return cells.astype(object), idx
+
+
+# ---------------------------------------------------------------------------------- values
+class Tally:
+    """Counts of values set to NaN, per column: error sentinels, impossible values, missing.
+
+    ``-99.x`` (-100 < x <= -99) and values <= -999 (-999, -9999...) are instrument or logger
+    error codes; the mapping's ``missing`` list adds others.
+    """
+
+    def __init__(self, missing: Sequence[float] = ()):
+        self.missing = np.asarray(list(missing), dtype=np.float64)
+        self.sentinels: dict[str, int] = {}
+        self.out_of_range: dict[str, int] = {}
+        self.unreadable: dict[str, int] = {}
+
+    def clean(
+        self,
+        key: str,
+        x: np.ndarray,
+        lo: float | None = None,
+        hi: float | None = None,
+        sentinel: bool = True,
+    ) -> np.ndarray:
+        """``x`` with sentinels and values outside ``[lo, hi]`` set to NaN (a copy), counted."""
+        x = np.array(x, dtype=np.float64)
+        if sentinel:
+            bad = ((x > -100.0) & (x <= -99.0)) | (x <= -999.0)
+            if len(self.missing):
+                bad |= np.isin(x, self.missing)
+            nb = int(bad.sum())
+            if nb:
+                self.sentinels[key] = self.sentinels.get(key, 0) + nb
+                x[bad] = np.nan
+        with np.errstate(invalid="ignore"):
+            oor = np.zeros(len(x), dtype=bool)
+            if lo is not None:
+                oor |= x < lo
+            if hi is not None:
+                oor |= x > hi
+        no = int(oor.sum())
+        if no:
+            self.out_of_range[key] = self.out_of_range.get(key, 0) + no
+            x[oor] = np.nan
+        return x
+
+    def count_unreadable(self, key: str, n: int) -> None:
+        if n:
+            self.unreadable[key] = self.unreadable.get(key, 0) + n
+
+    def report(self, flight: Flight, what: str = "column") -> None:
+        """Store the counts in ``meta.info`` and warn once per kind."""
+        info = flight.meta.info
+        for name, d, text in (
+            ("sentinels", self.sentinels, "error values (-99.x, -9999 ...)"),
+            ("out_of_range", self.out_of_range, "physically impossible values"),
+            ("unreadable", self.unreadable, "empty or unreadable cells"),
+        ):
+            if d:
+                info[name] = dict(sorted(d.items()))
+                per = ", ".join(f"{k} {v}" for k, v in sorted(d.items()))
+                flight.warn(f"{sum(d.values())} {text} set to NaN (per {what}: {per})")
+
+
+def rotate(n: np.ndarray, e: np.ndarray, bearing_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """Horizontal components in a frame whose "north" axis points at ``bearing_deg``
+    (clockwise from true north) -> true north / east components.
+    """
+    psi = math.radians(bearing_deg)
+    c, s = math.cos(psi), math.sin(psi)
+    return n * c - e * s, n * s + e * c
+
+
+def wind_columns(
+    n: np.ndarray, e: np.ndarray, d: np.ndarray | None = None
+) -> dict[str, np.ndarray]:
+    """``wind_n``, ``wind_e`` (``wind_d``), ``speed`` (3-D when ``d`` is given) and
+    ``direction_from`` (rad, meteorological, from the horizontal components; NaN where a
+    component is NaN or the horizontal wind is exactly zero).
+    """
+    cols = {"wind_n": n, "wind_e": e}
+    if d is not None:
+        cols["wind_d"] = d
+        cols["speed"] = np.sqrt(n * n + e * e + d * d)
+    else:
+        cols["speed"] = np.hypot(n, e)
+    with np.errstate(invalid="ignore"):
+        # no direction for a calm (exactly zero horizontal wind): atan2 would say south
+        cols["direction_from"] = np.where(np.hypot(n, e) > 0, direction_from(n, e), np.nan)
+    return cols
+
+
+def add_stream(
+    flight: Flight,
+    name: str,
+    columns: dict[str, np.ndarray],
+    units: Mapping[str, str] | None = None,
+    attrs: Mapping[str, Any] | None = None,
+) -> None:
+    """Clean ``t`` (:func:`windcli.flight.clean_time`), warn about dropped rows, add."""
+    cols, dropped = clean_time(columns)
+    if dropped:
+        flight.warn(
+            f"{name}: {dropped} rows dropped whose time was unreadable, repeated or went backwards"
+        )
+    flight.add(Stream(name, cols, units, attrs))
+
+
+def progress_every(
+    progress: Callable[[float], None] | None, total: int, step: int = 20000
+) -> Callable[[int], None]:
+    """A function of the item number that calls ``progress`` every ``step`` items."""
+    if progress is None or total <= 0:
+        return lambda i: None
+
+    def tick(i: int) -> None:
+        if i % step == 0:
+            progress(min(i / total, 1.0))
+
+    return tick
