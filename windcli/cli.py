@@ -94,7 +94,10 @@ def reader_options(f):
         click.option(
             "--bearing",
             type=float,
-            help="TriSonica: bearing of the N mark, degrees clockwise from true north (default 0).",
+            help=(
+                "TriSonica: bearing of the N mark; tower CSAT3: azimuth of the +x axis; "
+                "degrees clockwise from true north (default 0)."
+            ),
         ),
         click.option(
             "--on-vehicle",

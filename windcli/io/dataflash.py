@@ -277,7 +277,7 @@ class _Log:
         d = self.d
         n = self.n_bytes
         cand = self._candidates()
-        ctype = d[np.minimum(cand + 2, n - 1)].astype(np.int64) if len(cand) else cand
+        ctype = d[np.minimum(cand + 2, n - 1)] if len(cand) else np.zeros(0, np.uint8)
         if len(cand):
             has_type = cand + 2 < n
             cand, ctype = cand[has_type], ctype[has_type]
@@ -309,10 +309,13 @@ class _Log:
             self._by_name.setdefault(f.name, []).append(i)
         counts = np.bincount(self.rec_sig[self.rec_sig >= 0], minlength=len(self.formats))
         self.counts: dict[str, int] = {}
+        self.decodable: set[str] = set()
         for i, f in enumerate(self.formats):
             if counts[i]:
                 self.counts[f.name] = self.counts.get(f.name, 0) + int(counts[i])
-                if f.dtype is None:  # stepped over with the FMT's length, like pymavlink
+                if f.dtype is not None:
+                    self.decodable.add(f.name)
+                else:  # stepped over with the FMT's length, like pymavlink
                     self.warnings.append(f"{f.name}: {counts[i]} records not decoded ({f.problem})")
                     self.skipped += int(counts[i])
         n_fmt = int(np.sum(self.rec_sig == -2))
@@ -326,19 +329,34 @@ class _Log:
         -2 the FMT type itself).
         """
         n = self.n_bytes
-        big = np.int64(1) << 40
-        # the FMT in effect for a candidate: the latest definition of its type before it
-        order = np.lexsort((fpos, ftype))
-        fkey = ftype[order] * big + fpos[order]
-        ckey = ctype * big + cand
-        j = np.searchsorted(fkey, ckey, side="right") - 1
-        jj = np.maximum(j, 0)
-        known = (j >= 0) & (ftype[order][jj] == ctype) if len(fkey) else np.zeros(len(cand), bool)
-        clen = np.where(known, flen[order][jj], 0)
-        csig = np.where(known, fsig[order][jj], -1)
+        # the FMT in effect for a candidate: the latest definition of its type before it.
+        # Nearly every type is defined once, so a 256-entry table does; types defined again
+        # later in the log (concatenated logs) get a per-type search.
+        first_pos = np.full(256, n, np.int64)
+        table_len = np.zeros(256, np.int16)
+        table_sig = np.full(256, -1, np.int32)
+        redefined = []
+        for t in np.unique(ftype).tolist():
+            k = np.flatnonzero(ftype == t)  # fpos is sorted, so k[0] is the first definition
+            first_pos[t], table_len[t], table_sig[t] = fpos[k[0]], flen[k[0]], fsig[k[0]]
+            if len(k) > 1 and (np.any(flen[k] != flen[k[0]]) or np.any(fsig[k] != fsig[k[0]])):
+                redefined.append((t, k))
+        before = cand <= first_pos[ctype]  # not yet defined (or the FMT record itself)
+        clen = table_len[ctype]
+        clen[before] = 0
+        csig = table_sig[ctype]
+        csig[before] = -1
+        del before
+        for t, k in redefined:
+            m = np.flatnonzero(ctype == t)
+            j = np.searchsorted(fpos[k], cand[m], side="left") - 1
+            ok = j >= 0
+            clen[m[ok]] = flen[k][j[ok]]
+            csig[m[ok]] = fsig[k][j[ok]]
         is_fmt = ctype == FMT_TYPE
-        clen = np.where(is_fmt, FMT_LENGTH, clen)
-        csig = np.where(is_fmt, -2, csig)
+        clen[is_fmt] = FMT_LENGTH
+        csig[is_fmt] = -2
+        del is_fmt
         valid = (clen >= 3) & (cand + clen <= n)
         idx = np.flatnonzero(valid)
         vpos = cand[idx]
@@ -454,7 +472,7 @@ class _Log:
             if split is None or split not in f.labels:
                 pieces.setdefault(None, []).append((pos, self._decode(f, pos, want, convert)))
                 continue
-            inst = self._column_at(f, pos, split).astype(np.int64)
+            inst = _i64(self._column_at(f, pos, split))
             if len(inst) and inst.min() >= 0 and inst.max() < 65536:
                 values = np.flatnonzero(np.bincount(inst))  # cheaper than a sort
             else:
@@ -501,6 +519,8 @@ def _scaled(v: np.ndarray, ch: str) -> np.ndarray:
 
 def _strings(v: np.ndarray) -> list[str]:
     """Decode a bytes column (NUL padded) to str, each distinct value once."""
+    if v.dtype.kind != "S" or v.ndim != 1:  # a corrupted FMT made it a number
+        return [""] * len(v)
     uniq, inv = np.unique(v, return_inverse=True)
     dec = [_cstr(bytes(u)) for u in uniq]
     return [dec[i] for i in inv.reshape(-1)]
@@ -508,7 +528,21 @@ def _strings(v: np.ndarray) -> list[str]:
 
 # ---------------------------------------------------------------------------- helpers
 def _f64(v) -> np.ndarray:
-    return np.asarray(v, dtype=np.float64)
+    """A numeric column as float64; NaN where a (corrupted) FMT made it text or an array."""
+    a = np.asarray(v)
+    if a.dtype.kind not in "biuf" or a.ndim != 1:
+        return np.full(len(a), np.nan)
+    return a.astype(np.float64)
+
+
+def _i64(v) -> np.ndarray:
+    """An integer column (fix, counts, week, instance) as int64; 0 where it is not numeric."""
+    a = np.asarray(v)
+    if a.dtype.kind not in "biuf" or a.ndim != 1:
+        return np.zeros(len(a), np.int64)
+    if a.dtype.kind == "f":
+        a = np.clip(np.nan_to_num(a.astype(np.float64)), -(2.0**62), 2.0**62)
+    return a.astype(np.int64)
 
 
 def _time(tab: dict[str, np.ndarray], gps_style: bool = False) -> np.ndarray | None:
@@ -567,6 +601,8 @@ def _sensor_tables(
 
 
 class _Builder:
+    """Adds streams to a flight after dropping corrupted and non-increasing time stamps."""
+
     def __init__(self, flight: Flight):
         self.flight = flight
 
@@ -642,7 +678,7 @@ def _gps(log: _Log, b: _Builder, flight: Flight) -> None:
         nan = np.full(n, np.nan)
         lat, lon = _f64(tab["Lat"]), _f64(tab[lon_key])
         alt = _f64(tab["Alt"]) if "Alt" in tab else nan
-        fix = np.asarray(tab["Status"]).astype(np.int64) if "Status" in tab else None
+        fix = _i64(tab["Status"]) if "Status" in tab else None
         cols = {"t": t, "lat": lat, "lon": lon, "alt": alt}
         with np.errstate(invalid="ignore"):
             if "Spd" in tab and "GCrs" in tab:
@@ -668,7 +704,7 @@ def _gps(log: _Log, b: _Builder, flight: Flight) -> None:
         if fix is not None:
             cols["fix"] = fix
         if "NSats" in tab:
-            cols["num_sats"] = np.asarray(tab["NSats"]).astype(np.int64)
+            cols["num_sats"] = _i64(tab["NSats"])
         if "HDop" in tab:
             cols["hdop"] = _f64(tab["HDop"])
         if "Spd" in tab:
@@ -701,9 +737,9 @@ def _gps(log: _Log, b: _Builder, flight: Flight) -> None:
 
 def _gps_week_tow(tab):
     if "GWk" in tab and "GMS" in tab:
-        return np.asarray(tab["GWk"]).astype(np.int64), _f64(tab["GMS"]) * 1e-3
+        return _i64(tab["GWk"]), _f64(tab["GMS"]) * 1e-3
     if "Week" in tab and "TimeMS" in tab:  # 3.1-era: TimeMS is the GPS time of week
-        return np.asarray(tab["Week"]).astype(np.int64), _f64(tab["TimeMS"]) * 1e-3
+        return _i64(tab["Week"]), _f64(tab["TimeMS"]) * 1e-3
     return None, None
 
 
@@ -716,7 +752,7 @@ def _gps_origin(tab) -> dict | None:
     ok = np.isfinite(lat) & np.isfinite(lon) & np.isfinite(alt) & ((lat != 0) | (lon != 0))
     ok &= (np.abs(lat) <= 90) & (np.abs(lon) <= 180)
     if "Status" in tab:
-        ok &= np.asarray(tab["Status"]) >= 3
+        ok &= _i64(tab["Status"]) >= 3
     i = np.flatnonzero(ok)
     if len(i) == 0:
         return None
@@ -1099,9 +1135,14 @@ def _read(path: Path, progress) -> Flight:
 
 
 def _decode(path: Path, log: _Log, progress) -> Flight:
-    data_types = {k: v for k, v in log.counts.items() if k not in ("FMT", "FMTU", "UNIT", "MULT")}
-    if not data_types:
+    meta_types = ("FMT", "FMTU", "UNIT", "MULT")
+    if not any(k not in meta_types for k in log.counts):
         raise LogError(path, "has format definitions (FMT) but no data record that they describe")
+    if not any(k not in meta_types for k in log.decodable):
+        raise LogError(
+            path,
+            "has no decodable data record (every FMT disagrees with its own record length)",
+        )
     flight = Flight()
     meta = flight.meta
     b = _Builder(flight)

@@ -625,7 +625,7 @@ _VOLT = {
     "1e-3v": 0.001,
 }
 _CURRENT = {"a": 1.0, "1e-1a": 0.1, "da": 0.1, "1e-2a": 0.01, "ca": 0.01, "ma": 0.001}
-_PRESSURE = {"pa": 1.0, "p": 1.0, "hpa": 100.0, "mbar": 100.0, "kpa": 1000.0}
+_PRESSURE = {"pa": 1.0, "hpa": 100.0, "mbar": 100.0, "kpa": 1000.0}
 _TIME = {"s": 1.0, "ms": 0.001}
 _TEMP = {
     "degc": 1.0,
@@ -834,8 +834,10 @@ def _gps_from_utm(m: MessageData, name: str, cu: _Units) -> dict[str, np.ndarray
         lat = lat * 1e-7 if lat is not None else nan.copy()
         lon = lon * 1e-7 if lon is not None else nan.copy()
     cols["lat"], cols["lon"] = lat, lon
-    alt = _col(m, "alt")
-    cols["alt"] = alt * cu.factor(name, "alt", "length", "mm") if alt is not None else nan.copy()
+    # GPS sends hmsl in "alt"; GPS_LLA has both: keep the same reference
+    aname = "hmsl" if _col(m, "hmsl") is not None else "alt"
+    alt = _col(m, aname)
+    cols["alt"] = alt * cu.factor(name, aname, "length", "mm") if alt is not None else nan.copy()
     course = _col(m, "course")
     speed = _col(m, "speed")
     climb = _col(m, "climb")
@@ -1362,7 +1364,8 @@ def _pick_aircraft(path, groups, aircraft, flight, log: LogInfo | None):
     per_ac: dict[int, int] = {}
     bad = 0
     for (ac, name), (ts, _) in groups.items():
-        if ac.isdigit() and len(ac) < 10 and _NAME_RE.match(name):
+        # only the canonical spelling ("04" is a corrupted line, not aircraft 4)
+        if ac.isdigit() and len(ac) < 10 and ac == b"%d" % int(ac) and _NAME_RE.match(name):
             per_ac[int(ac)] = per_ac.get(int(ac), 0) + len(ts)
         else:
             bad += len(ts)
@@ -1508,9 +1511,7 @@ def _read(path: Path, progress, aircraft, definitions) -> Flight:
 
     acb = str(ac).encode()
     mine = {
-        k[1].decode("ascii"): v
-        for k, v in groups.items()
-        if k[0] == acb and _NAME_RE.match(k[1])
+        k[1].decode("ascii"): v for k, v in groups.items() if k[0] == acb and _NAME_RE.match(k[1])
     }
     del groups
     counts = {name: len(v[0]) for name, v in sorted(mine.items())}

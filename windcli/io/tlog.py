@@ -272,7 +272,8 @@ def read(path, *, progress=None, system_id: int | None = None) -> Flight:
             path, f"could not be decoded as a MAVLink tlog ({type(e).__name__}: {e})"
         ) from None
     try:
-        flight = _build(path, raw, system_id)
+        with np.errstate(all="ignore"):  # NaN/inf in damaged or sentinel fields are expected
+            flight = _build(path, raw, system_id)
     except LogError:
         raise
     except Exception as e:  # a bug or an unforeseen combination: still one clear line
