@@ -105,6 +105,11 @@ def reader_options(f):
             default=None,
             help="TriSonica: the anemometer rides on the vehicle (measures relative air velocity).",
         ),
+        click.option(
+            "--definitions",
+            type=click.Path(exists=True, dir_okay=False),
+            help="Paparazzi: a messages.xml or .log whose message definitions to use.",
+        ),
         click.option("--height", type=float, help="Tower CSV: the measurement height to keep (m)."),
         click.option(
             "--columns",
@@ -130,6 +135,7 @@ def reader_options(f):
 def _options(kw: dict) -> dict:
     keys = (
         "aircraft",
+        "definitions",
         "orientuv",
         "bearing",
         "on_vehicle",
