@@ -1,0 +1,1 @@
+"""Simulation: synthetic flights and the log writers that record them."""

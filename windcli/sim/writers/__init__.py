@@ -1,0 +1,1 @@
+"""Writers of autopilot log formats (``windcli.sim.writers.dataflash``), for synthetic flights."""
