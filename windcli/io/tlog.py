@@ -11,7 +11,7 @@ Choices made here (see also the module constants):
 * **Which messages.** Only the vehicle's: the system id whose HEARTBEAT says it is a vehicle (not
   a GCS, gimbal, ADS-B receiver or companion computer) and which sent the most messages, and of
   that system the component that sent the vehicle HEARTBEAT (the autopilot). Other systems are
-  reported in a warning and ignored.
+  reported in a warning and ignored; ``read(..., system_id=N)`` reads another one.
 * **One clock.** ``t`` is the vehicle's time since boot (``time_boot_ms`` of the messages that
   carry it, the *reference* messages). ``meta.utc_epoch`` is the 1st percentile over reference
   messages of ``receive stamp - vehicle time`` (receive latency only adds to it). Messages without
@@ -67,10 +67,13 @@ MAV_AUTOPILOT_ARDUPILOTMEGA = 3
 MAV_AUTOPILOT_PX4 = 12
 _AUTOPILOT_NAMES = {
     0: "generic",
+    2: "slugs",
     3: "ardupilot",
     4: "openpilot",
     8: "invalid",
     9: "ppz",
+    10: "udb",
+    11: "flexipilot",
     12: "px4",
     13: "smaccmpilot",
     14: "autoquad",
@@ -99,20 +102,24 @@ MAV_TYPE_TO_VEHICLE: dict[int, str] = {
     15: "multirotor",  # tricopter
     16: "flappingwing",
     17: "kite",
-    19: "vtol",  # VTOL_TAILSITTER_DUOROTOR
-    20: "vtol",  # VTOL_TAILSITTER_QUADROTOR
+    19: "vtol",  # VTOL_DUOROTOR (tailsitter)
+    20: "vtol",  # VTOL_QUADROTOR (tailsitter)
     21: "vtol",  # VTOL_TILTROTOR
-    22: "vtol",  # VTOL_FIXEDROTOR
-    23: "vtol",  # VTOL_TAILSITTER
-    24: "vtol",  # VTOL_TILTWING
+    22: "vtol",  # VTOL_RESERVED2 (ArduPilot, PX4: fixed-rotor quadplane)
+    23: "vtol",  # VTOL_RESERVED3 (tailsitter)
+    24: "vtol",  # VTOL_RESERVED4 (tiltwing)
     25: "vtol",  # VTOL_RESERVED5
     28: "parafoil",
     29: "multirotor",  # dodecarotor
     35: "multirotor",  # decarotor
+    43: "multirotor",  # GENERIC_MULTIROTOR
+    47: "vtol",  # VTOL_GYRODYNE
 }
 #: HEARTBEAT types that are not vehicles (GCS, antenna tracker, onboard controller, gimbal, ADS-B,
 #: camera, ...); a heartbeat with MAV_AUTOPILOT_INVALID is not a flight controller either.
-_NOT_VEHICLE_TYPES = frozenset({5, 6, 18, 26, 27, 30, 31, 32, 33, 34, 36, 37, 38, 39, 40, 41, 42})
+_NOT_VEHICLE_TYPES = frozenset(
+    {5, 6, 18, 26, 27, 30, 31, 32, 33, 34, 36, 37, 38, 39, 40, 41, 42, 44, 48}
+)
 _MAV_AUTOPILOT_INVALID = 8
 _MAV_COMP_ID_GIMBAL = 154
 
@@ -283,12 +290,45 @@ def read(path, *, progress=None, system_id: int | None = None) -> Flight:
     return flight
 
 
-class _Raw:
-    """What one pass over the file collected (plain lists, converted to arrays afterwards)."""
+class _Rows:
+    """Rows of numbers appended one at a time, kept as float64 blocks.
+
+    A Python tuple per message costs ~0.5 kB; blocks of ``_BLOCK`` rows bound that overhead
+    while appending stays a plain list append.
+    """
+
+    __slots__ = ("rows", "blocks")
 
     def __init__(self):
-        self.records: dict[tuple[str, tuple[int, int]], list[tuple]] = defaultdict(list)
-        self.refs: dict[tuple[int, int], list[tuple[int, float, int]]] = defaultdict(list)
+        self.rows: list[tuple] = []
+        self.blocks: list[np.ndarray] = []
+
+    def append(self, row: tuple) -> None:
+        self.rows.append(row)
+        if len(self.rows) >= _BLOCK:
+            self.blocks.append(np.asarray(self.rows, dtype=np.float64))
+            self.rows = []
+
+    def array(self, width: int) -> np.ndarray:
+        if self.rows:
+            self.blocks.append(np.asarray(self.rows, dtype=np.float64))
+            self.rows = []
+        if not self.blocks:
+            return np.empty((0, width))
+        return np.concatenate(self.blocks) if len(self.blocks) > 1 else self.blocks[0]
+
+
+_BLOCK = 4096
+
+
+class _Raw:
+    """What one pass over the file collected."""
+
+    def __init__(self):
+        #: (message, source) -> rows (seq, receive stamp s, [time field], value fields...)
+        self.records: dict[tuple[str, tuple[int, int]], _Rows] = defaultdict(_Rows)
+        #: source -> rows (seq, receive stamp s, time_boot_ms) of every message carrying it
+        self.refs: dict[tuple[int, int], _Rows] = defaultdict(_Rows)
         self.counts: Counter = Counter()
         self.heartbeats: dict[tuple[int, int], Counter] = defaultdict(Counter)
         self.params: dict[tuple[int, int], dict[str, tuple[float, int]]] = defaultdict(dict)
@@ -380,7 +420,6 @@ def _scan(path: Path, progress) -> _Raw:
     prev = 0
     bad = 0  # damaged stretches
     bad_bytes = 0
-    records_seen = 0
     try:
         while pos < end:
             length = _frame_length(buf, pos, end)
@@ -400,7 +439,6 @@ def _scan(path: Path, progress) -> _Raw:
                     break
                 verified = True
                 continue
-            records_seen += 1
             frame_start = pos + 8
             if buf[frame_start] == 0xFE:
                 msgid = buf[frame_start + 5]
@@ -432,7 +470,7 @@ def _scan(path: Path, progress) -> _Raw:
                     verified = True
                 else:
                     verified = True
-                    pos += 1  # its length is wrong too: the resync above takes over
+                    pos += 1  # its length is wrong too: the framing check resynchronises
                 continue
             verified = True
             counts[src] += 1
@@ -631,17 +669,17 @@ class _Clock:
     epoch_receive = math.nan
 
 
-def _make_clock(flight: Flight, raw: _Raw, src) -> _Clock:
-    ref = np.asarray(raw.refs.get(src, []), dtype=np.float64).reshape(-1, 3)
+def _make_clock(flight: Flight, raw: _Raw, src, recs: dict[str, np.ndarray]) -> _Clock:
+    ref = raw.refs[src].array(3) if src in raw.refs else np.empty((0, 3))
     if len(ref):
         ref[:, 2] *= 1e-3
         flight.meta.info["clock"] = "vehicle time since boot (time_boot_ms)"
     else:
         # no time_boot_ms at all: fall back on boot-relative time_usec messages
         rows = []
-        for (mtype, s), recs in raw.records.items():
-            if s == src and _SPECS[mtype][0] == "time_usec" and recs:
-                a = np.asarray(recs, dtype=np.float64)[:, :3]
+        for mtype, a in recs.items():
+            if _SPECS[mtype][0] == "time_usec":
+                a = a[:, :3]
                 rows.append(a[(a[:, 2] > 0) & (a[:, 2] < _UNIX_USEC_THRESHOLD)])
         if rows:
             ref = np.concatenate(rows)
@@ -650,7 +688,7 @@ def _make_clock(flight: Flight, raw: _Raw, src) -> _Clock:
             flight.meta.info["clock"] = "vehicle time since boot (time_usec)"
     clock = _Clock(flight, ref)
     if clock.receive_only:
-        stamps = [r[1] for recs in raw.records.values() for r in recs[:1]]
+        stamps = [a[0, 1] for a in recs.values()]
         clock.epoch_receive = float(min(stamps)) if stamps else 0.0
         clock.epoch = clock.epoch_receive
         flight.meta.info["clock"] = "ground-station receive time since the first record"
@@ -685,15 +723,18 @@ def _build(path: Path, raw: _Raw, system_id: int | None) -> Flight:
         and autopilot == MAV_AUTOPILOT_ARDUPILOTMEGA
         and _num(meta.parameters.get("Q_ENABLE")) >= 1
     ):
-        # ArduPlane before 4.1 reports a quadplane as FIXED_WING; Q_ENABLE says it hovers too
+        # older ArduPlane reports a quadplane as FIXED_WING; Q_ENABLE says it hovers too
         meta.vehicle_type = "vtol"
     _firmware(meta, raw, src)
 
     recs = {}
     for (mtype, s), rows in raw.records.items():
-        if s == src and rows:
-            recs[mtype] = np.asarray(rows, dtype=np.float64)
-    clock = _make_clock(flight, raw, src)
+        if s == src:
+            tfield, fields = _SPECS[mtype]
+            a = rows.array(2 + (tfield is not None) + len(fields))
+            if len(a):
+                recs[mtype] = a
+    clock = _make_clock(flight, raw, src, recs)
     _check_system_time(flight, recs.get("SYSTEM_TIME"))
     b = _Builder(flight, clock, recs, autopilot)
     b.all()
@@ -812,10 +853,7 @@ class _Builder:
             return  # a higher-priority source already made it
         cols, dropped = clean_time(cols)
         if dropped:
-            self.dropped[name] = dropped
-            self.flight.warn(
-                f"{name}: dropped {dropped} rows whose time was missing or not increasing"
-            )
+            self.dropped[name] = dropped  # reported in one warning by all()
         self.flight.add(Stream(name, cols, units, attrs))
 
     # streams ------------------------------------------------------------------------------
@@ -832,6 +870,8 @@ class _Builder:
         self.truth()
         if self.dropped:
             self.flight.meta.info["time_dropped"] = dict(self.dropped)
+            each = ", ".join(f"{k} {v}" for k, v in self.dropped.items())
+            self.flight.warn(f"dropped rows whose time was missing or went back: {each}")
         # a stable, readable order: by kind, then instance
         streams = self.flight.streams
         rank = {k: i for i, k in enumerate(_STREAM_ORDER)}

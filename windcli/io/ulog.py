@@ -70,11 +70,15 @@ def detect(path: Path, head: bytes) -> int:
 
 
 class _Reader:
-    """File wrapper handed to pyulog: reports progress and notices a cut-off file.
+    """File wrapper handed to pyulog: progress, a cut-off file, and protection from loops.
 
-    pyulog stops quietly when a message is longer than what is left of the file: that read
-    comes back short. A clean end is a 3-byte header read that returns nothing; pyulog's
-    search for a sync marker reads 512-byte chunks and may also come back short at the end.
+    * pyulog stops quietly when a message is longer than what is left of the file: that read
+      comes back short. A clean end is a 3-byte header read that returns nothing; pyulog's
+      search for a sync marker reads 512-byte chunks and may also come back short at the end.
+    * On a damaged message pyulog seeks back "to advance by one byte" by the size it asked for,
+      which near the end of the file is more than it got: it would read the same bytes again
+      forever. A relative seek never goes back before the start of the message being read, and
+      reading many times the file's size aborts.
     """
 
     def __init__(self, f, size: int, progress):
@@ -82,25 +86,40 @@ class _Reader:
         self._size = max(size, 1)
         self._progress = progress
         self._reads = 0
+        self._budget = 20 * self._size + (1 << 20)
+        self._msg_start = 0
         self.truncated = False
 
     def read(self, n=-1):
+        if n == 3:
+            self._msg_start = self._f.tell()
         b = self._f.read(n)
         if 0 <= len(b) < n and not (len(b) == 0 and n == 3) and n != 512:
             self.truncated = True
+        self._budget -= len(b) + 1
+        if self._budget < 0:
+            raise _Looping()
         self._reads += 1
         if self._progress is not None and self._reads % _PROGRESS_EVERY == 0:
             self._progress(min(self._f.tell() / self._size, 1.0) * 0.9)
         return b
 
-    def seek(self, *args):
-        return self._f.seek(*args)
+    def seek(self, offset, whence=0):
+        if whence == 1:
+            target = self._f.tell() + offset
+            if target < self._msg_start:
+                return self._f.seek(self._msg_start + 1)
+        return self._f.seek(offset, whence)
 
     def tell(self):
         return self._f.tell()
 
     def close(self):
         pass  # the caller's ``with`` closes the file
+
+
+class _Looping(Exception):
+    """pyulog went round in circles on a damaged file."""
 
 
 def read(path, *, progress=None) -> Flight:
@@ -147,6 +166,8 @@ def read(path, *, progress=None) -> Flight:
         raise LogError(path, f"cannot be read: {e.strerror or e}") from None
     except MemoryError:
         raise LogError(path, "too large, or so damaged that it claims impossible sizes") from None
+    except _Looping:
+        raise LogError(path, "is too damaged to read (pyulog kept re-reading it)") from None
     except Exception as e:  # pyulog's ULogException, struct errors, ... on damaged files
         raise LogError(path, f"is not a readable ULog file ({type(e).__name__}: {e})") from None
     try:
@@ -180,7 +201,16 @@ def _build(path: Path, ulog, truncated: bool, printed: str) -> Flight:
     changes = ulog.changed_parameters
     for _t, name, value in changes:
         params[name] = value
-    meta.parameters = {k: _plain(v) for k, v in sorted(params.items()) if isinstance(k, str)}
+    meta.parameters = {}
+    odd = 0
+    for k, v in sorted((k, v) for k, v in params.items() if isinstance(k, str)):
+        v = _plain(v)
+        if isinstance(v, int | float) and not isinstance(v, bool) and k.isprintable():
+            meta.parameters[k] = v
+        else:  # a damaged parameter message (unknown type, unreadable name)
+            odd += 1
+    if odd:
+        flight.warn(f"{odd} parameter(s) with an unreadable name or value were ignored")
     if changes:
         meta.info["parameter_changes"] = len(changes)
     _info(meta, ulog)
@@ -193,14 +223,13 @@ def _build(path: Path, ulog, truncated: bool, printed: str) -> Flight:
     b.all()
     meta.vehicle_type = _vehicle_type(meta.parameters, data.get(("vehicle_status", 0)))
     if not flight.streams:
-        have = sorted({n for n, _ in data}) or ["none"]
-        raise LogError(
-            path,
-            "holds no data of the topics windcli reads (it has: "
-            + ", ".join(have)
-            + ("; the file is damaged" if damaged or truncated else "")
-            + ")",
+        problem = (
+            "holds no usable samples of the topics windcli reads (sensor_combined, "
+            "vehicle_attitude, vehicle_gps_position, vehicle_local_position, ...)"
         )
+        if damaged or truncated:
+            problem += "; the file is damaged or cut off"
+        raise LogError(path, problem)
     return flight
 
 
@@ -221,7 +250,7 @@ def _info(meta: FlightMeta, ulog) -> None:
         ("sys_os_name", "os"),
     ):
         v = info.get(key)
-        if isinstance(v, str) and v:
+        if isinstance(v, str) and v and v.isprintable():
             meta.info[dst] = v
     try:
         release = ulog.get_version_info_str()
@@ -281,10 +310,7 @@ class _Builder:
             return
         cols, dropped = clean_time(cols)
         if dropped:
-            self.dropped[name] = dropped
-            self.flight.warn(
-                f"{name}: dropped {dropped} rows whose time was missing or not increasing"
-            )
+            self.dropped[name] = dropped  # reported in one warning by all()
         self.flight.add(Stream(name, cols, units, attrs))
 
     def all(self) -> None:
@@ -300,6 +326,8 @@ class _Builder:
         self.battery()
         if self.dropped:
             self.flight.meta.info["time_dropped"] = dict(self.dropped)
+            each = ", ".join(f"{k} {v}" for k, v in self.dropped.items())
+            self.flight.warn(f"dropped rows whose time was missing or went back: {each}")
 
     # ------------------------------------------------------------------------------ streams
     def imu(self) -> None:
