@@ -139,6 +139,17 @@ def test_stream_validation():
     assert default_unit("nonsense") == ""
 
 
+def test_add_columns_cleans_time_and_warns():
+    f = Flight()
+    n = f.add_columns("baro", {"t": [0.0, 1.0, 1.0, 2.0], "alt": [1, 2, 3, 4]}, why="test")
+    assert n == 1 and f["baro"]["alt"].tolist() == [1, 2, 4]
+    assert f.meta.warnings == [
+        "baro: dropped 1 rows whose time was missing, repeated, out of order or an isolated "
+        "jump (test)"
+    ]
+    assert f.add_columns("gps", {"t": [np.nan]}) == 1 and "gps" not in f
+
+
 def test_empty_stream_is_absent():
     f = Flight()
     f.add(Stream("mag", {"t": np.array([])}))
@@ -148,10 +159,12 @@ def test_empty_stream_is_absent():
 
 
 def test_clean_time_drops_nan_repeats_and_backward_jumps():
-    t = np.array([0.0, 0.1, np.nan, 0.2, 0.2, 0.15, 0.3, 5.0, 0.4, 5.1])
+    t = np.array([0.0, 0.1, np.nan, 0.2, 0.2, 0.15, 0.3, 5.0, 0.4, 0.5, 0.35, 5.1])
     cols, dropped = clean_time({"t": t, "v": np.arange(len(t))})
-    assert cols["t"].tolist() == [0.0, 0.1, 0.2, 0.3, 5.0, 5.1]
-    assert cols["v"].tolist() == [0, 1, 3, 6, 7, 9]
-    assert dropped == 4
+    # 5.0 is an isolated jump ahead (dropped, not the rows after it); 0.2 repeats; 0.15 and
+    # 0.35 go back
+    assert cols["t"].tolist() == [0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 5.1]
+    assert cols["v"].tolist() == [0, 1, 3, 6, 8, 9, 11]
+    assert dropped == 5
     same, zero = clean_time({"t": np.array([0.0, 1.0])})
     assert zero == 0 and same["t"].tolist() == [0.0, 1.0]

@@ -274,6 +274,30 @@ class Flight:
             return
         self.streams[stream.name] = stream
 
+    def add_columns(
+        self,
+        name: str,
+        columns: Mapping[str, Any],
+        units: Mapping[str, str] | None = None,
+        attrs: Mapping[str, Any] | None = None,
+        why: str = "",
+    ) -> int:
+        """Clean the time of ``columns`` (:func:`clean_time`), add them as stream ``name``.
+
+        This is how readers add streams. Rows dropped for their time are counted in
+        ``meta.info["time_dropped"][name]`` and reported as a warning (``why`` may say what
+        causes them in this format); returns their number.
+        """
+        cols, dropped = clean_time(dict(columns))
+        if dropped:
+            self.meta.info.setdefault("time_dropped", {})[name] = dropped
+            self.warn(
+                f"{name}: dropped {dropped} rows whose time was missing, repeated, out of order "
+                f"or an isolated jump{' (' + why + ')' if why else ''}"
+            )
+        self.add(Stream(name, cols, units, attrs))
+        return dropped
+
     def warn(self, message: str) -> None:
         """Record a reader warning (shown by ``ingest``/``info`` and kept in the metadata)."""
         if message not in self.meta.warnings:
@@ -392,18 +416,28 @@ def is_flight_folder(path: str | os.PathLike) -> bool:
 def clean_time(columns: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], int]:
     """Make ``t`` finite and strictly increasing by dropping the offending rows.
 
-    Rows whose time is not finite, repeats the previous time, or goes back before the
-    latest time seen (a clock jump or a corrupted record) are dropped. Returns the cleaned
-    columns and the number of rows dropped; readers report that number as a warning.
+    Dropped are rows whose time is not finite; isolated time stamps that jump far ahead of
+    both neighbours (one corrupted record would otherwise hide every later row); and rows that
+    repeat the previous time or go back before the latest time kept (a clock jump or a
+    corrupted record). Returns the cleaned columns and the number of rows dropped.
     """
     t = np.asarray(columns["t"], dtype=np.float64)
     finite = np.isfinite(t)
     if finite.all() and (len(t) < 2 or np.all(np.diff(t) > 0)):
         return columns, 0
+    keep = finite.copy()
+    if len(t) >= 3:
+        tf = t[finite]
+        spike = np.zeros(len(tf), bool)
+        # ahead of the next sample by far more than the gap between its neighbours: a
+        # corrupted stamp, not a late neighbour (that case is the "goes back" rule below)
+        gap = tf[2:] - tf[:-2]
+        spike[1:-1] = (gap > 0) & (tf[1:-1] - tf[2:] > 10.0 * gap)
+        keep[np.flatnonzero(finite)[spike]] = False
     # keep a row only if its time exceeds every earlier kept time
-    tf = np.where(finite, t, -np.inf)
-    prev_max = np.maximum.accumulate(np.concatenate([[-np.inf], tf[:-1]]))
-    keep = finite & (tf > prev_max)
+    tk = np.where(keep, t, -np.inf)
+    prev_max = np.maximum.accumulate(np.concatenate([[-np.inf], tk[:-1]]))
+    keep &= tk > prev_max
     return {k: np.asarray(v)[keep] for k, v in columns.items()}, int(len(t) - keep.sum())
 
 

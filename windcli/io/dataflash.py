@@ -33,8 +33,9 @@ from pathlib import Path
 import numpy as np
 
 from windcli.errors import LogError
-from windcli.flight import Flight, Stream, clean_time
+from windcli.flight import Flight
 from windcli.geometry import geodetic_to_ned, gps_to_unix
+from windcli.io.motors import add_motors
 
 NAME = "dataflash"
 DESCRIPTION = "ArduPilot DataFlash binary log (.bin), 3.x and 4.x, decoded with its own FMT records"
@@ -556,20 +557,6 @@ def _time(tab: dict[str, np.ndarray], gps_style: bool = False) -> np.ndarray | N
     return None
 
 
-def _drop_spikes(t: np.ndarray) -> np.ndarray:
-    """Mask of rows to keep: drop isolated time stamps that jump ahead of both neighbours.
-
-    A single corrupted ``TimeUS`` far in the future would otherwise make :func:`clean_time`
-    drop every later row of the stream.
-    """
-    keep = np.ones(len(t), bool)
-    if len(t) >= 3:
-        mid = t[1:-1]
-        spike = (mid > t[2:]) & (t[:-2] <= t[2:])
-        keep[1:-1] = ~spike
-    return keep
-
-
 def _instance_column(labels) -> str | None:
     for c in _INSTANCE_COLUMNS:
         if c in labels:
@@ -601,27 +588,14 @@ def _sensor_tables(
 
 
 class _Builder:
-    """Adds streams to a flight after dropping corrupted and non-increasing time stamps."""
+    """Adds streams to the flight through :meth:`Flight.add_columns` (time cleaned, warned)."""
 
     def __init__(self, flight: Flight):
         self.flight = flight
 
     def add(self, name: str, cols: dict, units: dict | None = None, attrs: dict | None = None):
-        t = cols["t"]
-        if len(t) == 0:
-            return
-        keep = _drop_spikes(t)
-        n_spikes = int((~keep).sum())
-        if n_spikes:
-            cols = {k: v[keep] for k, v in cols.items()}
-        cols, dropped = clean_time(cols)
-        dropped += n_spikes
-        if dropped:
-            self.flight.warn(
-                f"{name}: dropped {dropped} rows whose time did not increase (corrupted or "
-                "repeated records)"
-            )
-        self.flight.add(Stream(name, cols, units, attrs))
+        if len(cols["t"]):
+            self.flight.add_columns(name, cols, units, attrs, why="corrupted or repeated records")
 
 
 def _named(base: str, items):
@@ -834,88 +808,19 @@ def _attitude(log: _Log, b: _Builder) -> None:
     b.add("attitude", cols, units, {"source": "ATT", "frame": "autopilot estimate (AHRS)"})
 
 
-def _pwm_range(params: dict, vehicle: str | None, flight: Flight):
-    def pair(a, b):
-        lo, hi = params.get(a), params.get(b)
-        if lo is None or hi is None:
-            return None
-        try:
-            lo, hi = float(lo), float(hi)
-        except (TypeError, ValueError):
-            return None
-        if lo > 0 and hi > lo and math.isfinite(hi):
-            return lo, hi
-        return None
-
-    tries = [("MOT_PWM_MIN", "MOT_PWM_MAX")]
-    if vehicle == "vtol" or float(params.get("Q_ENABLE", 0) or 0) > 0:
-        tries.append(("Q_M_PWM_MIN", "Q_M_PWM_MAX"))
-    tries.append(("RC3_MIN", "RC3_MAX"))
-    for a, b in tries:
-        r = pair(a, b)
-        if r is not None:
-            return r[0], r[1], f"{a}/{b}"
-    flight.warn(
-        "motors: no usable MOT_PWM_MIN/MAX or RC3_MIN/MAX parameters; cmd_i assumes a "
-        "1000-2000 us PWM range"
-    )
-    return 1000.0, 2000.0, "default 1000/2000"
-
-
-def _motor_channels(params: dict) -> tuple[list[int], list[int]]:
-    """Output channels driving Motor1..8 (SERVOn_FUNCTION or RCn_FUNCTION 33..40)."""
-    found = {}
-    for key, val in params.items():
-        m = re.fullmatch(r"(?:SERVO|RC)(\d+)_FUNCTION", key)
-        if not m:
-            continue
-        try:
-            fn = int(round(float(val)))
-        except (TypeError, ValueError):
-            continue
-        if 33 <= fn <= 40:
-            ch = int(m.group(1))
-            if key.startswith("SERVO") or (fn - 32) not in found:
-                found[fn - 32] = ch
-    motors = sorted(found)
-    return [found[k] for k in motors], motors
-
-
-def _motors(log: _Log, b: _Builder, flight: Flight) -> None:
+def _motors(log: _Log, flight: Flight) -> None:
     if not log.has("RCOU"):
         return
     tab = log.table("RCOU")
-    if tab is None:
-        return
-    t = _time(tab)
+    t = None if tab is None else _time(tab)
     if t is None:
         return
-    chans = []
+    pwm = {}
     for lab in tab:
         m = re.fullmatch(r"(?:C|Chan)(\d+)", lab)
         if m:
-            chans.append((int(m.group(1)), lab))
-    chans.sort()
-    if not chans:
-        return
-    params = flight.meta.parameters
-    lo, hi, src = _pwm_range(params, flight.meta.vehicle_type, flight)
-    cols = {"t": t}
-    for ch, lab in chans:
-        cols[f"pwm_{ch}"] = _f64(tab[lab])
-    for ch, _ in chans:
-        with np.errstate(invalid="ignore"):
-            cols[f"cmd_{ch}"] = np.clip((cols[f"pwm_{ch}"] - lo) / (hi - lo), 0.0, 1.0)
-    attrs = {"source": "RCOU", "pwm_min": lo, "pwm_max": hi, "pwm_range_from": src}
-    for key in ("MOT_SPIN_MIN", "Q_M_SPIN_MIN"):
-        if key in params:
-            attrs["spin_min"] = float(params[key])
-            break
-    channels, motors = _motor_channels(params)
-    if channels:
-        attrs["motor_channels"] = channels
-        attrs["motor_numbers"] = motors
-    b.add("motors", cols, attrs=attrs)
+            pwm[int(m.group(1))] = _f64(tab[lab])
+    add_motors(flight, t, pwm, source="RCOU")
 
 
 def _battery(log: _Log, b: _Builder) -> None:
@@ -1154,7 +1059,7 @@ def _decode(path: Path, log: _Log, progress) -> Flight:
         lambda: _mag(log, b),
         lambda: _baro(log, b),
         lambda: _attitude(log, b),
-        lambda: _motors(log, b, flight),
+        lambda: _motors(log, flight),
         lambda: _battery(log, b),
         lambda: _airspeed(log, b),
         lambda: _air_angles(log, b),

@@ -43,7 +43,7 @@ import numpy as np
 
 from windcli import geometry
 from windcli.errors import LogError
-from windcli.flight import Flight, Stream, clean_time
+from windcli.flight import Flight, clean_time
 
 NAME = "paparazzi"
 DESCRIPTION = (
@@ -675,14 +675,9 @@ class _Units:
 
 # --------------------------------------------------------------------------- mapping
 def _add(flight: Flight, name: str, cols: dict[str, np.ndarray], units=None, attrs=None) -> None:
-    cols, dropped = clean_time(cols)
-    if dropped:
-        flight.warn(
-            f"{name}: dropped {dropped} rows whose time stamp repeats the previous one or goes "
-            "back (messages received in one radio packet share a ground-station time stamp)"
-        )
-    if len(cols["t"]):
-        flight.add(Stream(name, cols, units, attrs))
+    flight.add_columns(
+        name, cols, units, attrs, why="messages received in one radio packet share a time stamp"
+    )
 
 
 def _col(m: MessageData, name: str) -> np.ndarray | None:

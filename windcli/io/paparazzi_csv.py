@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from windcli.errors import LogError
-from windcli.flight import Flight, Stream, clean_time
+from windcli.flight import Flight
 from windcli.io.paparazzi import (
     BUNDLED_LABEL,
     FieldDef,
@@ -316,8 +316,5 @@ def _geo_stream(flight, df, labels, names, t, good_t) -> None:
     if len(idx) > 1:
         change[1:] = (lat[idx[1:]] != lat[idx[:-1]]) | (lon[idx[1:]] != lon[idx[:-1]])
     rows = idx[change]
-    cols, dropped = clean_time({"t": t[rows], "lat": lat[rows], "lon": lon[rows]})
-    if dropped:
-        flight.warn(f"gps: dropped {dropped} rows whose time repeats or goes back")
     attrs = {"source": "GPS_lat(deg)/GPS_long(deg) columns of the export", "primary": True}
-    flight.add(Stream("gps", cols, attrs=attrs))
+    flight.add_columns("gps", {"t": t[rows], "lat": lat[rows], "lon": lon[rows]}, attrs=attrs)

@@ -46,8 +46,9 @@ from pathlib import Path
 import numpy as np
 
 from windcli.errors import LogError
-from windcli.flight import Flight, FlightMeta, Stream, clean_time
+from windcli.flight import Flight, FlightMeta
 from windcli.geometry import geodetic_to_ned, quat_to_euler, wind_from_speed_direction
+from windcli.io.motors import add_motors
 
 NAME = "tlog"
 DESCRIPTION = "MAVLink telemetry log (.tlog) from Mission Planner, QGroundControl or MAVProxy"
@@ -829,7 +830,6 @@ class _Builder:
         self.recs = recs
         self.autopilot = autopilot
         self.params = flight.meta.parameters
-        self.dropped: dict[str, int] = {}
 
     # helpers ------------------------------------------------------------------------------
     def fields(self, mtype: str):
@@ -849,12 +849,8 @@ class _Builder:
         return t, {n: vals[:, i] for i, n in enumerate(names)}
 
     def add(self, name: str, cols: dict, units=None, attrs=None) -> None:
-        if name in self.flight.streams:
-            return  # a higher-priority source already made it
-        cols, dropped = clean_time(cols)
-        if dropped:
-            self.dropped[name] = dropped  # reported in one warning by all()
-        self.flight.add(Stream(name, cols, units, attrs))
+        if name not in self.flight.streams:  # else a higher-priority source already made it
+            self.flight.add_columns(name, cols, units, attrs)
 
     # streams ------------------------------------------------------------------------------
     def all(self) -> None:
@@ -868,10 +864,6 @@ class _Builder:
         self.battery()
         self.wind()
         self.truth()
-        if self.dropped:
-            self.flight.meta.info["time_dropped"] = dict(self.dropped)
-            each = ", ".join(f"{k} {v}" for k, v in self.dropped.items())
-            self.flight.warn(f"dropped rows whose time was missing or went back: {each}")
         # a stable, readable order: by kind, then instance
         streams = self.flight.streams
         rank = {k: i for i, k in enumerate(_STREAM_ORDER)}
@@ -1166,24 +1158,6 @@ class _Builder:
             name = "baro" if inst == 0 else f"baro_{inst}"
             self.add(name, cols, attrs={"source": mtype, "instance": inst, "primary": inst == 0})
 
-    def _pwm_range(self) -> tuple[float, float, str]:
-        p = self.params
-        if self.autopilot == MAV_AUTOPILOT_PX4:
-            for lo, hi in (("PWM_MAIN_MIN", "PWM_MAIN_MAX"), ("PWM_MIN", "PWM_MAX")):
-                if _num(p.get(lo), 0) > 0 and _num(p.get(hi), 0) > _num(p.get(lo), 0):
-                    return float(p[lo]), float(p[hi]), f"{lo}/{hi}"
-            return 1000.0, 2000.0, "default 1000/2000"
-        # ArduPilot (AP_MotorsMulticopter): MOT_PWM_MIN/MAX, 0 meaning "use the RC3 range";
-        # a quadplane's motors use Q_M_PWM_MIN/MAX the same way
-        for lo, hi in (
-            ("MOT_PWM_MIN", "MOT_PWM_MAX"),
-            ("Q_M_PWM_MIN", "Q_M_PWM_MAX"),
-            ("RC3_MIN", "RC3_MAX"),
-        ):
-            if _num(p.get(lo), 0) > 0 and _num(p.get(hi), 0) > _num(p.get(lo), 0):
-                return float(p[lo]), float(p[hi]), f"{lo}/{hi}"
-        return 1000.0, 2000.0, "default 1000/2000"
-
     def motors(self) -> None:
         f = self.fields("SERVO_OUTPUT_RAW")
         if f is None:
@@ -1195,34 +1169,19 @@ class _Builder:
             self.flight.meta.info.setdefault("not_read", []).append(
                 f"SERVO_OUTPUT_RAW ports {ports} (only port 0, outputs 1..16, is read)"
             )
-        t = t[port0]
-        pwm = np.stack([c[f"servo{i}_raw"][port0] for i in range(1, 17)], axis=1)
-        used = np.nonzero(np.any(pwm != 0, axis=0))[0]
-        if len(used) == 0 or len(t) == 0:
+        if "motors" in self.flight.streams or not port0.any():
             return
-        n = int(used[-1]) + 1
-        lo, hi, how = self._pwm_range()
-        cols = {"t": t}
-        for i in range(n):
-            cols[f"pwm_{i + 1}"] = np.where(pwm[:, i] != 0, pwm[:, i], np.nan)  # 0: output off
-        for i in range(n):
-            cols[f"cmd_{i + 1}"] = np.clip((cols[f"pwm_{i + 1}"] - lo) / (hi - lo), 0.0, 1.0)
-        attrs = {
-            "source": "SERVO_OUTPUT_RAW",
-            "instance": 0,
-            "primary": True,
-            "pwm_min": lo,
-            "pwm_max": hi,
-            "pwm_range_from": how,
-        }
+        pwm = {i: c[f"servo{i}_raw"][port0] for i in range(1, 17)}
         funcs = {
-            str(i + 1): self.params[f"SERVO{i + 1}_FUNCTION"]
-            for i in range(n)
-            if f"SERVO{i + 1}_FUNCTION" in self.params
+            str(i): self.params[f"SERVO{i}_FUNCTION"]
+            for i in range(1, 17)
+            if f"SERVO{i}_FUNCTION" in self.params
         }
+        attrs = {"instance": 0, "primary": True}
         if funcs:
             attrs["servo_function"] = funcs  # ArduPilot: 33..40 = motor 1..8, 70 = throttle
-        self.add("motors", cols, attrs=attrs)
+        autopilot = "px4" if self.autopilot == MAV_AUTOPILOT_PX4 else "ardupilot"
+        add_motors(self.flight, t[port0], pwm, "SERVO_OUTPUT_RAW", autopilot, attrs)
 
     def battery(self) -> None:
         f = self.fields("SYS_STATUS")

@@ -409,7 +409,7 @@ def read(
         }
         if lv.get("bearing_used") is not None:
             attrs["bearing"] = lv["bearing_used"]
-        tc.add_stream(flight, name, {"t": t, **cols}, units, attrs)
+        flight.add_columns(name, {"t": t, **cols}, units, attrs)
     tally.report(flight)
     if "wind_truth" not in flight:
         raise LogError(path, "has no row with a readable time")

@@ -315,7 +315,7 @@ def read(
     out = {"t": t, **cols}
     name = "air_relative" if on_vehicle else "wind_truth"
     attrs = {"instance": 0, "primary": True, "source": f"TriSonica Mini ({form})"}
-    tc.add_stream(flight, name, out, units, attrs)
+    flight.add_columns(name, out, units, attrs)
     if name not in flight:
         raise LogError(path, "has no record with a readable time")
     if progress is not None:

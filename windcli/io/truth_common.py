@@ -11,7 +11,6 @@ What both readers need, written once:
 * error sentinels and impossible values -> NaN, counted per column (:class:`Tally`);
 * NED "blowing-to" wind from instrument components with a mounting bearing, and the
   ``wind_truth`` columns ``speed`` / ``direction_from`` (:func:`rotate`, :func:`wind_columns`);
-* adding a stream through :func:`windcli.flight.clean_time` with a warning (:func:`add_stream`).
 
 Common keys of a ``--columns`` TOML file (each reader adds its own, see its docstring)::
 
@@ -39,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from windcli.errors import LogError
-from windcli.flight import Flight, Stream, clean_time
+from windcli.flight import Flight
 from windcli.geometry import direction_from
 
 #: Column names (lower case) taken for a time column when no mapping names one.
@@ -650,22 +649,6 @@ def wind_columns(
         # no direction for a calm (exactly zero horizontal wind): atan2 would say south
         cols["direction_from"] = np.where(np.hypot(n, e) > 0, direction_from(n, e), np.nan)
     return cols
-
-
-def add_stream(
-    flight: Flight,
-    name: str,
-    columns: dict[str, np.ndarray],
-    units: Mapping[str, str] | None = None,
-    attrs: Mapping[str, Any] | None = None,
-) -> None:
-    """Clean ``t`` (:func:`windcli.flight.clean_time`), warn about dropped rows, add."""
-    cols, dropped = clean_time(columns)
-    if dropped:
-        flight.warn(
-            f"{name}: {dropped} rows dropped whose time was unreadable, repeated or went backwards"
-        )
-    flight.add(Stream(name, cols, units, attrs))
 
 
 def progress_every(

@@ -30,8 +30,9 @@ from pathlib import Path
 import numpy as np
 
 from windcli.errors import LogError
-from windcli.flight import Flight, FlightMeta, Stream, clean_time
+from windcli.flight import Flight, FlightMeta
 from windcli.geometry import geodetic_to_ned, quat_to_euler
+from windcli.io.motors import add_motors
 from windcli.io.tlog import MAV_TYPE_TO_VEHICLE
 
 NAME = "ulog"
@@ -296,7 +297,6 @@ class _Builder:
         self.flight = flight
         self.data = data
         self.params = flight.meta.parameters
-        self.dropped: dict[str, int] = {}
 
     def instances(self, topic: str) -> list[tuple[int, dict]]:
         return sorted((k[1], v) for k, v in self.data.items() if k[0] == topic)
@@ -306,12 +306,8 @@ class _Builder:
         return np.asarray(d["timestamp"], dtype=np.float64) * 1e-6
 
     def add(self, name: str, cols: dict, units=None, attrs=None) -> None:
-        if name in self.flight.streams:
-            return
-        cols, dropped = clean_time(cols)
-        if dropped:
-            self.dropped[name] = dropped  # reported in one warning by all()
-        self.flight.add(Stream(name, cols, units, attrs))
+        if name not in self.flight.streams:  # else a higher-priority source already made it
+            self.flight.add_columns(name, cols, units, attrs)
 
     def all(self) -> None:
         self.imu()
@@ -324,10 +320,6 @@ class _Builder:
         self.wind()
         self.motors()
         self.battery()
-        if self.dropped:
-            self.flight.meta.info["time_dropped"] = dict(self.dropped)
-            each = ", ".join(f"{k} {v}" for k, v in self.dropped.items())
-            self.flight.warn(f"dropped rows whose time was missing or went back: {each}")
 
     # ------------------------------------------------------------------------------ streams
     def imu(self) -> None:
@@ -678,56 +670,22 @@ class _Builder:
             )
             return
 
-    def _pwm_range(self, channel: int) -> tuple[float, float, str]:
-        p = self.params
-        for lo, hi in (
-            (f"PWM_MAIN_MIN{channel}", f"PWM_MAIN_MAX{channel}"),
-            ("PWM_MAIN_MIN", "PWM_MAIN_MAX"),
-            ("PWM_MIN", "PWM_MAX"),
-        ):
-            a, b = p.get(lo), p.get(hi)
-            if isinstance(a, int | float) and isinstance(b, int | float) and 0 < a < b:
-                return float(a), float(b), f"{lo}/{hi}"
-        return 1000.0, 2000.0, "default 1000/2000"
-
     def motors(self) -> None:
         d = self.data.get(("actuator_outputs", 0))
-        if d is None:
+        if d is None or "motors" in self.flight.streams:
             return
         have = 0
         while f"output[{have}]" in d:
             have += 1
         nout = _f(d, "noutputs")
-        n = have if nout is None else int(min(max(np.nanmax(nout), 0), have))
-        pwm = []
-        for i in range(n):
+        pwm = {}
+        for i in range(have):
             v = _f(d, f"output[{i}]")
             if nout is not None:
                 v = np.where(i < nout, v, np.nan)  # beyond this row's noutputs: not driven
-            pwm.append(np.where(v != 0, v, np.nan))  # 0: no pulse
-        while pwm and not np.isfinite(pwm[-1]).any():
-            pwm.pop()  # trailing outputs never driven in the whole log
-        n = len(pwm)
-        if n == 0:
-            return
-        cols = {"t": self.t(d)}
-        ranges = {}
-        for i in range(n):
-            cols[f"pwm_{i + 1}"] = pwm[i]
-        for i in range(n):
-            lo, hi, how = self._pwm_range(i + 1)
-            ranges[str(i + 1)] = how
-            cols[f"cmd_{i + 1}"] = np.clip((cols[f"pwm_{i + 1}"] - lo) / (hi - lo), 0.0, 1.0)
-        lo, hi, how = self._pwm_range(1)
-        attrs = {
-            "source": "actuator_outputs",
-            "instance": 0,
-            "primary": True,
-            "pwm_min": lo,
-            "pwm_max": hi,
-            "pwm_range_from": how if len(set(ranges.values())) == 1 else ranges,
-        }
-        self.add("motors", cols, attrs=attrs)
+            pwm[i + 1] = v
+        attrs = {"instance": 0, "primary": True}
+        add_motors(self.flight, self.t(d), pwm, "actuator_outputs", "px4", attrs)
 
     def battery(self) -> None:
         for k, d in self.instances("battery_status"):

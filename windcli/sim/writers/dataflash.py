@@ -26,34 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-HEAD1 = 0xA3
-HEAD2 = 0x95
-FMT_TYPE = 0x80
+# the framing and format characters are the reader's: one definition of the format
+from windcli.io.dataflash import FMT_TYPE, FORMAT_CHARS, HEAD1, HEAD2
 
-#: format character -> (numpy dtype, element shape, multiplier pymavlink applies or None)
-FORMAT_CHARS: dict[str, tuple[str, tuple[int, ...], float | None]] = {
-    "a": ("<i2", (32,), None),
-    "b": ("i1", (), None),
-    "B": ("u1", (), None),
-    "h": ("<i2", (), None),
-    "H": ("<u2", (), None),
-    "i": ("<i4", (), None),
-    "I": ("<u4", (), None),
-    "q": ("<i8", (), None),
-    "Q": ("<u8", (), None),
-    "f": ("<f4", (), None),
-    "d": ("<f8", (), None),
-    "g": ("<f2", (), None),
-    "n": ("S4", (), None),
-    "N": ("S16", (), None),
-    "Z": ("S64", (), None),
-    "c": ("<i2", (), 0.01),
-    "C": ("<u2", (), 0.01),
-    "e": ("<i4", (), 0.01),
-    "E": ("<u4", (), 0.01),
-    "L": ("<i4", (), 1e-7),
-    "M": ("u1", (), None),
-}
 # exact inverses, so that 12.34 -> 1234 is not 1233.9999
 _INVERSE = {0.01: 100.0, 1e-7: 1e7}
 
