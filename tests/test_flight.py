@@ -144,10 +144,13 @@ def test_add_columns_cleans_time_and_warns():
     n = f.add_columns("baro", {"t": [0.0, 1.0, 1.0, 2.0], "alt": [1, 2, 3, 4]}, why="test")
     assert n == 1 and f["baro"]["alt"].tolist() == [1, 2, 4]
     assert f.meta.warnings == [
-        "baro: dropped 1 rows whose time was missing, repeated, out of order or an isolated "
-        "jump (test)"
+        "dropped rows whose time was missing, repeated, out of order or a jump (test): baro 1"
     ]
-    assert f.add_columns("gps", {"t": [np.nan]}) == 1 and "gps" not in f
+    assert f.add_columns("gps", {"t": [np.nan, 1.0, 0.5]}) == 2 and len(f["gps"]) == 1
+    assert f.meta.warnings == [
+        "dropped rows whose time was missing, repeated, out of order or a jump: baro 1, gps 2"
+    ]
+    assert f.meta.info["time_dropped"] == {"baro": 1, "gps": 2}
 
 
 def test_empty_stream_is_absent():

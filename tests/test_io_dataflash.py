@@ -683,7 +683,8 @@ def test_time_going_backwards_and_nan_are_dropped_with_a_warning(tmp_path):
     imu = f["imu"]
     assert len(imu) == 100 - 1 - 1 - 3
     assert np.all(np.diff(imu.t) > 0) and np.isnan(imu["gyro_x"][10])
-    assert any("imu: dropped 5 rows" in x for x in f.meta.warnings)
+    assert f.meta.info["time_dropped"]["imu"] == 5
+    assert any("a jump" in x and "imu 5" in x for x in f.meta.warnings)
 
 
 def test_file_never_modified(tmp_path):

@@ -283,7 +283,8 @@ def test_delft_counts(delft):
     assert len(delft["gps"]) == len(lines_of(data, msg="GPS")) == 849
     att = lines_of(data, msg="ATTITUDE")
     assert len(delft["attitude"]) == distinct_times(att) == 2014  # 108 share a time stamp
-    assert any(w.startswith("attitude: dropped 108 rows") for w in delft.meta.warnings)
+    assert delft.meta.info["time_dropped"]["attitude"] == 108
+    assert any("share a time stamp" in w and "attitude 108" in w for w in delft.meta.warnings)
     assert len(delft["estimator"]) == len(lines_of(data, msg="ESTIMATOR"))
     assert len(delft["wind_onboard"]) == len(lines_of(data, msg="WIND_INFO_RET")) == 21
 

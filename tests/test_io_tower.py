@@ -214,7 +214,7 @@ def test_bad_lines_and_backwards_time_are_salvaged(tmp_path):
     text[5] = text[5].replace("00.4Z", "00.1Z")  # time goes back
     f = read(write(tmp_path, "\n".join(text) + "\n"))
     assert f.meta.skipped_records == 1 and len(f["wind_truth"]) == 6
-    assert any("dropped 1 rows" in w for w in f.meta.warnings)
+    assert any("wind_truth 1" in w for w in f.meta.warnings)
     assert any("1 lines skipped" in w for w in f.meta.warnings)
 
 

@@ -257,7 +257,7 @@ def test_time_going_backwards_is_dropped_with_a_warning(tmp_path):
     text = "".join(f"{1682942400 + x:.2f} {MANUAL}\n" for x in stamps)
     f = read(write(tmp_path, text))
     np.testing.assert_allclose(f["wind_truth"].t, [0, 0.1, 0.2, 0.3, 0.4], atol=1e-6)
-    assert any("dropped 2 rows" in w for w in f.meta.warnings)
+    assert any("wind_truth 2" in w for w in f.meta.warnings)
 
 
 def test_truncated_last_line_and_garbage_lines_are_counted(tmp_path):

@@ -106,6 +106,11 @@ def reader_options(f):
             help="TriSonica: the anemometer rides on the vehicle (measures relative air velocity).",
         ),
         click.option(
+            "--system-id",
+            type=int,
+            help="tlog: the MAVLink system id of the vehicle to read (default: the busiest).",
+        ),
+        click.option(
             "--definitions",
             type=click.Path(exists=True, dir_okay=False),
             help="Paparazzi: a messages.xml or .log whose message definitions to use.",
@@ -135,6 +140,7 @@ def reader_options(f):
 def _options(kw: dict) -> dict:
     keys = (
         "aircraft",
+        "system_id",
         "definitions",
         "orientuv",
         "bearing",

@@ -290,11 +290,13 @@ class Flight:
         """
         cols, dropped = clean_time(dict(columns))
         if dropped:
-            self.meta.info.setdefault("time_dropped", {})[name] = dropped
-            self.warn(
-                f"{name}: dropped {dropped} rows whose time was missing, repeated, out of order "
-                f"or an isolated jump{' (' + why + ')' if why else ''}"
-            )
+            counts = self.meta.info.setdefault("time_dropped", {})
+            counts[name] = counts.get(name, 0) + dropped
+            # one warning for the whole flight, rewritten as streams are added
+            prefix = "dropped rows whose time was missing, repeated, out of order or a jump"
+            self.meta.warnings = [w for w in self.meta.warnings if not w.startswith(prefix)]
+            each = ", ".join(f"{k} {v}" for k, v in counts.items())
+            self.warn(f"{prefix}{' (' + why + ')' if why else ''}: {each}")
         self.add(Stream(name, cols, units, attrs))
         return dropped
 
