@@ -339,6 +339,15 @@ print(json.dumps({"import_s": t1 - t0, "read_s": t2 - t1,
                   "warnings": f.meta.warnings}))
 """
 
+_INGEST_CHILD = r"""
+import json, sys, tempfile, time
+from windcli.ingest import ingest
+with tempfile.TemporaryDirectory() as out:
+    t0 = time.perf_counter()
+    ingest(sys.argv[1], out, format="dataflash")
+    print(json.dumps({"ingest_s": time.perf_counter() - t0}))
+"""
+
 _PYMAVLINK_CHILD = r"""
 import json, sys, time
 t0 = time.perf_counter()
@@ -404,6 +413,12 @@ def main(argv=None) -> int:
     )
     if w["warnings"]:
         print("  warnings:", w["warnings"])
+    g = _child(_INGEST_CHILD, str(path))
+    rss_mb = max(rss_mb, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0)
+    print(
+        f"windcli ingest (read + Parquet flight folder): {g['ingest_s']:.2f} s, "
+        f"peak RSS of either run {rss_mb:.0f} MB"
+    )
     if args.no_pymavlink:
         return 0
     types = "all" if args.pymavlink_all else json.dumps(STREAM_TYPES)
@@ -429,7 +444,7 @@ def main(argv=None) -> int:
         return 0
     print(
         f"targets: >= 20x: {'ok' if psec / wsec >= 20 else 'MISSED'}; "
-        f"< 10 s per 100 MB: {'ok' if wsec * 100 / mb < 10 else 'MISSED'}; "
+        f"< 10 s per 100 MB ingested: {'ok' if g['ingest_s'] * 100 / mb < 10 else 'MISSED'}; "
         f"< 2 GB peak: {'ok' if rss_mb < 2048 else 'MISSED'}"
     )
     return 0
