@@ -1,0 +1,27 @@
+"""The benchmark scripts still run (on a small log), so their figures stay reproducible."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+from conftest import ROOT
+
+
+def test_ingest_benchmark_runs_on_a_small_log(tmp_path):
+    from windcli.io import dataflash
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import ingest_bin
+    finally:
+        sys.path.pop(0)
+    log = ingest_bin.build_log(tmp_path / "small.bin", 2.0, seed=3)
+    assert dataflash.detect(log, log.read_bytes()[:4096]) == 100
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "ingest_bin.py"), "--file", str(log),
+         "--pymavlink-mb", "0.5"],
+        capture_output=True, text=True, timeout=300, check=False,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert "x faster than pymavlink" in r.stdout and "windcli ingest" in r.stdout
