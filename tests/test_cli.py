@@ -146,3 +146,52 @@ def test_input_is_never_modified(tmp_path):
     before = copy.read_bytes()
     run("ingest", copy, "-o", tmp_path / "out")
     assert copy.read_bytes() == before
+
+
+def test_truncated_bin_is_salvaged_with_skipped_count(tmp_path):
+    log = _a_log()
+    cut = tmp_path / "cut.bin"
+    data = log.read_bytes()
+    cut.write_bytes(data[: len(data) * 2 // 3 + 7])  # mid-record
+    r = run("ingest", cut, "-o", tmp_path / "out")
+    assert r.exit_code == 0, r.output
+    assert "skipped records:" in r.output and "warning:" in r.output
+    f = Flight.read(tmp_path / "out" / "cut")
+    assert f.meta.skipped_records >= 1
+    assert len(f["imu"]) < len(Flight.read(_ingest(log, tmp_path))["imu"])
+
+
+def _ingest(log, tmp_path):
+    out = tmp_path / "full"
+    assert run("ingest", log, "-o", out).exit_code == 0
+    return out / log.stem
+
+
+def test_csv_without_time_column_is_one_line(tmp_path):
+    p = tmp_path / "tower.csv"
+    p.write_text("u_30,v_30,w_30\n" + "1.0,2.0,0.1\n" * 20)
+    r = run("ingest", p, "--format", "tower", "-o", tmp_path / "out")
+    assert r.exit_code == 2
+    one_error_line(r, "tower.csv", "time")
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+
+
+def test_paparazzi_data_with_bad_lines_is_salvaged(tmp_path):
+    src = real_log("paparazzi/2009_longyearbyen/09_05_13__14_38_13.data")
+    lines = src.read_text().splitlines()
+    lines[10] = lines[10].split(" ")[0] + " 61 ATTITUDE 0.1"  # too few fields
+    lines[20] = lines[20].replace(lines[20].split(" ")[-1], "abc")  # not a number
+    bad = tmp_path / "09_05_13__14_38_13.data"
+    bad.write_text("\n".join(lines) + "\n")  # without its .log: bundled definitions
+    r = run("info", bad)
+    assert r.exit_code == 0, r.output
+    assert "skipped records:" in r.output and "bundled messages.xml" in r.output
+
+
+def test_broken_paparazzi_log_is_one_line(tmp_path):
+    p = tmp_path / "x.log"
+    p.write_text('<?xml version="1.0"?>\n<configuration time_of_day="1" data_file="x.data">\n<pro')
+    (tmp_path / "x.data").write_text("1.0 4 ATTITUDE 0.1 0.2 0.3\n")
+    r = run("info", p)
+    assert r.exit_code == 2
+    one_error_line(r, "x.log")
