@@ -27,7 +27,7 @@ from collections.abc import Callable
 from pathlib import Path
 from types import ModuleType
 
-from windcli.errors import LogError
+from windcli.errors import LogError, ReaderBug
 from windcli.flight import Flight
 
 #: format name -> module, in the order detection tries them
@@ -118,6 +118,8 @@ def read(
     ------
     LogError
         The file is missing, empty, of unknown format, or cannot be decoded.
+    ReaderBug
+        The reader failed unexpectedly (a bug; the message asks for a report).
     """
     path = Path(path)
     _check_file(path)
@@ -128,7 +130,14 @@ def read(
     given = {k: v for k, v in options.items() if v is not None}
     accepted = {k: v for k, v in given.items() if takes_any or k in params}
     ignored = sorted(set(given) - set(accepted))
-    flight = mod.read(path, progress=progress, **accepted)
+    try:
+        flight = mod.read(path, progress=progress, **accepted)
+    except LogError:
+        raise
+    except MemoryError:
+        raise LogError(path, "is too large to decode in the memory available") from None
+    except Exception as e:  # one line for the user; ReaderBug so that tests can tell
+        raise ReaderBug(path, fmt, e) from e
     flight.meta.source_path = str(path.resolve())
     flight.meta.source_sha256 = sha256_file(path)
     flight.meta.format = fmt

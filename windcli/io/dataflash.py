@@ -999,12 +999,6 @@ def read(path, *, progress: Callable[[float], None] | None = None) -> Flight:
         raise LogError(path, "is too large to decode in the memory available") from None
     except OSError as e:
         raise LogError(path, f"cannot be read: {e.strerror or e}") from None
-    except Exception as e:  # the contract: a LogError, never a traceback, for any bytes
-        raise LogError(
-            path,
-            f"could not be decoded as DataFlash ({type(e).__name__}: {e}); please report "
-            "this with the file",
-        ) from e
 
 
 def _read(path: Path, progress) -> Flight:

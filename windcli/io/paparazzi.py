@@ -1423,14 +1423,7 @@ def read(
         telemetry lines, an ``aircraft`` not in the log.
     """
     path = Path(path)
-    try:
-        return _read(path, progress, aircraft, definitions)
-    except LogError:
-        raise
-    except (ValueError, IndexError, KeyError, TypeError, OverflowError, MemoryError) as e:
-        raise LogError(
-            path, f"unexpected decoding failure ({type(e).__name__}: {e}); the file may be corrupt"
-        ) from e
+    return _read(path, progress, aircraft, definitions)
 
 
 def _read(path: Path, progress, aircraft, definitions) -> Flight:

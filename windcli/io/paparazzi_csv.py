@@ -124,14 +124,7 @@ def read(
         Not a log-plotter header, no data row, or no column windcli can map.
     """
     path = Path(path)
-    try:
-        return _read(path, progress, definitions)
-    except LogError:
-        raise
-    except (ValueError, IndexError, KeyError, TypeError, OverflowError, MemoryError) as e:
-        raise LogError(
-            path, f"unexpected decoding failure ({type(e).__name__}: {e}); the file may be corrupt"
-        ) from e
+    return _read(path, progress, definitions)
 
 
 def _read(path: Path, progress, definitions) -> Flight:

@@ -279,13 +279,8 @@ def read(path, *, progress=None, system_id: int | None = None) -> Flight:
         raise LogError(
             path, f"could not be decoded as a MAVLink tlog ({type(e).__name__}: {e})"
         ) from None
-    try:
-        with np.errstate(all="ignore"):  # NaN/inf in damaged or sentinel fields are expected
-            flight = _build(path, raw, system_id)
-    except LogError:
-        raise
-    except Exception as e:  # a bug or an unforeseen combination: still one clear line
-        raise LogError(path, f"could not be converted ({type(e).__name__}: {e})") from None
+    with np.errstate(all="ignore"):  # NaN/inf in damaged or sentinel fields are expected
+        flight = _build(path, raw, system_id)
     if progress is not None:
         progress(1.0)
     return flight
