@@ -36,6 +36,7 @@ TRUTH_COLUMNS = {
     "alpha": "rad",
     "beta": "rad",
     "thrust": "N",  # multirotor: total rotor thrust along -body z
+    "voltage": "V",  # battery voltage (no sensor noise)
     **{f"drag_{a}": "N" for a in "xyz"},  # multirotor: aerodynamic force in body axes
 }
 

@@ -1,0 +1,869 @@
+"""The ``quad-hover`` scenario (paper 001): an SK8-like quadcopter holding position in wind.
+
+Physics (paper 001 eqs. 1, 5, 7, 34), in the project's conventions (NED, body FRD, Hamilton
+scalar-first quaternions body -> NED, wind = velocity of the air mass):
+
+* translation ``m dv/dt = m g e3 + R (f_d - f_c e3)`` (eq. 1 written with the inertial
+  velocity), drag in body axes ``f_d = -D2 |v_r| v_r`` (quadratic, eq. 7 with the SK8
+  D2 = diag(0.36, 0.28, 0.35)) or ``-D1 v_r`` (linear, D1 = diag(2.74, 1.44, 2.67)),
+  ``v_r = R^T (v - w)``; drag opposes ``v_r`` (the paper leaves the sign implicit);
+* attitude ``dR/dt = R S(omega)``: the body rates follow the attitude controller's command
+  through a first-order response (no torque model: the mixing only shapes the logged PWM);
+* rotor thrust from the four PWM outputs and the battery voltage through eq. 34 with the SK8
+  coefficients; the controller inverts eq. 34 to choose PWM (:func:`pwm_for_thrust`);
+* a cascaded PID (position -> desired acceleration -> thrust vector -> attitude -> rates),
+  on the true state, with take-off, hover and landing on the reference path.
+
+Integration: semi-implicit Euler at the IMU rate (``v += a dt``, ``x += v dt``; the
+quaternion by the exact exponential of the rate held over the step). With that scheme the
+central second difference of the logged position equals the acceleration of the step exactly,
+so the accelerometer ``R^T (a - g e3)`` is consistent with the truth to rounding.
+
+Normalisation of eq. 34 (derived, the paper does not say): ``p_i = (PWM_i - pwm_mean) /
+pwm_std`` and ``volt = (V - volt_mean) / volt_std`` (regressors centred and scaled, as
+MATLAB's ``fit(..., 'Normalize', 'on')`` does). Why: with centred regressors the intercept
+a1 = 78.227 N is the mean thrust of the calibration hover, and eq. 33 gives exactly that,
+m g / cos(tilt) = 77.57 N / cos(7.4 deg), the tilt of a 7 m/s hover (Table III). With p in
+0..1 (MOT_PWM_MIN..MAX) and volt = V / 25.2 instead, eq. 34 spans only 76.9..81.2 N over the
+whole PWM range: the SK8 could neither take off nor hold the 9 m/s wind of Table III (it needs
+about 83 N). Under the centred scaling, with the constants of :data:`THRUST_NORM`, the hover
+PWM rises from about 1510 to 1600 us as the battery sags from 25.2 to 22.5 V, and dT/dPWM is
+0.2-0.4 N/us: what a 7.9 kg quad on 6S does. Eq. 34 is a parabola in the mean p; it is used
+on its rising branch, and below its vertex (spin-up, on the ground) the thrust falls linearly
+to zero at MOT_PWM_MIN (:func:`rotor_thrust`).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from windcli.geometry import (
+    gps_leap_seconds,
+    ned_to_geodetic,
+    quat_to_euler,
+    wind_from_speed_direction,
+)
+from windcli.sim.base import SimResult
+
+G = 9.80665  # m/s^2
+MASS = 7.910  # kg, SK8 (paper 001 Table II)
+ARM = 1.0414 / 2.0  # m, centre to motor (motor-to-motor length 1.0414 m, Table II)
+INERTIA = np.array([0.30, 0.30, 0.52])  # kg m^2, assumed for a 1 m, 7.9 kg quad X
+YAW_MOMENT = 0.016  # m, rotor torque / thrust (assumed)
+
+#: SK8 coefficients of eq. 34, a1..a5 (N)
+THRUST_COEFFS = (78.2270, 1.0525, 0.6386, 0.8445, 1.1095)
+#: centring and scaling of eq. 34's regressors (PWM in us, voltage in V)
+THRUST_NORM = {"pwm_mean": 1500.0, "pwm_std": 30.0, "volt_mean": 23.85, "volt_std": 0.78}
+#: SK8 drag coefficient matrices (diagonals), paper 001 Section IV-B
+DRAG_QUADRATIC = (0.36, 0.28, 0.35)  # kg/m
+DRAG_LINEAR = (2.74, 1.44, 2.67)  # kg/s
+PWM_MIN, PWM_MAX = 1000.0, 2000.0
+MAG_NED = np.array([0.183, 0.005, 0.445])  # gauss, the Earth's field near Delft
+DEFAULT_UTC = _dt.datetime(2026, 6, 15, 10, 0, 0, tzinfo=_dt.UTC)
+GPS_EPOCH_UNIX = 315964800.0
+TRISONICA_CLOCK_OFFSET = 0.8  # s, the anemometer's host clock runs ahead of UTC
+FIRMWARE = "ArduCopter V4.5.7 (windcli quad-hover)"
+
+
+# ------------------------------------------------------------------------- thrust model
+def thrust_poly(p, volt, a=THRUST_COEFFS):
+    """Eq. 34: total thrust (N) from normalised PWM ``p`` (4, ...) and normalised voltage.
+
+    ``f = a1 - a2 sum p_i - a3 volt + a4 sum p_i^2 + a5 volt sum p_i``.
+    """
+    p = np.asarray(p, dtype=np.float64)
+    volt = np.asarray(volt, dtype=np.float64)
+    s1, s2 = p.sum(axis=0), (p * p).sum(axis=0)
+    return a[0] - a[1] * s1 - a[2] * volt + a[3] * s2 + a[4] * volt * s1
+
+
+def _vertex(volt, spread, a=THRUST_COEFFS):
+    """Mean p at the minimum of eq. 34 and that minimum (N), for sum (p_i - p_mean)^2."""
+    pv = (a[1] - a[4] * volt) / (2.0 * a[3])
+    fv = a[0] - 4.0 * a[1] * pv - a[2] * volt + a[3] * (4.0 * pv * pv + spread)
+    fv = fv + 4.0 * a[4] * volt * pv
+    return pv, fv
+
+
+def rotor_thrust(pwm, voltage, norm=THRUST_NORM, a=THRUST_COEFFS):
+    """Total rotor thrust (N) of four PWM outputs (4, n) in us at battery voltage (n,) in V.
+
+    Eq. 34 on its rising branch; below the vertex a linear ramp to 0 N at MOT_PWM_MIN.
+    """
+    pwm = np.asarray(pwm, dtype=np.float64)
+    p = (pwm - norm["pwm_mean"]) / norm["pwm_std"]
+    v = (np.asarray(voltage, dtype=np.float64) - norm["volt_mean"]) / norm["volt_std"]
+    pm = p.mean(axis=0)
+    spread = ((p - pm) ** 2).sum(axis=0)
+    pv, fv = _vertex(v, spread, a)
+    p0 = (PWM_MIN - norm["pwm_mean"]) / norm["pwm_std"]
+    ramp = np.clip(fv * (pm - p0) / (pv - p0), 0.0, None)
+    return np.where(pm >= pv, thrust_poly(p, v, a), ramp)
+
+
+def pwm_for_thrust(thrust, voltage, delta=None, norm=THRUST_NORM, a=THRUST_COEFFS):
+    """Invert :func:`rotor_thrust`: the four PWM (4, n) in us giving ``thrust`` (N).
+
+    Parameters
+    ----------
+    thrust : (n,) array_like
+        Total thrust wanted, N.
+    voltage : (n,) array_like
+        Battery voltage, V.
+    delta : (4, n) array_like, optional
+        Zero-sum differential of the normalised PWM per motor (attitude control); it changes
+        sum p_i^2 in eq. 34 and is accounted for.
+
+    Returns
+    -------
+    (4, n) ndarray
+        PWM in us (continuous, not clipped to MOT_PWM_MIN..MAX).
+    """
+    f = np.atleast_1d(np.asarray(thrust, dtype=np.float64))
+    v = (np.asarray(voltage, dtype=np.float64) - norm["volt_mean"]) / norm["volt_std"]
+    v = np.broadcast_to(v, f.shape)
+    d = np.zeros((4, f.size)) if delta is None else np.asarray(delta, dtype=np.float64)
+    spread = (d * d).sum(axis=0)
+    pv, fv = _vertex(v, spread, a)
+    # rising branch: a4 pm^2 + (a5 v - a2) pm + (a1 - a3 v + a4 S - f) / 4 = 0, larger root
+    b = a[4] * v - a[1]
+    disc = b * b - a[3] * (a[0] - a[2] * v + a[3] * spread - f)
+    pm_hi = (-b + np.sqrt(np.clip(disc, 0.0, None))) / (2.0 * a[3])
+    p0 = (PWM_MIN - norm["pwm_mean"]) / norm["pwm_std"]
+    pm_lo = p0 + np.clip(f, 0.0, None) / fv * (pv - p0)
+    pm = np.where(f >= fv, pm_hi, pm_lo)
+    return norm["pwm_mean"] + norm["pwm_std"] * (pm + d)
+
+
+def _mixer_inverse() -> np.ndarray:
+    """(4, 4) matrix: [Sum T, tau_x, tau_y, tau_z] -> thrust per motor, ArduCopter quad X order.
+
+    Motor 1 front-right (CCW), 2 back-left (CCW), 3 front-left (CW), 4 back-right (CW); a
+    rotor at body (x, y) with thrust T along -z gives torque (-y T, x T, +-k T).
+    """
+    r = ARM / math.sqrt(2.0)
+    x = np.array([r, -r, r, -r])
+    y = np.array([r, -r, -r, r])
+    spin = np.array([1.0, 1.0, -1.0, -1.0])  # CCW rotors push the frame clockwise (+z)
+    m = np.stack([np.ones(4), -y, x, YAW_MOMENT * spin])
+    return np.linalg.inv(m)
+
+
+# ------------------------------------------------------------------------- wind helpers
+class _GustWind:
+    """Fallback wind (when ``windcli.sim.wind`` is absent): mean + frozen sum of sines."""
+
+    def __init__(self, mean, sigma=1.0, length=100.0, seed=0, modes=48):
+        rng = np.random.default_rng(seed)
+        self.mean = np.asarray(mean, dtype=np.float64)
+        k = np.geomspace(0.1 / length, 50.0 / length, modes)
+        spec = k / (1.0 + (k * length) ** 2) ** (5.0 / 6.0)  # von Karman-like, per log k
+        amp = np.sqrt(spec / spec.sum() * 2.0) * sigma
+        self.k, self.amp = k, amp
+        self.phase = rng.uniform(0, 2 * np.pi, (3, modes))
+
+    def advected(self, t, pos_ned):
+        t = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        p = np.broadcast_to(np.asarray(pos_ned, dtype=np.float64).reshape(3, -1), (3, t.size))
+        speed = float(np.linalg.norm(self.mean))
+        e = self.mean / speed if speed > 0 else np.array([1.0, 0.0, 0.0])
+        xi = e @ p - speed * t
+        arg = self.k[None, :, None] * xi[None, None, :] + self.phase[:, :, None]
+        return self.mean[:, None] + np.einsum("k,ikn->in", self.amp, np.cos(arg))
+
+
+class _SteppedWind:
+    """A wind whose mean speed steps through ``levels`` (m/s) along the base mean direction."""
+
+    def __init__(self, base, levels, t0, t1, ramp=10.0):
+        self.base, self.levels, self.t0, self.t1, self.ramp = base, levels, t0, t1, ramp
+        m = np.asarray(base.mean, dtype=np.float64)
+        self.speed = float(np.linalg.norm(m[:2]))
+        self.e = m / max(self.speed, 1e-9)
+        self.e[2] = 0.0
+
+    def level(self, t):
+        """Mean horizontal speed (m/s) at times ``t``: smooth steps between the levels."""
+        t = np.asarray(t, dtype=np.float64)
+        n = len(self.levels)
+        edges = self.t0 + (self.t1 - self.t0) * np.arange(1, n) / n
+        s = np.full(t.shape, float(self.levels[0]))
+        for k, te in enumerate(edges):
+            x = np.clip((t - te) / self.ramp + 0.5, 0.0, 1.0)
+            s += (self.levels[k + 1] - self.levels[k]) * x * x * (3 - 2 * x)
+        return s
+
+    def advected(self, t, pos_ned):
+        t = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        w = self.base.advected(t, pos_ned)
+        return w + self.e[:, None] * (self.level(t) - self.speed)
+
+
+def _default_wind(seed: int, duration: float, speed=7.0, from_deg=250.0, sigma=1.0):
+    n, e = wind_from_speed_direction(speed, math.radians(from_deg))
+    mean = (float(n), float(e), 0.0)
+    wseed = np.random.SeedSequence([seed, 1])
+    try:
+        from windcli.sim.wind import WindField
+    except ImportError:
+        return _GustWind(mean, sigma=sigma, seed=wseed)
+    return WindField(
+        mean=mean,
+        sigma=sigma,
+        length=100.0,
+        model="vonkarman",
+        seed=wseed,
+        extent=max(5000.0, 1.5 * (speed + 3.0) * duration),
+    )
+
+
+# ------------------------------------------------------------------------- helpers
+def _smoothstep(x):
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * x * (x * (6 * x - 15) + 10)
+
+
+def _gauss_markov(rng, n, dt, tau, sigma):
+    """Stationary first-order Gauss-Markov sequences (3, n), std ``sigma``, time constant tau."""
+    from scipy.signal import lfilter
+
+    a = math.exp(-dt / tau)
+    x0 = rng.normal(0.0, sigma, (3, 1))
+    w = rng.normal(0.0, sigma * math.sqrt(1 - a * a), (3, n))
+    w[:, 0] = x0[:, 0]
+    return lfilter([1.0], [1.0, -a], w, axis=1)
+
+
+def _rotmat(q):
+    """(n, 4) quaternions -> (n, 3, 3) rotation matrices body -> NED."""
+    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
+
+
+# ------------------------------------------------------------------------- the loop
+def _integrate(t, dt, ref, idle, wind, drag_d, quadratic, yaw_d, battery, m=MASS):
+    """Closed-loop rigid-body integration at the IMU rate (scalar floats: ~10 us a step).
+
+    Returns a dict of (n,) / (k, n) arrays of the state at each step and the forces used.
+    """
+    n = t.size
+    pr, vr, ar = ref
+    idle = idle.tolist()
+    wn, we, wd = (wind[i].tolist() for i in range(3))
+    prn, pre, prd = (pr[i].tolist() for i in range(3))
+    vrn, vre, vrd = (vr[i].tolist() for i in range(3))
+    arn, are, ard = (ar[i].tolist() for i in range(3))
+    rows: list[tuple] = []
+    rec = rows.append
+    # gains: horizontal wn 1.2 rad/s, vertical 1.6 rad/s, attitude 7 1/s, rates tau 0.05 s
+    kph, kdh, kih = 1.44, 2.16, 0.35
+    kpv, kdv, kiv = 2.56, 3.2, 0.6
+    k_att = 7.0
+    a_w = 1.0 - math.exp(-dt / 0.05)  # first-order body-rate response
+    a_f = 1.0 - math.exp(-dt / 0.04)  # first-order rotor (thrust) response
+    tilt_max = math.radians(35.0)
+    d1, d2, d3 = drag_d
+    v_oc0, sag_per_ah, r_int = battery["v_full"], battery["sag_per_ah"], battery["r_int"]
+    tan_max = math.tan(tilt_max)
+    c0, c1 = battery["i_idle"], battery["i_coeff"]
+    cy, sy = math.cos(yaw_d), math.sin(yaw_d)
+    qw, qx, qy, qz = math.cos(yaw_d / 2), 0.0, 0.0, math.sin(yaw_d / 2)
+    pn = pe = pd = 0.0
+    vn = ve = vd = 0.0
+    ox = oy = oz = 0.0
+    xin = xie = xid = 0.0
+    f = 0.0
+    q_ah = 0.0
+    sqrt = math.sqrt
+    for k in range(n):
+        # rotation matrix body -> NED
+        r11 = 1 - 2 * (qy * qy + qz * qz)
+        r12 = 2 * (qx * qy - qw * qz)
+        r13 = 2 * (qx * qz + qw * qy)
+        r21 = 2 * (qx * qy + qw * qz)
+        r22 = 1 - 2 * (qx * qx + qz * qz)
+        r23 = 2 * (qy * qz - qw * qx)
+        r31 = 2 * (qx * qz - qw * qy)
+        r32 = 2 * (qy * qz + qw * qx)
+        r33 = 1 - 2 * (qx * qx + qy * qy)
+        # air-relative velocity in body axes and drag (eq. 7)
+        un, ue, ud = vn - wn[k], ve - we[k], vd - wd[k]
+        bx = r11 * un + r21 * ue + r31 * ud
+        by = r12 * un + r22 * ue + r32 * ud
+        bz = r13 * un + r23 * ue + r33 * ud
+        if quadratic:
+            s = sqrt(bx * bx + by * by + bz * bz)
+            fx, fy, fz = -d1 * s * bx, -d2 * s * by, -d3 * s * bz
+        else:
+            fx, fy, fz = -d1 * bx, -d2 * by, -d3 * bz
+        # battery: open-circuit voltage falls with the charge drawn, minus the I R drop
+        cur = c0 + c1 * f * sqrt(f)
+        volt = v_oc0 - sag_per_ah * q_ah - r_int * cur
+        q_ah += cur * dt / 3600.0
+        # position controller -> thrust vector (NED), thrust along -b3
+        en, ee, ed = prn[k] - pn, pre[k] - pe, prd[k] - pd
+        flying = prd[k] < -0.05
+        if flying:
+            xin += en * dt
+            xie += ee * dt
+            xid += ed * dt
+            # anti-windup: the integrators only need to cancel the mean drag (< 8 m/s^2 s)
+            if xin > 8.0 or xin < -8.0:
+                xin = 8.0 if xin > 0 else -8.0
+            if xie > 8.0 or xie < -8.0:
+                xie = 8.0 if xie > 0 else -8.0
+            if xid > 4.0 or xid < -4.0:
+                xid = 4.0 if xid > 0 else -4.0
+        an = arn[k] + kph * en + kdh * (vrn[k] - vn) + kih * xin
+        ae = are[k] + kph * ee + kdh * (vre[k] - ve) + kih * xie
+        ad = ard[k] + kpv * ed + kdv * (vrd[k] - vd) + kiv * xid
+        tn, te, td = -m * an, -m * ae, m * (G - ad)  # = -(m a - m g e3): thrust up is +td
+        if td < 0.2 * m * G:
+            td = 0.2 * m * G
+        h = sqrt(tn * tn + te * te)
+        if h > td * tan_max:
+            sc = td * tan_max / h
+            tn, te = tn * sc, te * sc
+        f_des = sqrt(tn * tn + te * te + td * td)
+        # desired body z (down) along the thrust demand: f b3 = m g e3 - m a_cmd
+        z1, z2, z3 = tn / f_des, te / f_des, td / f_des
+        if not flying and idle[k] >= 0.0:
+            f_des = idle[k]  # on the ground before take-off or after landing: motors idle
+        # b2 = b3 x b1c / |.|, b1 = b2 x b3 with b1c = (cos yaw, sin yaw, 0)
+        y1, y2, y3 = -z3 * sy, z3 * cy, z1 * sy - z2 * cy
+        ny = sqrt(y1 * y1 + y2 * y2 + y3 * y3)
+        y1, y2, y3 = y1 / ny, y2 / ny, y3 / ny
+        x1, x2, x3 = y2 * z3 - y3 * z2, y3 * z1 - y1 * z3, y1 * z2 - y2 * z1
+        # M = R_d^T R (columns of R_d: x, y, z)
+        m12 = x1 * r12 + x2 * r22 + x3 * r32
+        m13 = x1 * r13 + x2 * r23 + x3 * r33
+        m21 = y1 * r11 + y2 * r21 + y3 * r31
+        m23 = y1 * r13 + y2 * r23 + y3 * r33
+        m31 = z1 * r11 + z2 * r21 + z3 * r31
+        m32 = z1 * r12 + z2 * r22 + z3 * r32
+        erx, ery, erz = 0.5 * (m32 - m23), 0.5 * (m13 - m31), 0.5 * (m21 - m12)
+        # rotor thrust: first-order lag of the demand
+        f += a_f * (f_des - f)
+        # acceleration (eq. 1 with inertial velocity) and ground contact
+        gx, gy, gz = fx, fy, fz - f  # body force
+        acn = (r11 * gx + r12 * gy + r13 * gz) / m
+        ace = (r21 * gx + r22 * gy + r23 * gz) / m
+        acd = (r31 * gx + r32 * gy + r33 * gz) / m + G
+        # ground contact as a recorded acceleration (the IMU feels the impact): a step that
+        # would end below the ground ends on it, at rest
+        if pd + (vd + acd * dt) * dt > 0.0:
+            acd = (-pd / dt - vd) / dt
+            acn, ace = -vn / dt, -ve / dt
+        rec(
+            (pn, pe, pd, vn, ve, vd, qw, qx, qy, qz, ox, oy, oz, acn, ace, acd)
+            + (bx, by, bz, fx, fy, fz, f, volt, cur)
+        )
+        # integrate: semi-implicit Euler for translation, exact exponential for attitude
+        vn += acn * dt
+        ve += ace * dt
+        vd += acd * dt
+        pn += vn * dt
+        pe += ve * dt
+        pd += vd * dt
+        if pd > -1e-12 and vd >= 0.0:
+            pd = 0.0
+        th = sqrt(ox * ox + oy * oy + oz * oz) * dt
+        if th > 1e-12:
+            sh = math.sin(0.5 * th) / th * dt
+            ch = math.cos(0.5 * th)
+            ux, uy, uz = ox * sh, oy * sh, oz * sh
+            qw, qx, qy, qz = (
+                qw * ch - qx * ux - qy * uy - qz * uz,
+                qw * ux + qx * ch + qy * uz - qz * uy,
+                qw * uy - qx * uz + qy * ch + qz * ux,
+                qw * uz + qx * uy - qy * ux + qz * ch,
+            )
+            nq = 1.0 / sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+            qw, qx, qy, qz = qw * nq, qx * nq, qy * nq, qz * nq
+        ox += a_w * (-k_att * erx - ox)
+        oy += a_w * (-k_att * ery - oy)
+        oz += a_w * (-k_att * erz - oz)
+    return np.array(rows).T
+
+
+# ------------------------------------------------------------------------- the scenario
+def simulate(
+    seed: int = 0,
+    duration: float = 120.0,
+    wind=None,
+    drag: str = "quadratic",
+    imu_hz: float = 200.0,
+    hover_alt: float = 20.0,
+    calibration: bool = False,
+    origin=(52.0017, 4.3736, 1.5),
+    utc_start: _dt.datetime | float | None = None,
+    heading_deg: float = 30.0,
+    wind_levels=(3.0, 5.0, 7.0, 9.0),
+    imu_noise: bool = True,
+) -> SimResult:
+    """Simulate an SK8-like quadcopter taking off, holding position in wind, and landing.
+
+    Parameters
+    ----------
+    seed : int
+        Seed of every random draw (noise, biases, the default wind field).
+    duration : float
+        Flight length, s (with ``calibration`` at least 600 s is used, Table III).
+    wind : object, optional
+        Anything with ``advected(t, pos_ned) -> (3, n)`` (m/s NED, blowing-to), e.g.
+        :class:`windcli.sim.wind.WindField`. Default: 7 m/s from 250 deg, von Karman
+        turbulence sigma 1 m/s, L = 100 m.
+    drag : {"quadratic", "linear"}
+        Drag model of eq. 7 with the SK8 coefficients.
+    imu_hz : float
+        IMU and integration rate, Hz; GPS runs at 5 Hz, ATT/RCOU/MAG/BARO/BAT at 10 Hz.
+    hover_alt : float
+        Hover height above the take-off point, m.
+    calibration : bool
+        A calibration hover: longer, and the mean wind steps through ``wind_levels`` (m/s)
+        along the mean direction (paper 001 Section IV-B), so the drag fit has a range.
+    origin : (lat deg, lon deg, alt m)
+        Take-off point = origin of the NED frame.
+    utc_start : datetime or float, optional
+        UTC of boot (t = 0); default 2026-06-15T10:00:00Z.
+    heading_deg : float
+        Yaw held during the flight, deg.
+    imu_noise : bool
+        Add sensor noise and biases (False: the exact specific force and rates).
+
+    Returns
+    -------
+    SimResult
+        Streams ``imu, gps, mag, baro, attitude, motors, battery``; truth at the IMU rate;
+        ``anemometer`` (TriSonica on a mast at the hover point, 5 Hz, UTC times).
+    """
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 0]))
+    if calibration:
+        duration = max(duration, 600.0)
+    if drag not in ("quadratic", "linear"):
+        raise ValueError(f"drag must be 'quadratic' or 'linear', got {drag!r}")
+    if utc_start is None:
+        utc_epoch = DEFAULT_UTC.timestamp()
+    elif isinstance(utc_start, _dt.datetime):
+        utc_epoch = utc_start.timestamp()
+    else:
+        utc_epoch = float(utc_start)
+    dt = 1.0 / imu_hz
+    t_log0 = 1.0  # s after boot: the first logged sample
+    t = t_log0 + np.arange(int(round(duration * imu_hz))) * dt
+    n = t.size
+    tr = t - t_log0
+    # reference: idle 3 s, climb 8 s, hover, descend 10 s, idle 3 s (smoothstep: C2 path)
+    t_up, t_climb, t_down = 3.0, 8.0, 10.0
+    t_land = duration - 3.0 - t_down
+    up = _smoothstep((tr - t_up) / t_climb) * (1.0 - _smoothstep((tr - t_land) / t_down))
+    pr = np.zeros((3, n))
+    pr[2] = -hover_alt * up
+    # the reference ends 0.3 m below ground: the vehicle settles instead of hovering at 0 m
+    pr[2] += 0.3 * _smoothstep((tr - (t_land + t_down - 1.5)) / 1.5)
+    vr = np.gradient(pr, dt, axis=1)
+    ar = np.gradient(vr, dt, axis=1)
+    idle = np.full(n, -1.0)
+    spin = 0.15 * MASS * G
+    pre = tr < t_up
+    idle[pre] = spin * np.clip(tr[pre] - 1.0, 0.0, 1.0)  # arm at 1 s, spin up over 1 s
+    post = tr > t_land + t_down
+    idle[post] = spin * np.clip(1.0 - (tr[post] - (t_land + t_down + 1.0)), 0.0, 1.0)
+    # wind
+    if wind is None:
+        wind = _default_wind(seed, duration)
+    if calibration:
+        wind = _SteppedWind(wind, list(wind_levels), t_up + t_climb, t_land)
+    hover_pt = np.array([0.0, 0.0, -hover_alt])
+    w = np.asarray(wind.advected(t, pr), dtype=np.float64)  # along the reference path
+    quadratic = drag == "quadratic"
+    drag_d = DRAG_QUADRATIC if quadratic else DRAG_LINEAR
+    i_hover = 1.5 + 0.065 * (MASS * G) ** 1.5  # A
+    battery = {
+        "v_full": 25.2,
+        "r_int": 0.012,  # ohm
+        "i_idle": 1.5,
+        "i_coeff": 0.065,  # A / N^1.5: electrical power ~ thrust^1.5 (momentum theory)
+        # the open-circuit voltage falls 2.1 V over the flight's charge (25.2 V -> 22.5 V)
+        "sag_per_ah": 2.1 / (i_hover * duration / 3600.0),
+    }
+    yaw_d = math.radians(heading_deg)
+    out = _integrate(t, dt, (pr, vr, ar), idle, w, drag_d, quadratic, yaw_d, battery)
+    pos, vel, quat = out[0:3], out[3:6], out[6:10].T.copy()
+    omega, acc, v_r, f_d, thrust = out[10:13], out[13:16], out[16:19], out[19:22], out[22]
+    R = _rotmat(quat)
+    roll, pitch, yaw = quat_to_euler(quat)
+    volt, current = out[23], out[24]
+
+    # IMU: specific force R^T (a - g e3) of the integrated motion, plus noise and biases
+    sf_ned = acc - np.array([0.0, 0.0, G])[:, None]
+    sf = np.einsum("nji,jn->in", R, sf_ned)
+    if imu_noise:
+        gyro_bias = _gauss_markov(rng, n, dt, 300.0, 0.003) + rng.normal(0, 0.002, (3, 1))
+        accel_bias = _gauss_markov(rng, n, dt, 300.0, 0.03) + rng.normal(0, 0.03, (3, 1))
+        gyro = omega + gyro_bias + rng.normal(0, 0.005, (3, n))
+        accel = sf + accel_bias + rng.normal(0, 0.08, (3, n))
+    else:
+        gyro_bias = accel_bias = np.zeros((3, n))
+        gyro, accel = omega.copy(), sf.copy()
+    streams: dict[str, dict[str, np.ndarray]] = {}
+    streams["imu"] = {
+        "t": t,
+        **{f"gyro_{a}": gyro[i] for i, a in enumerate("xyz")},
+        **{f"accel_{a}": accel[i] for i, a in enumerate("xyz")},
+    }
+    # GPS 5 Hz
+    gi = np.arange(0, n, max(1, int(round(imu_hz / 5.0))))
+    lat0, lon0, alt0 = origin
+    noisy = pos[:, gi] + rng.normal(0, [[0.15], [0.15], [0.3]], (3, gi.size))
+    lat, lon, alt = ned_to_geodetic(noisy[0], noisy[1], noisy[2], lat0, lon0, alt0)
+    gv = vel[:, gi] + rng.normal(0, [[0.05], [0.05], [0.08]], (3, gi.size))
+    streams["gps"] = {
+        "t": t[gi],
+        "lat": lat,
+        "lon": lon,
+        "alt": alt,
+        "vel_n": gv[0],
+        "vel_e": gv[1],
+        "vel_d": gv[2],
+        "fix": np.full(gi.size, 3, np.int64),
+        "num_sats": np.full(gi.size, 14, np.int64),
+        "hdop": np.full(gi.size, 0.7),
+    }
+    # 10 Hz streams
+    si = np.arange(0, n, max(1, int(round(imu_hz / 10.0))))
+    mag = np.einsum("nji,j->in", R[si], MAG_NED) + rng.normal(0, 0.003, (3, si.size))
+    streams["mag"] = {"t": t[si], **{f"mag_{a}": mag[i] for i, a in enumerate("xyz")}}
+    h = -pos[2, si]
+    press = 101325.0 * (1.0 - 2.25577e-5 * (alt0 + h)) ** 5.25588
+    press = press + rng.normal(0, 2.0, si.size)
+    temp = 21.0 - 0.0065 * h
+    streams["baro"] = {
+        "t": t[si],
+        "alt": h + rng.normal(0, 0.1, si.size),
+        "pressure": press,
+        "temperature": temp,
+    }
+    att_err = rng.normal(0, np.radians(0.2), (3, si.size))
+    streams["attitude"] = {
+        "t": t[si],
+        "roll": roll[si] + att_err[0],
+        "pitch": pitch[si] + att_err[1],
+        "yaw": np.mod(yaw[si] + att_err[2], 2 * np.pi),
+    }
+    # motors: per-motor thrust from the mixer (torque = J dw/dt + w x J w), then eq. 34
+    # inverted with that differential, so the four logged PWM reproduce the total thrust
+    wdot = np.gradient(omega, dt, axis=1)
+    jw = INERTIA[:, None] * omega
+    tau = INERTIA[:, None] * wdot + np.cross(omega, jw, axis=0)
+    per = _mixer_inverse() @ np.vstack([thrust, tau])  # (4, n) N
+    vnorm = (volt - THRUST_NORM["volt_mean"]) / THRUST_NORM["volt_std"]
+    pm0 = (pwm_for_thrust(thrust, volt).mean(axis=0) - THRUST_NORM["pwm_mean"]) / THRUST_NORM[
+        "pwm_std"
+    ]
+    slope = np.maximum(
+        -THRUST_COEFFS[1] + 2 * THRUST_COEFFS[3] * pm0 + THRUST_COEFFS[4] * vnorm, 0.5
+    )
+    delta = (per - thrust / 4.0) / slope  # normalised PWM differential, zero-sum
+    delta -= delta.mean(axis=0)
+    pwm = pwm_for_thrust(thrust, volt, delta)
+    pwm = np.clip(pwm, PWM_MIN, PWM_MAX)
+    pwm[:, thrust <= 0.0] = PWM_MIN
+    pwm_log = np.round(pwm[:, si])
+    streams["motors"] = {
+        "t": t[si],
+        **{f"pwm_{i + 1}": pwm_log[i] for i in range(4)},
+        **{
+            f"cmd_{i + 1}": np.clip((pwm_log[i] - PWM_MIN) / (PWM_MAX - PWM_MIN), 0.0, 1.0)
+            for i in range(4)
+        },
+    }
+    streams["battery"] = {
+        "t": t[si],
+        "voltage": volt[si] + rng.normal(0, 0.01, si.size),
+        "current": current[si] + rng.normal(0, 0.2, si.size),
+    }
+    truth = {
+        "t": t,
+        **{f"pos_{a}": pos[i] for i, a in enumerate("ned")},
+        **{f"vel_{a}": vel[i] for i, a in enumerate("ned")},
+        **{f"q{a}": quat[:, i] for i, a in enumerate("wxyz")},
+        "roll": roll,
+        "pitch": pitch,
+        "yaw": yaw,
+        **{f"omega_{a}": omega[i] for i, a in enumerate("xyz")},
+        **{f"gyro_bias_{a}": gyro_bias[i] for i, a in enumerate("xyz")},
+        **{f"accel_bias_{a}": accel_bias[i] for i, a in enumerate("xyz")},
+        **{f"wind_{a}": w[i] for i, a in enumerate("ned")},
+        **{f"v_r_{a}": v_r[i] for i, a in enumerate("xyz")},
+        "airspeed": np.linalg.norm(v_r, axis=0),
+        "thrust": thrust,
+        **{f"drag_{a}": f_d[i] for i, a in enumerate("xyz")},
+        "voltage": volt,
+    }
+    # anemometer: TriSonica on a mast at the hover point, 5 Hz, host clock +0.8 s
+    ai = np.arange(0, n, max(1, int(round(imu_hz / 5.0))))
+    wa = np.asarray(wind.advected(t[ai], hover_pt), dtype=np.float64)
+    wa = wa + rng.normal(0, 0.05, wa.shape)
+    anemometer = {
+        "kind": "trisonica",
+        "t": utc_epoch + t[ai],  # true UTC; the capture's stamps add clock_offset
+        "clock_offset": TRISONICA_CLOCK_OFFSET,
+        "mount": "mast",
+        "point_ned": hover_pt.tolist(),
+        "u": -wa[0],  # otsm: +U from north, +V from east, +W up
+        "v": -wa[1],
+        "w": -wa[2],
+        "temperature": 21.0 - 0.0065 * hover_alt + 0.3 * np.sin(t[ai] / 30.0),
+        "humidity": np.full(ai.size, 55.0),
+        "pressure": 101325.0 * (1.0 - 2.25577e-5 * (alt0 + hover_alt)) ** 5.25588
+        + np.zeros(ai.size),
+    }
+    params = {
+        "MOT_PWM_MIN": PWM_MIN,
+        "MOT_PWM_MAX": PWM_MAX,
+        "MOT_SPIN_MIN": 0.15,
+        "MOT_BAT_VOLT_MAX": 25.2,
+        "MOT_BAT_VOLT_MIN": 19.8,
+        "FRAME_CLASS": 1,
+        "FRAME_TYPE": 1,
+        **{f"SERVO{i}_FUNCTION": 32 + i for i in range(1, 5)},
+        "INS_GYRO_FILTER": 20,
+    }
+    meta: dict[str, Any] = {
+        "vehicle_type": "multirotor",
+        "origin": {"lat": float(lat0), "lon": float(lon0), "alt": float(alt0)},
+        "utc_epoch": utc_epoch,
+        "seed": seed,
+        "mass": MASS,
+        "drag_model": drag,
+        "drag_coefficients": list(drag_d),
+        "thrust_model": {"coefficients": list(THRUST_COEFFS), **THRUST_NORM},
+        "anemometer_clock_offset": TRISONICA_CLOCK_OFFSET,
+        "hover_alt": hover_alt,
+        "calibration": calibration,
+        "firmware": FIRMWARE,
+        "description": (
+            f"quad-hover: SK8-like quadcopter ({MASS} kg), {duration:.0f} s, hover at "
+            f"{hover_alt:g} m, {drag} drag, eq. 34 thrust"
+            + (f", calibration wind levels {list(wind_levels)} m/s" if calibration else "")
+        ),
+    }
+    if calibration:
+        meta["wind_levels"] = list(wind_levels)
+    return SimResult("quad-hover", streams, truth, params, anemometer, meta)
+
+
+# ------------------------------------------------------------------------- writer
+def write(result: SimResult, out_dir, name: str = "quad_hover") -> list[Path]:
+    """Write ``name.bin`` (ArduCopter 4.x DataFlash) and ``name_truth.parquet``.
+
+    The TriSonica capture of ``result.anemometer`` is written by the TriSonica writer.
+    Returns the paths written.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from windcli.sim.writers.dataflash import DataFlashWriter
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    s = result.streams
+    us = lambda tt: np.round(np.asarray(tt) * 1e6).astype(np.int64)  # noqa: E731
+    w = DataFlashWriter()
+    w.add_format("MSG", "QZ", "TimeUS,Message")
+    w.add_messages(
+        "MSG", TimeUS=[us(s["imu"]["t"][0])], Message=[result.meta.get("firmware", FIRMWARE)]
+    )
+    w.add_format(
+        "IMU",
+        "QBffffffIIfBBHH",
+        "TimeUS,I,GyrX,GyrY,GyrZ,AccX,AccY,AccZ,EG,EA,T,GH,AH,GHz,AHz",
+        units="s#EEEooo--O--zz",
+        mults="F-000000-----00",
+    )
+    imu = s["imu"]
+    hz = int(round(imu["t"].size / max(imu["t"][-1] - imu["t"][0], 1e-9)))
+    w.add_messages(
+        "IMU",
+        TimeUS=us(imu["t"]),
+        I=0,
+        **{f"Gyr{a.upper()}": imu[f"gyro_{a}"] for a in "xyz"},
+        **{f"Acc{a.upper()}": imu[f"accel_{a}"] for a in "xyz"},
+        EG=0,
+        EA=0,
+        T=35.0,
+        GH=1,
+        AH=1,
+        GHz=hz,
+        AHz=hz,
+    )
+    g = s["gps"]
+    utc = result.meta["utc_epoch"] + g["t"]
+    gps_s = utc + gps_leap_seconds(float(utc[0])) - GPS_EPOCH_UNIX
+    w.add_format(
+        "GPS",
+        "QBBIHBcLLeffffB",
+        "TimeUS,I,Status,GMS,GWk,NSats,HDop,Lat,Lng,Alt,Spd,GCrs,VZ,Yaw,U",
+        units="s#-s-S-DUmnhnh-",
+        mults="F--C--0GGB000--",
+    )
+    w.add_messages(
+        "GPS",
+        TimeUS=us(g["t"]),
+        I=0,
+        Status=g["fix"],
+        GMS=np.round((gps_s % 604800) * 1e3),
+        GWk=(gps_s // 604800).astype(np.int64),
+        NSats=g["num_sats"],
+        HDop=g["hdop"],
+        Lat=g["lat"],
+        Lng=g["lon"],
+        Alt=g["alt"],
+        Spd=np.hypot(g["vel_n"], g["vel_e"]),
+        GCrs=np.degrees(np.arctan2(g["vel_e"], g["vel_n"])) % 360,
+        VZ=g["vel_d"],
+        Yaw=0.0,
+        U=1,
+    )
+    a = s["attitude"]
+    w.add_format(
+        "ATT",
+        "QccccCCCCB",
+        "TimeUS,DesRoll,Roll,DesPitch,Pitch,DesYaw,Yaw,ErrRP,ErrYaw,AEKF",
+        units="sddddhhdd-",
+        mults="F000000000",
+    )
+    r, p, y = (np.degrees(a[k]) for k in ("roll", "pitch", "yaw"))
+    w.add_messages(
+        "ATT",
+        TimeUS=us(a["t"]),
+        DesRoll=r,
+        Roll=r,
+        DesPitch=p,
+        Pitch=p,
+        DesYaw=y % 360,
+        Yaw=y % 360,
+        ErrRP=0.01,
+        ErrYaw=0.02,
+        AEKF=3,
+    )
+    m = s["mag"]
+    w.add_format(
+        "MAG",
+        "QBhhhhhhhhhBI",
+        "TimeUS,I,MagX,MagY,MagZ,OfsX,OfsY,OfsZ,MOX,MOY,MOZ,Health,S",
+        units="s#GGGGGGGGG-s",
+        mults="FCCCCCCCCCC-F",
+    )
+    w.add_messages(
+        "MAG",
+        TimeUS=us(m["t"]),
+        I=0,
+        **{f"Mag{c.upper()}": m[f"mag_{c}"] * 1000.0 for c in "xyz"},  # mGauss
+        OfsX=0,
+        OfsY=0,
+        OfsZ=0,
+        MOX=0,
+        MOY=0,
+        MOZ=0,
+        Health=1,
+        S=us(m["t"]),
+    )
+    b = s["baro"]
+    w.add_format(
+        "BARO",
+        "QBfffcIffB",
+        "TimeUS,I,Alt,Press,Temp,CRt,SMS,Offset,GndTemp,Health",
+        units="s#mPOnsmO-",
+        mults="F-00B0C?0-",
+    )
+    w.add_messages(
+        "BARO",
+        TimeUS=us(b["t"]),
+        I=0,
+        Alt=b["alt"],
+        Press=b["pressure"],
+        Temp=b["temperature"],
+        CRt=0.0,
+        SMS=us(b["t"]) // 1000,
+        Offset=0.0,
+        GndTemp=21.0,
+        Health=1,
+    )
+    mo = s["motors"]
+    w.add_format(
+        "RCOU",
+        "QHHHHHHHHHHHHHH",
+        "TimeUS," + ",".join(f"C{i}" for i in range(1, 15)),
+        units="sYYYYYYYYYYYYYY",
+        mults="F00000000000000",
+    )
+    chans = {f"C{i}": (mo[f"pwm_{i}"] if i <= 4 else 0) for i in range(1, 15)}
+    w.add_messages("RCOU", TimeUS=us(mo["t"]), **chans)
+    bt = s["battery"]
+    dtb = np.diff(bt["t"], prepend=bt["t"][0])
+    w.add_format(
+        "BAT",
+        "QBfffffcfBB",
+        "TimeUS,Inst,Volt,VoltR,Curr,CurrTot,EnrgTot,Temp,Res,RemPct,H",
+        units="s#vvAaXOw%-",
+        mults="F-000!/000-",
+    )
+    w.add_messages(
+        "BAT",
+        TimeUS=us(bt["t"]),
+        Inst=0,
+        Volt=bt["voltage"],
+        VoltR=bt["voltage"] + 0.012 * bt["current"],
+        Curr=bt["current"],
+        CurrTot=np.cumsum(bt["current"] * dtb) / 3.6,  # mAh
+        EnrgTot=np.cumsum(bt["current"] * bt["voltage"] * dtb) / 3600.0,
+        Temp=25.0,
+        Res=0.012,
+        RemPct=90,
+        H=1,
+    )
+    w.params.update(result.params)
+    bin_path = out / f"{name}.bin"
+    w.write(bin_path)
+    ts = result.truth_stream()
+    fields = [
+        pa.field(k, pa.from_numpy_dtype(v.dtype), metadata={"unit": ts.units[k]})
+        for k, v in ts.columns.items()
+    ]
+    import json
+
+    schema = pa.schema(
+        fields,
+        metadata={
+            "windcli.truth": json.dumps(
+                {"scenario": result.scenario, **result.meta}, default=_json_default
+            )
+        },
+    )
+    table = pa.Table.from_arrays([pa.array(v) for v in ts.columns.values()], schema=schema)
+    truth_path = out / f"{name}_truth.parquet"
+    pq.write_table(table, truth_path, compression="zstd")
+    return [bin_path, truth_path]
+
+
+def _json_default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
