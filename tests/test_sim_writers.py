@@ -14,13 +14,14 @@ import pyarrow.parquet as pq
 import pytest
 
 from windcli import geometry, io
+from windcli.atomic import atomic_write
 from windcli.io import trisonica as tri_reader
 from windcli.sim.base import SimResult
 from windcli.sim.writers import paparazzi as pp
 from windcli.sim.writers.paparazzi import geodetic_to_utm, write_paparazzi
 from windcli.sim.writers.tower import write_tower
 from windcli.sim.writers.trisonica import uvw_from_ned, write_trisonica
-from windcli.sim.writers.truth import atomic_write, read_truth, write_truth
+from windcli.sim.writers.truth import read_truth, write_truth
 
 TOD = 1781517600.0  # 2026-06-15T10:00:00Z
 HOME = (52.0017, 4.3736, 1.5)

@@ -37,6 +37,8 @@ from typing import Any
 
 import numpy as np
 
+from windcli.atomic import publish_mode
+
 SCHEMA_VERSION = 1
 
 #: Units of the standard column names. Readers may add others through ``Stream(units=...)``.
@@ -349,6 +351,7 @@ class Flight:
         folder.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".tmp", dir=folder.parent))
         try:
+            publish_mode(tmp, is_dir=True)
             meta_json = self.meta.to_json()
             for name, s in self.streams.items():
                 fields = [

@@ -54,8 +54,8 @@ from typing import Any
 import numpy as np
 
 from windcli import geometry
+from windcli.atomic import atomic_write
 from windcli.io.paparazzi import ACCEL_FRAC, GYRO_FRAC, MAG_FRAC
-from windcli.sim.writers.truth import atomic_write
 
 #: 2026-06-15T10:00:00Z, the default session start (the interim sample logs' date)
 DEFAULT_TIME_OF_DAY = 1781517600.0

@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from windcli.atomic import atomic_write
 from windcli.sim.writers.trisonica import iso_stamps
-from windcli.sim.writers.truth import atomic_write
 
 
 def height_label(h: float) -> str:

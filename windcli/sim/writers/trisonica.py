@@ -29,9 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
+from windcli.atomic import atomic_write
 from windcli.geometry import direction_from
 from windcli.io.trisonica import ORIENTUV, instrument_components
-from windcli.sim.writers.truth import atomic_write
 
 #: the instrument's error value of each tag (real captures: -99.53, -99.51, -99.40 ...)
 ERROR_VALUES = {"S": "53", "S2": "51", "U": "40", "V": "41", "W": "63", "T": "44"}

@@ -6,9 +6,6 @@ the schema of every other windcli stream file: a ``unit`` entry in the metadata 
 the flight metadata as JSON under ``windcli.flight`` and the stream name and attributes under
 ``windcli.stream``. pandas, polars, duckdb and pyarrow open it unchanged;
 :func:`read_truth` gives it back as a :class:`~windcli.flight.Stream`.
-
-This module also holds :func:`atomic_write`, the temporary-file-then-rename helper the text
-writers (:mod:`.paparazzi`, :mod:`.trisonica`, :mod:`.tower`) share.
 """
 
 from __future__ import annotations
@@ -25,34 +22,6 @@ import numpy as np
 
 from windcli.flight import Flight, FlightMeta, Stream
 from windcli.sim.base import TRUTH_COLUMNS
-
-
-def atomic_write(path: str | os.PathLike, data: str | bytes) -> Path:
-    """Write ``data`` to ``path`` through a temporary sibling file and a rename.
-
-    A reader (or a crash) never sees a half-written file: the temporary file is complete and
-    flushed before :func:`os.replace` swaps it in, which is atomic on POSIX and Windows.
-    ``str`` data is written as UTF-8 with ``\\n`` line ends on every platform.
-
-    Returns
-    -------
-    pathlib.Path
-        ``path``.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    raw = data.encode("utf-8") if isinstance(data, str) else bytes(data)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(raw)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
 
 
 def _as_stream(stream: Stream | Mapping[str, Any], name: str) -> Stream:
