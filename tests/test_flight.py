@@ -171,3 +171,16 @@ def test_clean_time_drops_nan_repeats_and_backward_jumps():
     assert dropped == 5
     same, zero = clean_time({"t": np.array([0.0, 1.0])})
     assert zero == 0 and same["t"].tolist() == [0.0, 1.0]
+
+
+def test_written_folder_and_files_are_not_private(tmp_path):
+    import os
+    import stat
+
+    old = os.umask(0o022)
+    try:
+        out = make_flight().write(tmp_path / "flight")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE(out.stat().st_mode) == 0o755
+    assert stat.S_IMODE((out / "imu.parquet").stat().st_mode) == 0o644
