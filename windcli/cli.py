@@ -243,5 +243,74 @@ def info(path, fmt, **kw):
     click.echo(format_summary(flight, str(path)))
 
 
+def _wind_mean(value: str | None):
+    if value is None:
+        return None
+    try:
+        parts = [float(x) for x in value.split(",")]
+    except ValueError:
+        parts = []
+    if len(parts) != 3:
+        raise click.BadParameter("give three numbers N,E,D in m/s, e.g. --wind-mean=-2,-5,0")
+    return tuple(parts)
+
+
+@main.command()
+@click.argument("scenario")
+@click.option("--seed", default=0, show_default=True, help="Seed of all random numbers.")
+@click.option("--duration", type=float, help="Flight duration (s); default per scenario.")
+@click.option(
+    "--wind-mean",
+    help="Mean wind N,E,D in m/s, the direction it blows TO (e.g. -2.4,-6.6,0).",
+)
+@click.option(
+    "--wind-from",
+    type=(float, float),
+    help="Mean wind as SPEED DIRECTION: m/s and degrees it comes FROM (e.g. 7 250).",
+)
+@click.option("--turbulence", type=float, help="Turbulence intensity sigma (m/s); 0 for none.")
+@click.option("--length", type=float, help="Turbulence length scale (m).")
+@click.option(
+    "-o",
+    "--out",
+    "out_dir",
+    default="simulated",
+    show_default=True,
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Folder receiving the logs, the truth and a description.",
+)
+@click.option("--name", help="File name stem (default: the scenario name).")
+@guarded
+def simulate(scenario, seed, duration, wind_mean, wind_from, turbulence, length, out_dir, name):
+    """Simulate a flight with known truth and write it in the real log formats.
+
+    \b
+    Scenarios:
+      quad-hover         quadcopter holding position in turbulent wind  -> .bin + TriSonica
+      quad-calibration   long hover through several wind levels         -> .bin + TriSonica
+      fixedwing-survey   box survey at 15 m/s (paper 000)               -> Paparazzi + tower CSV
+      fixedwing-helix    MTD2 descending helix (paper 002)              -> .bin
+    Every flight also gets NAME_truth.parquet (the state at the IMU rate) and NAME_README.txt.
+
+    \b
+    Examples:
+      windcli simulate quad-hover --seed 3 -o sim/
+      windcli simulate quad-hover --wind-from 9 270 --turbulence 1.5 --duration 300
+      windcli simulate fixedwing-survey --seed 1 -o sim/ && windcli ingest sim/fixedwing_survey.log
+    """
+    from windcli.sim import scenarios
+
+    mean = _wind_mean(wind_mean)
+    if wind_from is not None:
+        if mean is not None:
+            raise click.BadParameter("give --wind-mean or --wind-from, not both")
+        mean = scenarios._from(*wind_from)
+    result = scenarios.run(
+        scenario, seed=seed, duration=duration, wind_mean=mean, turbulence=turbulence, length=length
+    )
+    files = scenarios.write(result, out_dir, name)
+    click.echo(scenarios.describe(result, files))
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

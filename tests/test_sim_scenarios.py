@@ -1,0 +1,75 @@
+"""``windcli simulate`` end to end: every scenario written in its real formats and read back."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from windcli import io
+from windcli.cli import main
+from windcli.sim import scenarios
+from windcli.sim.writers.truth import read_truth
+
+
+def simulate_cli(tmp_path, *args):
+    r = CliRunner().invoke(main, ["simulate", *args, "-o", str(tmp_path)])
+    assert r.exit_code == 0, r.output
+    return r.output
+
+
+def test_quad_hover_written_and_read_back(tmp_path):
+    out = simulate_cli(tmp_path, "quad-hover", "--seed", "2", "--duration", "30")
+    assert "quad_hover.bin" in out and "quad_hover_trisonica.txt" in out
+    f = io.read(tmp_path / "quad_hover.bin")
+    assert f.meta.format == "dataflash" and f.meta.vehicle_type == "multirotor"
+    assert {"imu", "gps", "attitude", "motors", "battery"} <= set(f.streams)
+    a = io.read(tmp_path / "quad_hover_trisonica.txt")
+    truth = read_truth(tmp_path / "quad_hover_truth.parquet")
+    # the mast anemometer sees the mean wind the scenario was given (7 m/s from 250 deg)
+    w = a["wind_truth"]
+    assert np.nanmean(w["speed"]) == pytest.approx(7.0, abs=1.0)
+    assert np.degrees(np.nanmedian(w["direction_from"])) == pytest.approx(250, abs=10)
+    # the capture's clock runs 0.8 s ahead of the log's GPS time, as documented
+    assert a.meta.utc_epoch - (f.meta.utc_epoch + truth["t"][0]) == pytest.approx(0.8, abs=0.25)
+    assert len(truth) == len(f["imu"])
+
+
+def test_wind_options(tmp_path):
+    simulate_cli(
+        tmp_path, "quad-hover", "--duration", "20", "--wind-from", "4", "90", "--turbulence", "0"
+    )
+    truth = read_truth(tmp_path / "quad_hover_truth.parquet")
+    assert np.allclose(truth["wind_e"], -4.0, atol=1e-9) and np.allclose(
+        truth["wind_n"], 0, atol=1e-9
+    )
+
+
+def test_fixedwing_survey_written_and_read_back(tmp_path):
+    simulate_cli(tmp_path, "fixedwing-survey", "--seed", "1", "--duration", "40")
+    f = io.read(tmp_path / "fixedwing_survey.log")
+    assert f.meta.format == "paparazzi" and f.meta.vehicle_type == "fixedwing"
+    assert {"imu", "gps", "attitude", "airspeed", "air_angles"} <= set(f.streams)
+    tower = io.read(tmp_path / "fixedwing_survey_tower.csv", height=45.0)
+    assert tower["wind_truth"].attrs["height"] == 45.0
+    # paper 000's wind (4 cos 30, 4 sin 30, 0.5)
+    w = tower["wind_truth"]
+    assert np.nanmean(w["wind_n"]) == pytest.approx(4 * np.cos(np.pi / 6), abs=0.05)
+    assert np.nanmean(w["wind_d"]) == pytest.approx(0.5, abs=0.05)
+
+
+def test_unknown_scenario_is_one_line(tmp_path):
+    r = CliRunner().invoke(main, ["simulate", "zeppelin", "-o", str(tmp_path)])
+    assert r.exit_code == 2
+    assert r.output.startswith("windcli: error: unknown scenario 'zeppelin'")
+
+
+def test_same_seed_same_flight_and_monte_carlo_seeds():
+    a = scenarios.run("fixedwing-survey", seed=5, duration=20.0)
+    b = scenarios.run("fixedwing-survey", seed=5, duration=20.0)
+    assert all(np.array_equal(a.truth[k], b.truth[k]) for k in a.truth)
+    runs = scenarios.monte_carlo("fixedwing-survey", 3, seed0=5, workers=2, duration=20.0)
+    assert len(runs) == 3
+    flight0, truth0 = runs[0]
+    assert np.array_equal(truth0["pos_n"], a.truth["pos_n"])  # flight i has seed seed0 + i
+    assert not np.array_equal(runs[1][0]["imu"]["gyro_x"], flight0["imu"]["gyro_x"])

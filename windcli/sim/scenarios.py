@@ -1,0 +1,280 @@
+"""The scenario registry behind ``windcli simulate`` and the Monte-Carlo campaigns.
+
+Each scenario is a vehicle simulator (``windcli.sim.quad``, ``fixedwing``, ``helix``) with
+its default options, a wind field, and the real log formats its flights are written in:
+
+=================== ============================ ===========================================
+scenario            simulator                    written as
+=================== ============================ ===========================================
+quad-hover          quad.simulate                DataFlash .bin + TriSonica capture (mast)
+quad-calibration    quad.simulate(calibration)   DataFlash .bin + TriSonica capture (mast)
+fixedwing-survey    fixedwing.simulate           Paparazzi .log/.data + 10 Hz tower CSV
+fixedwing-helix     helix.simulate               DataFlash .bin (ArduPlane layouts)
+=================== ============================ ===========================================
+
+Every flight also gets ``truth.parquet`` (the state at the IMU rate) and ``README.txt`` (what
+was simulated). :func:`monte_carlo` returns N seeded flights in memory, using all cores.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import os
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from windcli.errors import WindcliError
+from windcli.sim.base import SimResult
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    module: str
+    description: str
+    options: dict[str, Any] = field(default_factory=dict)
+    #: default wind: mean (NED blowing-to, m/s), turbulence sigma (m/s), length scale (m), model
+    wind: dict[str, Any] = field(default_factory=dict)
+
+
+def _from(speed: float, from_deg: float, down: float = 0.0) -> tuple[float, float, float]:
+    d = np.radians(from_deg)
+    return (-speed * float(np.cos(d)), -speed * float(np.sin(d)), down)
+
+
+SCENARIOS: dict[str, Scenario] = {
+    s.name: s
+    for s in (
+        Scenario(
+            "quad-hover",
+            "windcli.sim.quad",
+            "SK8-like quadcopter (7.91 kg) holding position in turbulent wind (paper 001)",
+            {},
+            {"mean": _from(7.0, 250.0), "sigma": 1.0, "length": 100.0, "model": "vonkarman"},
+        ),
+        Scenario(
+            "quad-calibration",
+            "windcli.sim.quad",
+            "long calibration hover through several wind levels (paper 001 calibration flights)",
+            {"calibration": True},
+            {"mean": _from(6.0, 250.0), "sigma": 0.8, "length": 100.0, "model": "vonkarman"},
+        ),
+        Scenario(
+            "fixedwing-survey",
+            "windcli.sim.fixedwing",
+            "fixed-wing 300 m x 200 m box survey at 15 m/s in constant wind (paper 000, Sec. V)",
+            {},
+            {"mean": (4 * np.cos(np.pi / 6), 4 * np.sin(np.pi / 6), 0.5), "sigma": 0.0},
+        ),
+        Scenario(
+            "fixedwing-helix",
+            "windcli.sim.helix",
+            "MTD2 aircraft, level flight then a descending helical turn at 20 m/s, 1-D von Karman "
+            "turbulence L = 20 ft, sigma = 10 ft/s (paper 002, Sec. 5)",
+            {},
+            {"mean": (0.0, 0.0, 0.0), "sigma": 3.048, "length": 6.096, "model": "vonkarman"},
+        ),
+    )
+}
+
+
+def scenario(name: str) -> Scenario:
+    if name not in SCENARIOS:
+        raise WindcliError(f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS)}")
+    return SCENARIOS[name]
+
+
+def make_wind(sc: Scenario, seed: int, duration: float | None = None, **overrides):
+    """The scenario's wind field (``windcli.sim.wind.WindField``) with user overrides."""
+    from windcli.sim.wind import WindField
+
+    w = {**sc.wind, **{k: v for k, v in overrides.items() if v is not None}}
+    # the frozen field must cover the air the vehicle meets: mean wind (hover) or
+    # airspeed (at most ~25 m/s here) times the duration, with a margin
+    speed = float(np.linalg.norm(w.get("mean", (0.0, 0.0, 0.0)))) + 25.0
+    extent = max(5000.0, 1.2 * speed * (duration or 600.0))
+    return WindField(
+        extent=extent,
+        mean=tuple(w.get("mean", (0.0, 0.0, 0.0))),
+        sigma=w.get("sigma", 0.0),
+        length=w.get("length", 200.0),
+        model=w.get("model", "vonkarman") if w.get("sigma", 0.0) else "none",
+        seed=seed + 7919,  # the wind's stream of random numbers is not the sensors'
+    )
+
+
+def run(
+    name: str,
+    seed: int = 0,
+    duration: float | None = None,
+    wind_mean=None,
+    turbulence: float | None = None,
+    length: float | None = None,
+    **options,
+) -> SimResult:
+    """Simulate one flight of scenario ``name``.
+
+    Parameters
+    ----------
+    name
+        A key of :data:`SCENARIOS`.
+    seed
+        Seed of every random number of the flight (sensors and wind).
+    duration
+        Flight duration (s); the scenario's default when ``None``.
+    wind_mean
+        Mean wind (N, E, D blowing-to, m/s); the scenario's default when ``None``.
+    turbulence, length
+        Turbulence intensity (m/s, per component) and length scale (m).
+    **options
+        Passed to the vehicle simulator.
+    """
+    sc = scenario(name)
+    mod = importlib.import_module(sc.module)
+    wind = make_wind(sc, seed, duration, mean=wind_mean, sigma=turbulence, length=length)
+    kw = {**sc.options, **options}
+    if duration is not None:
+        kw["duration"] = duration
+    result = mod.simulate(seed=seed, wind=wind, **kw)
+    result.meta.setdefault("seed", seed)
+    result.meta["wind"] = {
+        "mean": [float(x) for x in wind.mean] if hasattr(wind, "mean") else None,
+        "sigma": turbulence if turbulence is not None else sc.wind.get("sigma"),
+        "length": length if length is not None else sc.wind.get("length"),
+        "model": sc.wind.get("model", "none"),
+    }
+    return result
+
+
+def write(result: SimResult, out_dir: str | os.PathLike, name: str | None = None) -> list[Path]:
+    """Write a simulated flight in its scenario's real formats, plus truth and a description."""
+    from windcli.sim.writers.truth import write_truth
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = name or result.scenario.replace("-", "_")
+    sc = scenario(result.scenario)
+    written: list[Path] = []
+    if sc.module == "windcli.sim.fixedwing":
+        from windcli.sim.writers.paparazzi import write_paparazzi
+
+        written += list(
+            write_paparazzi(
+                out / stem,
+                result.streams,
+                ac_id=1,
+                time_of_day=result.meta.get("utc_epoch"),
+                airframe="windcli simulated fixed-wing",
+                params=result.params,
+                origin=result.meta.get("origin"),
+            )
+        )
+    else:
+        mod = importlib.import_module(sc.module)
+        written += [p for p in mod.write(result, out, stem) if p.suffix != ".parquet"]
+    a = result.anemometer
+    if a is not None and a.get("kind") == "trisonica":
+        from windcli.sim.writers.trisonica import write_trisonica
+
+        p = out / f"{stem}_trisonica.txt"
+        write_trisonica(
+            p,
+            np.asarray(a["t"]) + a.get("clock_offset", 0.0),  # the logger PC's clock
+            a["u"],
+            a["v"],
+            a["w"],
+            temperature=a.get("temperature"),
+            humidity=a.get("humidity"),
+            pressure_hpa=a.get("pressure_hpa"),
+            errors=a.get("errors"),
+        )
+        written.append(p)
+    elif a is not None and a.get("kind") == "tower":
+        from windcli.sim.writers.tower import write_tower
+
+        p = out / f"{stem}_tower.csv"
+        write_tower(p, a["t"], a["levels"], temperature=a.get("temperature"))
+        written.append(p)
+    written.append(
+        write_truth(
+            out / f"{stem}_truth.parquet",
+            result.truth_stream(),
+            meta={
+                "scenario": result.scenario,
+                "seed": result.meta.get("seed"),
+                "utc_epoch": result.meta.get("utc_epoch"),
+                "origin": result.meta.get("origin"),
+            },
+        )
+    )
+    desc = out / f"{stem}_README.txt"
+    desc.write_text(describe(result, written) + "\n")
+    written.append(desc)
+    return written
+
+
+def describe(result: SimResult, files: list[Path] | None = None) -> str:
+    """A short human description of what was simulated."""
+    sc = scenario(result.scenario)
+    t = result.truth["t"]
+    lines = [
+        f"scenario: {result.scenario} - {sc.description}",
+        f"seed: {result.meta.get('seed')}, duration {t[-1] - t[0]:.1f} s, {len(t)} truth samples",
+        f"wind: {json.dumps(result.meta.get('wind'))}",
+    ]
+    if "wind_n" in result.truth:
+        w = np.stack([result.truth[f"wind_{a}"] for a in "ned"])
+        lines.append(
+            "wind at the vehicle (mean, std) N/E/D m/s: "
+            + ", ".join(f"{m:.2f} +- {s:.2f}" for m, s in zip(w.mean(1), w.std(1), strict=True))
+        )
+    for k, v in sorted(result.meta.items()):
+        if k not in ("wind", "seed"):
+            lines.append(f"{k}: {v}")
+    lines.append("streams: " + ", ".join(f"{k} ({len(v['t'])})" for k, v in result.streams.items()))
+    if files:
+        lines.append("files: " + ", ".join(p.name for p in files))
+    return "\n".join(lines)
+
+
+def _one(args):
+    name, seed, kw = args
+    r = run(name, seed=seed, **kw)
+    return r.to_flight(), r.truth_stream()
+
+
+def monte_carlo(
+    name: str,
+    n: int,
+    seed0: int = 0,
+    workers: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    **kw,
+):
+    """N seeded flights of a scenario in memory: a list of (Flight, truth Stream).
+
+    Flight ``i`` uses seed ``seed0 + i``, so any one can be rerun alone. The flights are
+    simulated in ``workers`` processes (default: all cores).
+    """
+    jobs = [(name, seed0 + i, kw) for i in range(n)]
+    workers = workers or os.cpu_count() or 1
+    if workers == 1 or n == 1:
+        out = []
+        for i, j in enumerate(jobs):
+            out.append(_one(j))
+            if progress:
+                progress(i + 1, n)
+        return out
+    out = []
+    with ProcessPoolExecutor(max_workers=workers) as ex:
+        for i, r in enumerate(ex.map(_one, jobs, chunksize=max(1, n // (4 * workers)))):
+            out.append(r)
+            if progress:
+                progress(i + 1, n)
+    return out
