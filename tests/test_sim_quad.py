@@ -159,8 +159,19 @@ def test_write_read_back(tmp_path, strong):
     import pyarrow.parquet as pq
 
     from windcli.io import read
+    from windcli.sim.writers.ardupilot import write_ardupilot_bin
+    from windcli.sim.writers.truth import write_truth
 
-    paths = quad.write(strong, tmp_path, "q")
+    paths = [
+        write_ardupilot_bin(
+            tmp_path / "q.bin",
+            strong.streams,
+            strong.params,
+            strong.meta["firmware"],
+            strong.meta["utc_epoch"],
+        ),
+        write_truth(tmp_path / "q_truth.parquet", strong.truth_stream()),
+    ]
     fl = read(paths[0])
     s = strong.streams
     tol = {"imu": 1e-5, "mag": 1.1e-3, "attitude": 1e-3, "battery": 1e-4, "baro": 1e-3}

@@ -73,3 +73,15 @@ def test_same_seed_same_flight_and_monte_carlo_seeds():
     flight0, truth0 = runs[0]
     assert np.array_equal(truth0["pos_n"], a.truth["pos_n"])  # flight i has seed seed0 + i
     assert not np.array_equal(runs[1][0]["imu"]["gyro_x"], flight0["imu"]["gyro_x"])
+
+
+def test_fixedwing_helix_written_and_read_back(tmp_path):
+    simulate_cli(tmp_path, "fixedwing-helix", "--seed", "1", "--duration", "30")
+    f = io.read(tmp_path / "fixedwing_helix.bin")
+    assert f.meta.vehicle_type == "fixedwing" and "ArduPlane" in f.meta.info["firmware"]
+    truth = read_truth(tmp_path / "fixedwing_helix_truth.parquet")
+    aa = f["air_angles"]
+    # the 5-hole probe's angles, logged in AOA, follow the true ones (noise + 0.01 deg steps)
+    alpha_true = np.interp(aa["t"], truth["t"], truth["alpha"])
+    assert np.std(aa["alpha"] - alpha_true) < np.radians(1.0)
+    assert np.mean(f["airspeed"]["airspeed"]) == pytest.approx(20.0, abs=1.0)

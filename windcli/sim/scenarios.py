@@ -9,7 +9,8 @@ scenario            simulator                    written as
 quad-hover          quad.simulate                DataFlash .bin + TriSonica capture (mast)
 quad-calibration    quad.simulate(calibration)   DataFlash .bin + TriSonica capture (mast)
 fixedwing-survey    fixedwing.simulate           Paparazzi .log/.data + 10 Hz tower CSV
-fixedwing-helix     helix.simulate               DataFlash .bin (ArduPlane layouts)
+fixedwing-helix     helix.simulate               DataFlash .bin (ArduPlane: IMU, GPS, ATT,
+                                                 ARSP, AOA with the 5-hole probe's angles)
 =================== ============================ ===========================================
 
 Every flight also gets ``truth.parquet`` (the state at the IMU rate) and ``README.txt`` (what
@@ -31,6 +32,8 @@ import numpy as np
 
 from windcli.errors import WindcliError
 from windcli.sim.base import SimResult
+
+FIRMWARE = "ArduCopter V4.5.7 (windcli simulation)"
 
 
 @dataclass(frozen=True)
@@ -176,8 +179,19 @@ def write(result: SimResult, out_dir: str | os.PathLike, name: str | None = None
             )
         )
     else:
-        mod = importlib.import_module(sc.module)
-        written += [p for p in mod.write(result, out, stem) if p.suffix != ".parquet"]
+        from windcli.sim.writers.ardupilot import write_ardupilot_bin
+
+        plane = result.meta.get("vehicle_type") == "fixedwing"
+        default_fw = "ArduPlane V4.5.7 (windcli simulation)" if plane else FIRMWARE
+        written.append(
+            write_ardupilot_bin(
+                out / f"{stem}.bin",
+                result.streams,
+                result.params,
+                firmware=result.meta.get("firmware", default_fw),
+                utc_epoch=result.meta["utc_epoch"],
+            )
+        )
     a = result.anemometer
     if a is not None and a.get("kind") == "trisonica":
         from windcli.sim.writers.trisonica import write_trisonica
