@@ -685,7 +685,12 @@ def _simulate_batch(seeds, vector, wind, aero, body, opts) -> list[SimResult]:
         Y, K1, U = Y[..., None], K1[..., None], U[..., None]
     out = []
     for j, (seed, rng, W) in enumerate(zip(seeds, rngs, Ws, strict=True)):
-        o = {"seed": seed, **opts, "wind": None if wind is None else repr(wind)}
+        # a stable description (a repr would carry the object's address)
+        if wind is None or not hasattr(wind, "describe"):
+            wdesc = None if wind is None else type(wind).__name__
+        else:
+            wdesc = wind.describe()
+        o = {"seed": seed, **opts, "wind": wdesc}
         out.append(_assemble(Y[..., j], K1[..., j], U[..., j], W, ds, h, rng, P, tr, rho, o))
     return out
 

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from windcli.errors import WindcliError
+from windcli.flight import Stream
 from windcli.sim.base import SimResult
 
 FIRMWARE = "ArduCopter V4.5.7 (windcli simulation)"
@@ -145,6 +146,7 @@ def run(
     if duration is not None:
         kw["duration"] = duration
     result = mod.simulate(seed=seed, wind=wind, **kw)
+    result.scenario = name  # quad-calibration is quad.simulate(calibration=True)
     result.meta.setdefault("seed", seed)
     result.meta["wind"] = {
         "mean": [float(x) for x in wind.mean] if hasattr(wind, "mean") else None,
@@ -155,14 +157,47 @@ def run(
     return result
 
 
-def write(result: SimResult, out_dir: str | os.PathLike, name: str | None = None) -> list[Path]:
-    """Write a simulated flight in its scenario's real formats, plus truth and a description."""
+def _decimate(cols: dict, hz: float | None) -> dict:
+    """Every k-th row, so that the rate is at most ``hz`` (as a logger logs every k-th sample)."""
+    t = np.asarray(cols["t"])
+    if hz is None or len(t) < 2:
+        return cols
+    k = max(1, int(round((len(t) - 1) / (t[-1] - t[0]) / hz)))
+    return {c: np.asarray(v)[::k] for c, v in cols.items()}
+
+
+def write(
+    result: SimResult,
+    out_dir: str | os.PathLike,
+    name: str | None = None,
+    imu_log_hz: float | None = None,
+    truth_hz: float | None = None,
+) -> list[Path]:
+    """Write a simulated flight in its scenario's real formats, plus truth and a description.
+
+    Parameters
+    ----------
+    result
+        The simulated flight.
+    out_dir
+        Folder receiving the files.
+    name
+        File name stem (default: the scenario name with underscores).
+    imu_log_hz
+        Log the IMU at this rate (every k-th sample), as an autopilot without fast IMU
+        logging does; default: every sample.
+    truth_hz
+        Write the truth at this rate; default: the IMU rate.
+    """
     from windcli.sim.writers.truth import write_truth
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     stem = name or result.scenario.replace("-", "_")
     sc = scenario(result.scenario)
+    streams = dict(result.streams)
+    if imu_log_hz is not None and "imu" in streams:
+        streams["imu"] = _decimate(streams["imu"], imu_log_hz)
     written: list[Path] = []
     if sc.module == "windcli.sim.fixedwing":
         from windcli.sim.writers.paparazzi import write_paparazzi
@@ -170,7 +205,7 @@ def write(result: SimResult, out_dir: str | os.PathLike, name: str | None = None
         written += list(
             write_paparazzi(
                 out / stem,
-                result.streams,
+                streams,
                 ac_id=1,
                 time_of_day=result.meta.get("utc_epoch"),
                 airframe="windcli simulated fixed-wing",
@@ -186,7 +221,7 @@ def write(result: SimResult, out_dir: str | os.PathLike, name: str | None = None
         written.append(
             write_ardupilot_bin(
                 out / f"{stem}.bin",
-                result.streams,
+                streams,
                 result.params,
                 firmware=result.meta.get("firmware", default_fw),
                 utc_epoch=result.meta["utc_epoch"],
@@ -215,10 +250,11 @@ def write(result: SimResult, out_dir: str | os.PathLike, name: str | None = None
         p = out / f"{stem}_tower.csv"
         write_tower(p, a["t"], a["levels"], temperature=a.get("temperature"))
         written.append(p)
+    ts = result.truth_stream()
     written.append(
         write_truth(
             out / f"{stem}_truth.parquet",
-            result.truth_stream(),
+            Stream("truth", _decimate(ts.columns, truth_hz), ts.units, ts.attrs),
             meta={
                 "scenario": result.scenario,
                 "seed": result.meta.get("seed"),
