@@ -85,3 +85,10 @@ def test_fixedwing_helix_written_and_read_back(tmp_path):
     alpha_true = np.interp(aa["t"], truth["t"], truth["alpha"])
     assert np.std(aa["alpha"] - alpha_true) < np.radians(1.0)
     assert np.mean(f["airspeed"]["airspeed"]) == pytest.approx(20.0, abs=1.0)
+
+
+def test_plot_option_saves_a_png(tmp_path):
+    out = simulate_cli(tmp_path, "fixedwing-survey", "--duration", "10", "--plot")
+    png = tmp_path / "fixedwing_survey_truth.png"
+    assert png.exists() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "fixedwing_survey_truth.png" in out

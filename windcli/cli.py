@@ -280,8 +280,11 @@ def _wind_mean(value: str | None):
     help="Folder receiving the logs, the truth and a description.",
 )
 @click.option("--name", help="File name stem (default: the scenario name).")
+@click.option("--plot", is_flag=True, help="Also save NAME_truth.png (wind, path, attitude).")
 @guarded
-def simulate(scenario, seed, duration, wind_mean, wind_from, turbulence, length, out_dir, name):
+def simulate(
+    scenario, seed, duration, wind_mean, wind_from, turbulence, length, out_dir, name, plot
+):
     """Simulate a flight with known truth and write it in the real log formats.
 
     \b
@@ -294,7 +297,7 @@ def simulate(scenario, seed, duration, wind_mean, wind_from, turbulence, length,
 
     \b
     Examples:
-      windcli simulate quad-hover --seed 3 -o sim/
+      windcli simulate quad-hover --seed 3 -o sim/ --plot
       windcli simulate quad-hover --wind-from 9 270 --turbulence 1.5 --duration 300
       windcli simulate fixedwing-survey --seed 1 -o sim/ && windcli ingest sim/fixedwing_survey.log
     """
@@ -309,6 +312,11 @@ def simulate(scenario, seed, duration, wind_mean, wind_from, turbulence, length,
         scenario, seed=seed, duration=duration, wind_mean=mean, turbulence=turbulence, length=length
     )
     files = scenarios.write(result, out_dir, name)
+    if plot:
+        from windcli.sim.plot import plot_truth
+
+        stem = name or result.scenario.replace("-", "_")
+        files.append(plot_truth(result, Path(out_dir) / f"{stem}_truth.png"))
     click.echo(scenarios.describe(result, files))
 
 
