@@ -212,3 +212,63 @@ def test_speed():
     took = time.perf_counter() - t0
     print(f"120 s at 200 Hz: {took:.3f} s")
     assert took < 2.0
+
+
+def _assert_same_result(a, b):
+    """Every truth, stream and anemometer value of two SimResults equal (rtol 1e-12)."""
+    assert a.meta == b.meta and a.params == b.params
+    cols = [(a.truth, b.truth, "truth"), (a.anemometer, b.anemometer, "anemometer")]
+    cols += [(a.streams[s], b.streams[s], s) for s in a.streams]
+    for ca, cb, where in cols:
+        assert list(ca) == list(cb), where
+        for k, v in ca.items():
+            if isinstance(v, np.ndarray):
+                np.testing.assert_allclose(cb[k], v, rtol=1e-12, atol=0, err_msg=f"{where}.{k}")
+            else:
+                assert cb[k] == v, f"{where}.{k}"
+
+
+def test_simulate_many_equals_simulate_per_flight_winds():
+    seeds = [3, 4, 5]
+    winds = [StandIn(6.0 + s / 2, 240.0 + 5 * s, gust=1.0, seed=s) for s in seeds]
+    many = quad.simulate_many(seeds, winds=winds, duration=30.0)
+    for s, w, m in zip(seeds, winds, many, strict=True):
+        _assert_same_result(m, quad.simulate(seed=s, wind=w, duration=30.0))
+    # the flights differ: each got its own wind and noise
+    assert not np.array_equal(many[0].truth["wind_n"], many[1].truth["wind_n"])
+
+
+def test_simulate_many_default_and_shared_wind_and_options():
+    # default wind: each flight the field of its own seed, as simulate(seed) builds it
+    many = quad.simulate_many([7, 8], duration=25.0, drag="linear", imu_noise=False)
+    for s, m in zip([7, 8], many, strict=True):
+        _assert_same_result(m, quad.simulate(seed=s, duration=25.0, drag="linear", imu_noise=False))
+    # a shared wind object and the calibration's stepped wind (600 s; 50 Hz to keep it short)
+    w = StandIn()
+    kw = {"calibration": True, "imu_hz": 50.0, "wind": w}
+    many = quad.simulate_many([1, 2], **kw)
+    for s, m in zip([1, 2], many, strict=True):
+        _assert_same_result(m, quad.simulate(seed=s, **kw))
+    assert quad.simulate_many([]) == []
+    one = quad.simulate_many([4], duration=10.0)  # one flight: the scalar loop
+    _assert_same_result(one[0], quad.simulate(seed=4, duration=10.0))
+
+
+def test_simulate_many_rejects_bad_arguments():
+    with pytest.raises(TypeError, match="unknown options"):
+        quad.simulate_many([1], durration=10.0)
+    with pytest.raises(TypeError, match="not both"):
+        quad.simulate_many([1], wind=StandIn(), winds=[StandIn()])
+    with pytest.raises(ValueError, match="2 winds for 1 seeds"):
+        quad.simulate_many([1], winds=[StandIn(), StandIn()])
+
+
+def test_simulate_many_speed():
+    seeds = list(range(40))
+    quad.simulate_many(seeds[:2], duration=5.0)
+    t0 = time.perf_counter()
+    quad.simulate_many(seeds, duration=30.0, wind=StandIn())
+    took = time.perf_counter() - t0
+    per = took / len(seeds) * 120.0 / 30.0
+    print(f"40 flights of 30 s at once: {took:.2f} s, {per:.3f} s per 120 s flight")
+    assert per < 0.5  # simulate: ~0.6 s per 120 s flight

@@ -92,3 +92,40 @@ def test_plot_option_saves_a_png(tmp_path):
     png = tmp_path / "fixedwing_survey_truth.png"
     assert png.exists() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "fixedwing_survey_truth.png" in out
+
+
+def _assert_same_flight(a, b):
+    """Two (Flight, truth Stream) pairs hold the same values (floats to rtol 1e-12)."""
+    (fa, ta), (fb, tb) = a, b
+    assert list(fa.streams) == list(fb.streams)
+    assert fa.meta.info == fb.meta.info and fa.meta.utc_epoch == fb.meta.utc_epoch
+    pairs = [(ta.columns, tb.columns, "truth")]
+    pairs += [(fa[s].columns, fb[s].columns, s) for s in fa.streams]
+    for ca, cb, where in pairs:
+        assert list(ca) == list(cb), where
+        for col, v in ca.items():
+            np.testing.assert_allclose(cb[col], v, rtol=1e-12, atol=0, err_msg=f"{where}.{col}")
+
+
+@pytest.mark.parametrize("name", ["quad-hover", "fixedwing-helix"])
+def test_monte_carlo_batches_equal_run_per_seed(name):
+    # 3 flights on 2 workers: batches of 2 and 1, vectorised over the flights of a batch
+    runs = scenarios.monte_carlo(name, 3, seed0=11, workers=2, duration=20.0)
+    assert len(runs) == 3
+    for i, r in enumerate(runs):
+        one = scenarios.run(name, seed=11 + i, duration=20.0)
+        _assert_same_flight(r, (one.to_flight(), one.truth_stream()))
+    many = scenarios.run_many(name, [12, 11], duration=20.0, turbulence=0.5)
+    for s, m in zip([12, 11], many, strict=True):
+        one = scenarios.run(name, seed=s, duration=20.0, turbulence=0.5)
+        assert m.scenario == one.scenario and m.meta == one.meta
+        _assert_same_flight(
+            (m.to_flight(), m.truth_stream()), (one.to_flight(), one.truth_stream())
+        )
+
+
+def test_batches_are_contiguous_and_bounded():
+    seeds = list(range(10))
+    assert scenarios._batches(seeds, 2, 128) == [seeds[:5], seeds[5:]]
+    b = scenarios._batches(seeds, 2, 3)
+    assert sum(b, []) == seeds and max(map(len, b)) <= 3 and len(b) % 2 == 0

@@ -400,21 +400,27 @@ def simulate(
         turbulence_length=turbulence_length,
         noise=noise,
     )
-    return _simulate_batch([seed], False, wind, aero, body, opts)[0]
+    return _simulate_batch([seed], False, [wind], aero, body, opts)[0]
 
 
-def simulate_many(seeds, wind: Any = None, aero=None, body=None, **options) -> list[SimResult]:
+def simulate_many(
+    seeds, wind: Any = None, aero=None, body=None, *, winds=None, **options
+) -> list[SimResult]:
     """Several seeded flights at once, vectorised over the flights (for Monte-Carlo campaigns).
 
     The time loop runs once, on numpy arrays of one element per flight, so the cost per flight
     falls with the batch size (see the tests for measured figures). ``simulate_many([s])[0]``
-    equals ``simulate(s)`` to rounding. Options are those of :func:`simulate`; a ``wind``
-    object is shared by all flights (give each flight its own seed by calling per flight).
+    equals ``simulate(s)`` to rounding. Options are those of :func:`simulate`.
 
     Parameters
     ----------
     seeds : sequence of int
         One flight per seed.
+    wind : optional
+        One wind (None, a 3-vector or an object, as in :func:`simulate`) shared by all flights.
+    winds : sequence, optional
+        One wind per seed instead (exclusive with ``wind``): flight ``j`` is then
+        ``simulate(seeds[j], wind=winds[j])``, as a campaign with per-seed fields needs.
     """
     import inspect
 
@@ -428,11 +434,22 @@ def simulate_many(seeds, wind: Any = None, aero=None, body=None, **options) -> l
         raise TypeError(f"unknown options {sorted(unknown)}")
     opts = {**defaults, **options}
     opts["origin"] = tuple(opts["origin"])
-    return _simulate_batch(list(seeds), True, wind, aero, body, opts)
+    seeds = list(seeds)
+    if winds is not None and wind is not None:
+        raise TypeError("give either wind (shared) or winds (one per seed), not both")
+    winds = [wind] * len(seeds) if winds is None else list(winds)
+    if len(winds) != len(seeds):
+        raise ValueError(f"{len(winds)} winds for {len(seeds)} seeds")
+    if not seeds:
+        return []
+    return _simulate_batch(seeds, True, winds, aero, body, opts)
 
 
-def _simulate_batch(seeds, vector, wind, aero, body, opts) -> list[SimResult]:
-    """The integration loop shared by :func:`simulate` (floats) and :func:`simulate_many`."""
+def _simulate_batch(seeds, vector, winds, aero, body, opts) -> list[SimResult]:
+    """The integration loop shared by :func:`simulate` (floats) and :func:`simulate_many`.
+
+    ``winds`` holds one wind per seed (the same object repeated when it is shared).
+    """
     nf = len(seeds)
     rngs = [np.random.default_rng(s) for s in seeds]
     P = _params(aero, body)
@@ -454,7 +471,7 @@ def _simulate_batch(seeds, vector, wind, aero, body, opts) -> list[SimResult]:
         _wind_table(
             wind, rng, s_max, ds, airspeed, 1.0, opts["turbulence_sigma"], opts["turbulence_length"]
         )
-        for rng in rngs
+        for wind, rng in zip(winds, rngs, strict=True)
     ]
     mw = Ws[0].shape[1]
     inv_ds = 1.0 / ds
@@ -684,7 +701,7 @@ def _simulate_batch(seeds, vector, wind, aero, body, opts) -> list[SimResult]:
     if not vector:
         Y, K1, U = Y[..., None], K1[..., None], U[..., None]
     out = []
-    for j, (seed, rng, W) in enumerate(zip(seeds, rngs, Ws, strict=True)):
+    for j, (seed, rng, W, wind) in enumerate(zip(seeds, rngs, Ws, winds, strict=True)):
         # a stable description (a repr would carry the object's address)
         if wind is None or not hasattr(wind, "describe"):
             wdesc = None if wind is None else type(wind).__name__

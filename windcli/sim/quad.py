@@ -18,6 +18,8 @@ Integration: semi-implicit Euler at the IMU rate (``v += a dt``, ``x += v dt``; 
 quaternion by the exact exponential of the rate held over the step). With that scheme the
 central second difference of the logged position equals the acceleration of the step exactly,
 so the accelerometer ``R^T (a - g e3)`` is consistent with the truth to rounding.
+For campaigns :func:`simulate_many` runs the same loop once on arrays of one element per
+flight (same values; about 0.19 s per 150 s flight in batches of 100 instead of 0.75 s).
 
 Normalisation of eq. 34 (derived, the paper does not say): ``p_i = (PWM_i - pwm_mean) /
 pwm_std`` and ``volt = (V - volt_mean) / volt_std`` (regressors centred and scaled, as
@@ -397,6 +399,143 @@ def _integrate(t, dt, ref, idle, wind, drag_d, quadratic, yaw_d, battery, m=MASS
     return np.array(rows).T
 
 
+def _integrate_many(t, dt, ref, idle, wind, drag_d, quadratic, yaw_d, battery, m=MASS):
+    """:func:`_integrate` for several flights at once: every state a (nf,) array.
+
+    The flights share the reference, the idle schedule and the battery (they depend on the
+    options only); ``wind`` is (n, 3, nf), the wind of each flight along the reference. Each
+    expression is the one of :func:`_integrate`, in the same order, with the ``if`` branches
+    as :func:`numpy.where` masks: IEEE arithmetic and sqrt are correctly rounded, so every
+    flight gets the values of the scalar loop (sin/cos too where numpy's match libm's).
+
+    Returns
+    -------
+    (n, 25, nf) ndarray
+        Row ``k`` of flight ``j`` is the record of step ``k`` of :func:`_integrate`.
+    """
+    n, nf = t.size, wind.shape[2]
+    pr, vr, ar = ref
+    idle = idle.tolist()
+    prn, pre, prd = (pr[i].tolist() for i in range(3))
+    vrn, vre, vrd = (vr[i].tolist() for i in range(3))
+    arn, are, ard = (ar[i].tolist() for i in range(3))
+    buf = np.empty((n, 25, nf))
+    kph, kdh, kih = 1.44, 2.16, 0.35
+    kpv, kdv, kiv = 2.56, 3.2, 0.6
+    k_att = 7.0
+    a_w = 1.0 - math.exp(-dt / 0.05)
+    a_f = 1.0 - math.exp(-dt / 0.04)
+    tilt_max = math.radians(35.0)
+    d1, d2, d3 = drag_d
+    v_oc0, sag_per_ah, r_int = battery["v_full"], battery["sag_per_ah"], battery["r_int"]
+    tan_max = math.tan(tilt_max)
+    c0, c1 = battery["i_idle"], battery["i_coeff"]
+    cy, sy = math.cos(yaw_d), math.sin(yaw_d)
+    td_min = 0.2 * m * G
+    zero = np.zeros(nf)
+    qw, qx, qy, qz = zero + math.cos(yaw_d / 2), zero, zero, zero + math.sin(yaw_d / 2)
+    pn = pe = pd = vn = ve = vd = ox = oy = oz = xin = xie = xid = f = q_ah = zero
+    sqrt, where, sin, cos, clip = np.sqrt, np.where, np.sin, np.cos, np.clip
+    # 0/0 in the masked-out lanes (h = 0 on the ground, th = 0 at rest) is discarded by where
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for k in range(n):
+            wn, we, wd = wind[k]
+            r11 = 1 - 2 * (qy * qy + qz * qz)
+            r12 = 2 * (qx * qy - qw * qz)
+            r13 = 2 * (qx * qz + qw * qy)
+            r21 = 2 * (qx * qy + qw * qz)
+            r22 = 1 - 2 * (qx * qx + qz * qz)
+            r23 = 2 * (qy * qz - qw * qx)
+            r31 = 2 * (qx * qz - qw * qy)
+            r32 = 2 * (qy * qz + qw * qx)
+            r33 = 1 - 2 * (qx * qx + qy * qy)
+            un, ue, ud = vn - wn, ve - we, vd - wd
+            bx = r11 * un + r21 * ue + r31 * ud
+            by = r12 * un + r22 * ue + r32 * ud
+            bz = r13 * un + r23 * ue + r33 * ud
+            if quadratic:
+                s = sqrt(bx * bx + by * by + bz * bz)
+                fx, fy, fz = -d1 * s * bx, -d2 * s * by, -d3 * s * bz
+            else:
+                fx, fy, fz = -d1 * bx, -d2 * by, -d3 * bz
+            cur = c0 + c1 * f * sqrt(f)
+            volt = v_oc0 - sag_per_ah * q_ah - r_int * cur
+            q_ah = q_ah + cur * dt / 3600.0
+            en, ee, ed = prn[k] - pn, pre[k] - pe, prd[k] - pd
+            flying = prd[k] < -0.05  # the reference is common to the flights
+            if flying:
+                xin = clip(xin + en * dt, -8.0, 8.0)
+                xie = clip(xie + ee * dt, -8.0, 8.0)
+                xid = clip(xid + ed * dt, -4.0, 4.0)
+            an = arn[k] + kph * en + kdh * (vrn[k] - vn) + kih * xin
+            ae = are[k] + kph * ee + kdh * (vre[k] - ve) + kih * xie
+            ad = ard[k] + kpv * ed + kdv * (vrd[k] - vd) + kiv * xid
+            tn, te, td = -m * an, -m * ae, m * (G - ad)
+            td = np.maximum(td, td_min)
+            h = sqrt(tn * tn + te * te)
+            lim = td * tan_max
+            tilt = h > lim
+            sc = lim / h
+            tn, te = where(tilt, tn * sc, tn), where(tilt, te * sc, te)
+            f_des = sqrt(tn * tn + te * te + td * td)
+            z1, z2, z3 = tn / f_des, te / f_des, td / f_des
+            if not flying and idle[k] >= 0.0:
+                f_des = idle[k]
+            y1, y2, y3 = -z3 * sy, z3 * cy, z1 * sy - z2 * cy
+            ny = sqrt(y1 * y1 + y2 * y2 + y3 * y3)
+            y1, y2, y3 = y1 / ny, y2 / ny, y3 / ny
+            x1, x2, x3 = y2 * z3 - y3 * z2, y3 * z1 - y1 * z3, y1 * z2 - y2 * z1
+            m12 = x1 * r12 + x2 * r22 + x3 * r32
+            m13 = x1 * r13 + x2 * r23 + x3 * r33
+            m21 = y1 * r11 + y2 * r21 + y3 * r31
+            m23 = y1 * r13 + y2 * r23 + y3 * r33
+            m31 = z1 * r11 + z2 * r21 + z3 * r31
+            m32 = z1 * r12 + z2 * r22 + z3 * r32
+            erx, ery, erz = 0.5 * (m32 - m23), 0.5 * (m13 - m31), 0.5 * (m21 - m12)
+            f = f + a_f * (f_des - f)
+            gx, gy, gz = fx, fy, fz - f
+            acn = (r11 * gx + r12 * gy + r13 * gz) / m
+            ace = (r21 * gx + r22 * gy + r23 * gz) / m
+            acd = (r31 * gx + r32 * gy + r33 * gz) / m + G
+            ground = pd + (vd + acd * dt) * dt > 0.0
+            if ground.any():
+                acd = where(ground, (-pd / dt - vd) / dt, acd)
+                acn = where(ground, -vn / dt, acn)
+                ace = where(ground, -ve / dt, ace)
+            row = buf[k]
+            row[0], row[1], row[2], row[3], row[4], row[5] = pn, pe, pd, vn, ve, vd
+            row[6], row[7], row[8], row[9] = qw, qx, qy, qz
+            row[10], row[11], row[12], row[13], row[14], row[15] = ox, oy, oz, acn, ace, acd
+            row[16], row[17], row[18], row[19], row[20], row[21] = bx, by, bz, fx, fy, fz
+            row[22], row[23], row[24] = f, volt, cur
+            vn = vn + acn * dt
+            ve = ve + ace * dt
+            vd = vd + acd * dt
+            pn = pn + vn * dt
+            pe = pe + ve * dt
+            pd = pd + vd * dt
+            pd = where((pd > -1e-12) & (vd >= 0.0), 0.0, pd)
+            th = sqrt(ox * ox + oy * oy + oz * oz) * dt
+            turn = th > 1e-12
+            if turn.any():
+                sh = sin(0.5 * th) / th * dt
+                ch = cos(0.5 * th)
+                ux, uy, uz = ox * sh, oy * sh, oz * sh
+                pw = qw * ch - qx * ux - qy * uy - qz * uz
+                px = qw * ux + qx * ch + qy * uz - qz * uy
+                py = qw * uy - qx * uz + qy * ch + qz * ux
+                pz = qw * uz + qx * uy - qy * ux + qz * ch
+                nq = 1.0 / sqrt(pw * pw + px * px + py * py + pz * pz)
+                qw = where(turn, pw * nq, qw)
+                qx = where(turn, px * nq, qx)
+                qy = where(turn, py * nq, qy)
+                qz = where(turn, pz * nq, qz)
+            ox = ox + a_w * (-k_att * erx - ox)
+            oy = oy + a_w * (-k_att * ery - oy)
+            oz = oz + a_w * (-k_att * erz - oz)
+    return buf
+
+
 # ------------------------------------------------------------------------- the scenario
 def simulate(
     seed: int = 0,
@@ -448,7 +587,111 @@ def simulate(
         Streams ``imu, gps, mag, baro, attitude, motors, battery``; truth at the IMU rate;
         ``anemometer`` (TriSonica on a mast at the hover point, 5 Hz, UTC times).
     """
-    rng = np.random.default_rng(np.random.SeedSequence([seed, 0]))
+    s = _setup(
+        duration=duration,
+        drag=drag,
+        imu_hz=imu_hz,
+        hover_alt=hover_alt,
+        calibration=calibration,
+        origin=origin,
+        utc_start=utc_start,
+        heading_deg=heading_deg,
+        wind_levels=wind_levels,
+        imu_noise=imu_noise,
+    )
+    w_obj = _flight_wind(wind, seed, s)
+    w = np.asarray(w_obj.advected(s["t"], s["ref"][0]), dtype=np.float64)  # along the reference
+    out = _integrate(s["t"], s["dt"], s["ref"], s["idle"], w, *_loop_args(s))
+    return _assemble(seed, out, w, w_obj, s)
+
+
+def simulate_many(seeds, wind=None, *, winds=None, **options) -> list[SimResult]:
+    """Several seeded flights at once, the time loop vectorised over the flights.
+
+    For Monte-Carlo campaigns: the loop of :func:`simulate` costs ~17 us a step in Python
+    floats whatever the work, so it runs once on (nf,) arrays instead (~150 ufunc calls a
+    step, a few us each up to a few hundred flights). Flight ``j`` equals
+    ``simulate(seeds[j], wind=<its wind>, **options)`` value for value: the loop is the same
+    IEEE arithmetic in the same order (see :func:`_integrate_many`).
+
+    Parameters
+    ----------
+    seeds : sequence of int
+        One flight per seed.
+    wind : object, optional
+        One wind object shared by every flight (as ``simulate(wind=...)``). Default (and
+        ``winds`` not given): each flight gets the default field of its own seed, exactly as
+        ``simulate(seed)`` does.
+    winds : sequence of objects, optional
+        One wind object per seed (exclusive with ``wind``), e.g. the campaign's per-seed fields.
+    **options
+        The keyword options of :func:`simulate` (``duration``, ``drag``, ``calibration`` ...),
+        common to all flights.
+
+    Returns
+    -------
+    list of SimResult
+        In the order of ``seeds``.
+
+    Notes
+    -----
+    Memory: about 30 floats per IMU step and flight during the loop (a 150 s flight at 200 Hz:
+    7 MB), on top of the results; batch a large campaign (see
+    :func:`windcli.sim.scenarios.monte_carlo`).
+    """
+    import inspect
+
+    seeds = [int(x) for x in seeds]
+    defaults = {
+        k: v.default
+        for k, v in inspect.signature(simulate).parameters.items()
+        if k not in ("seed", "wind")
+    }
+    unknown = set(options) - set(defaults)
+    if unknown:
+        raise TypeError(f"unknown options {sorted(unknown)}")
+    if winds is not None and wind is not None:
+        raise TypeError("give either wind (shared) or winds (one per seed), not both")
+    if winds is None:
+        winds = [wind] * len(seeds)
+    winds = list(winds)
+    if len(winds) != len(seeds):
+        raise ValueError(f"{len(winds)} winds for {len(seeds)} seeds")
+    if not seeds:
+        return []
+    s = _setup(**{**defaults, **options})
+    w_objs = [_flight_wind(wd, seed, s) for wd, seed in zip(winds, seeds, strict=True)]
+    ws = [np.asarray(wo.advected(s["t"], s["ref"][0]), dtype=np.float64) for wo in w_objs]
+    args = _loop_args(s)
+    if len(seeds) == 1:
+        # one flight: the scalar loop is faster than (1,) arrays, and gives the same values
+        outs = [_integrate(s["t"], s["dt"], s["ref"], s["idle"], ws[0], *args)]
+    else:
+        # (n, 3, nf): the wind of step k for every flight is one contiguous block
+        wt = np.ascontiguousarray(np.stack(ws, -1).transpose(1, 0, 2))
+        buf = _integrate_many(s["t"], s["dt"], s["ref"], s["idle"], wt, *args)
+        del wt
+        outs = [np.ascontiguousarray(buf[:, :, j].T) for j in range(len(seeds))]
+        del buf
+    return [
+        _assemble(seed, out, w, wo, s)
+        for seed, out, w, wo in zip(seeds, outs, ws, w_objs, strict=True)
+    ]
+
+
+def _setup(
+    duration,
+    drag,
+    imu_hz,
+    hover_alt,
+    calibration,
+    origin,
+    utc_start,
+    heading_deg,
+    wind_levels,
+    imu_noise,
+) -> dict[str, Any]:
+    """What the flights of one set of options share: clock, reference path, battery."""
     if calibration:
         duration = max(duration, 600.0)
     if drag not in ("quadratic", "linear"):
@@ -480,15 +723,7 @@ def simulate(
     idle[pre] = spin * np.clip(tr[pre] - 1.0, 0.0, 1.0)  # arm at 1 s, spin up over 1 s
     post = tr > t_land + t_down
     idle[post] = spin * np.clip(1.0 - (tr[post] - (t_land + t_down + 1.0)), 0.0, 1.0)
-    # wind
-    if wind is None:
-        wind = _default_wind(seed, duration)
-    if calibration:
-        wind = _SteppedWind(wind, list(wind_levels), t_up + t_climb, t_land)
-    hover_pt = np.array([0.0, 0.0, -hover_alt])
-    w = np.asarray(wind.advected(t, pr), dtype=np.float64)  # along the reference path
     quadratic = drag == "quadratic"
-    drag_d = DRAG_QUADRATIC if quadratic else DRAG_LINEAR
     i_hover = 1.5 + 0.065 * (MASS * G) ** 1.5  # A
     battery = {
         "v_full": 25.2,
@@ -498,8 +733,53 @@ def simulate(
         # the open-circuit voltage falls 2.1 V over the flight's charge (25.2 V -> 22.5 V)
         "sag_per_ah": 2.1 / (i_hover * duration / 3600.0),
     }
-    yaw_d = math.radians(heading_deg)
-    out = _integrate(t, dt, (pr, vr, ar), idle, w, drag_d, quadratic, yaw_d, battery)
+    return {
+        "duration": duration,
+        "drag": drag,
+        "imu_hz": imu_hz,
+        "hover_alt": hover_alt,
+        "calibration": calibration,
+        "origin": origin,
+        "wind_levels": wind_levels,
+        "imu_noise": imu_noise,
+        "utc_epoch": utc_epoch,
+        "dt": dt,
+        "t": t,
+        "ref": (pr, vr, ar),
+        "idle": idle,
+        "t_up": t_up,
+        "t_climb": t_climb,
+        "t_land": t_land,
+        "quadratic": quadratic,
+        "drag_d": DRAG_QUADRATIC if quadratic else DRAG_LINEAR,
+        "battery": battery,
+        "yaw_d": math.radians(heading_deg),
+    }
+
+
+def _loop_args(s: dict[str, Any]) -> tuple:
+    """The trailing arguments of :func:`_integrate` / :func:`_integrate_many`."""
+    return s["drag_d"], s["quadratic"], s["yaw_d"], s["battery"]
+
+
+def _flight_wind(wind, seed: int, s: dict[str, Any]):
+    """The wind one flight meets: the default field of its seed, stepped for a calibration."""
+    if wind is None:
+        wind = _default_wind(seed, s["duration"])
+    if s["calibration"]:
+        wind = _SteppedWind(wind, list(s["wind_levels"]), s["t_up"] + s["t_climb"], s["t_land"])
+    return wind
+
+
+def _assemble(seed: int, out: np.ndarray, w: np.ndarray, wind, s: dict[str, Any]) -> SimResult:
+    """Sensors, truth, anemometer and metadata of one integrated flight (``out`` (25, n))."""
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 0]))
+    t, dt, duration, imu_hz = s["t"], s["dt"], s["duration"], s["imu_hz"]
+    n = t.size
+    drag, drag_d, hover_alt = s["drag"], s["drag_d"], s["hover_alt"]
+    calibration, wind_levels, imu_noise = s["calibration"], s["wind_levels"], s["imu_noise"]
+    origin, utc_epoch = s["origin"], s["utc_epoch"]
+    hover_pt = np.array([0.0, 0.0, -hover_alt])
     pos, vel, quat = out[0:3], out[3:6], out[6:10].T.copy()
     omega, acc, v_r, f_d, thrust = out[10:13], out[13:16], out[16:19], out[19:22], out[22]
     R = _rotmat(quat)

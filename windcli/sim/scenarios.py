@@ -102,7 +102,7 @@ def make_wind(sc: Scenario, seed: int, duration: float | None = None, **override
     # the frozen field must cover the air the vehicle meets: mean wind (hover) or
     # airspeed (at most ~25 m/s here) times the duration, with a margin
     speed = float(np.linalg.norm(w.get("mean", (0.0, 0.0, 0.0)))) + 25.0
-    extent = max(5000.0, 1.2 * speed * (duration or 600.0))
+    extent = max(5000.0, 2.5 * speed * (duration or 600.0))
     return WindField(
         extent=extent,
         mean=tuple(w.get("mean", (0.0, 0.0, 0.0))),
@@ -142,11 +142,65 @@ def run(
     sc = scenario(name)
     mod = importlib.import_module(sc.module)
     wind = make_wind(sc, seed, duration, mean=wind_mean, sigma=turbulence, length=length)
+    result = mod.simulate(seed=seed, wind=wind, **_sim_options(sc, duration, options))
+    return _label(result, sc, seed, wind, turbulence, length)
+
+
+def run_many(
+    name: str,
+    seeds,
+    duration: float | None = None,
+    wind_mean=None,
+    turbulence: float | None = None,
+    length: float | None = None,
+    **options,
+) -> list[SimResult]:
+    """:func:`run` for each of ``seeds``, in one vectorised time loop where the simulator can.
+
+    A simulator module with ``simulate_many(seeds, winds=..., **options)`` (quad, helix) runs
+    all the flights at once, each with the wind field :func:`run` would build for its seed;
+    the others run flight by flight. Either way flight ``j`` equals
+    ``run(name, seeds[j], ...)``. Memory grows with ``len(seeds)`` (all the flights' time
+    series are held together): batch large campaigns, as :func:`monte_carlo` does.
+
+    Parameters
+    ----------
+    name, duration, wind_mean, turbulence, length, **options
+        As for :func:`run`.
+    seeds : sequence of int
+        One flight per seed.
+
+    Returns
+    -------
+    list of SimResult
+        In the order of ``seeds``.
+    """
+    sc = scenario(name)
+    mod = importlib.import_module(sc.module)
+    seeds = [int(s) for s in seeds]
+    if not hasattr(mod, "simulate_many"):
+        return [run(name, s, duration, wind_mean, turbulence, length, **options) for s in seeds]
+    winds = [
+        make_wind(sc, s, duration, mean=wind_mean, sigma=turbulence, length=length) for s in seeds
+    ]
+    results = mod.simulate_many(seeds, winds=winds, **_sim_options(sc, duration, options))
+    return [
+        _label(r, sc, s, w, turbulence, length)
+        for r, s, w in zip(results, seeds, winds, strict=True)
+    ]
+
+
+def _sim_options(sc: Scenario, duration: float | None, options: dict) -> dict[str, Any]:
+    """The simulator's keyword options of a run: the scenario's, the caller's, the duration."""
     kw = {**sc.options, **options}
     if duration is not None:
         kw["duration"] = duration
-    result = mod.simulate(seed=seed, wind=wind, **kw)
-    result.scenario = name  # quad-calibration is quad.simulate(calibration=True)
+    return kw
+
+
+def _label(result: SimResult, sc: Scenario, seed: int, wind, turbulence, length) -> SimResult:
+    """Name the result after its scenario and record the wind it was given (in place)."""
+    result.scenario = sc.name  # quad-calibration is quad.simulate(calibration=True)
     result.meta.setdefault("seed", seed)
     result.meta["wind"] = {
         "mean": [float(x) for x in wind.mean] if hasattr(wind, "mean") else None,
@@ -293,10 +347,28 @@ def describe(result: SimResult, files: list[Path] | None = None) -> str:
     return "\n".join(lines)
 
 
+#: flights per vectorised batch at most: bounds a worker's memory (a 150 s quad flight holds
+#: ~15 MB while it is simulated) while keeping the per-step cost shared by many flights
+MAX_BATCH = 128
+
+
 def _one(args):
     name, seed, kw = args
     r = run(name, seed=seed, **kw)
     return r.to_flight(), r.truth_stream()
+
+
+def _batch(args):
+    name, seeds, kw = args
+    return [(r.to_flight(), r.truth_stream()) for r in run_many(name, seeds, **kw)]
+
+
+def _batches(seeds: list[int], workers: int, max_batch: int) -> list[list[int]]:
+    """Contiguous batches, a multiple of ``workers`` of them, none over ``max_batch``."""
+    per_worker = -(-len(seeds) // workers)
+    k = workers * -(-per_worker // max_batch)
+    size = -(-len(seeds) // k)
+    return [seeds[i : i + size] for i in range(0, len(seeds), size)]
 
 
 def monte_carlo(
@@ -305,26 +377,42 @@ def monte_carlo(
     seed0: int = 0,
     workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
+    max_batch: int = MAX_BATCH,
     **kw,
 ):
     """N seeded flights of a scenario in memory: a list of (Flight, truth Stream).
 
-    Flight ``i`` uses seed ``seed0 + i``, so any one can be rerun alone. The flights are
-    simulated in ``workers`` processes (default: all cores).
+    Flight ``i`` uses seed ``seed0 + i``, so any one can be rerun alone with :func:`run`
+    (the results are the same values). The flights are simulated in ``workers`` processes
+    (default: all cores). Where the simulator has ``simulate_many`` (quad-hover,
+    quad-calibration, fixedwing-helix) each worker gets contiguous batches of seeds (one, or
+    more when a batch would exceed ``max_batch`` flights) and runs each batch's time loop
+    once, vectorised over its flights (:func:`run_many`); ``progress`` then advances a batch
+    at a time.
     """
-    jobs = [(name, seed0 + i, kw) for i in range(n)]
     workers = workers or os.cpu_count() or 1
-    if workers == 1 or n == 1:
-        out = []
-        for i, j in enumerate(jobs):
-            out.append(_one(j))
+    seeds = [seed0 + i for i in range(n)]
+    if n == 0:
+        return []
+    if hasattr(importlib.import_module(scenario(name).module), "simulate_many"):
+        jobs = [(name, b, kw) for b in _batches(seeds, workers, max(1, max_batch))]
+        fn, chunk = _batch, 1
+    else:
+        jobs = [(name, s, kw) for s in seeds]
+        fn, chunk = _one, max(1, n // (4 * workers))
+    out: list = []
+
+    def collect(r):
+        for item in r if fn is _batch else [r]:
+            out.append(item)
             if progress:
-                progress(i + 1, n)
+                progress(len(out), n)
+
+    if workers == 1 or len(jobs) == 1:
+        for j in jobs:
+            collect(fn(j))
         return out
-    out = []
-    with ProcessPoolExecutor(max_workers=workers) as ex:
-        for i, r in enumerate(ex.map(_one, jobs, chunksize=max(1, n // (4 * workers)))):
-            out.append(r)
-            if progress:
-                progress(i + 1, n)
+    with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as ex:
+        for r in ex.map(fn, jobs, chunksize=chunk):
+            collect(r)
     return out
