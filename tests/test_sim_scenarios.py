@@ -129,3 +129,17 @@ def test_batches_are_contiguous_and_bounded():
     assert scenarios._batches(seeds, 2, 128) == [seeds[:5], seeds[5:]]
     b = scenarios._batches(seeds, 2, 3)
     assert sum(b, []) == seeds and max(map(len, b)) <= 3 and len(b) % 2 == 0
+
+
+def test_onboard_anemometer_measures_the_air_relative_to_the_vehicle(tmp_path):
+    simulate_cli(tmp_path, "quad-hover", "--duration", "40", "--anemometer", "onboard")
+    f = io.read(tmp_path / "quad_hover_trisonica.txt", on_vehicle=True)
+    air = f["air_relative"]
+    truth = read_truth(tmp_path / "quad_hover_truth.parquet")
+    t0 = truth["t"][0]
+    # the capture's clock: UTC + 0.8 s; the truth: boot time with utc_epoch at t = 0
+    tb = air["t"] + (f.meta.utc_epoch - 0.8) - io.read(tmp_path / "quad_hover.bin").meta.utc_epoch
+    for c in "xyz":
+        expected = np.interp(tb, truth["t"], -truth[f"v_r_{c}"])
+        ok = tb > t0 + 1
+        assert np.std(air[f"air_{c}"][ok] - expected[ok]) < 0.1, c

@@ -281,9 +281,26 @@ def _wind_mean(value: str | None):
 )
 @click.option("--name", help="File name stem (default: the scenario name).")
 @click.option("--plot", is_flag=True, help="Also save NAME_truth.png (wind, path, attitude).")
+@click.option(
+    "--anemometer",
+    type=click.Choice(["mast", "onboard"]),
+    default="mast",
+    show_default=True,
+    help="Quad scenarios: the TriSonica on a mast at the hover point, or riding on the vehicle.",
+)
 @guarded
 def simulate(
-    scenario, seed, duration, wind_mean, wind_from, turbulence, length, out_dir, name, plot
+    scenario,
+    seed,
+    duration,
+    wind_mean,
+    wind_from,
+    turbulence,
+    length,
+    out_dir,
+    name,
+    plot,
+    anemometer,
 ):
     """Simulate a flight with known truth and write it in the real log formats.
 
@@ -311,7 +328,7 @@ def simulate(
     result = scenarios.run(
         scenario, seed=seed, duration=duration, wind_mean=mean, turbulence=turbulence, length=length
     )
-    files = scenarios.write(result, out_dir, name)
+    files = scenarios.write(result, out_dir, name, anemometer=anemometer)
     if plot:
         from windcli.sim.plot import plot_truth
 

@@ -226,6 +226,7 @@ def write(
     name: str | None = None,
     imu_log_hz: float | None = None,
     truth_hz: float | None = None,
+    anemometer: str = "mast",
 ) -> list[Path]:
     """Write a simulated flight in its scenario's real formats, plus truth and a description.
 
@@ -242,6 +243,11 @@ def write(
         logging does; default: every sample.
     truth_hz
         Write the truth at this rate; default: the IMU rate.
+    anemometer
+        Multirotor scenarios: ``"mast"`` (the TriSonica on a mast at the hover point, the
+        ground truth) or ``"onboard"`` (the TriSonica rides on the vehicle, N mark along the
+        body x axis, and measures the air relative to the vehicle: read it back with
+        ``--on-vehicle``). No rotor wash is simulated.
     """
     from windcli.sim.writers.truth import write_truth
 
@@ -282,6 +288,10 @@ def write(
             )
         )
     a = result.anemometer
+    if anemometer not in ("mast", "onboard"):
+        raise WindcliError(f"anemometer must be 'mast' or 'onboard', not {anemometer!r}")
+    if anemometer == "onboard" and a is not None and a.get("kind") == "trisonica":
+        a = _onboard_anemometer(result, a)
     if a is not None and a.get("kind") == "trisonica":
         from windcli.sim.writers.trisonica import write_trisonica
 
@@ -321,6 +331,25 @@ def write(
     desc.write_text(describe(result, written) + "\n")
     written.append(desc)
     return written
+
+
+def _onboard_anemometer(result: SimResult, mast: dict) -> dict:
+    """TriSonica samples of an instrument riding on the vehicle (body-aligned, upright).
+
+    It sees the air moving past the vehicle, -v_r = R^T (w - v) in body axes (blowing-to),
+    at the mast instrument's sample times, with the same noise level.
+    """
+    from windcli.sim.writers.trisonica import uvw_from_ned
+
+    tr = result.truth
+    t_boot = np.asarray(mast["t"]) - result.meta["utc_epoch"]
+    air = [np.interp(t_boot, tr["t"], -tr[f"v_r_{c}"]) for c in "xyz"]
+    rng = np.random.default_rng(np.random.SeedSequence([int(result.meta.get("seed", 0)), 77]))
+    air = [x + rng.normal(0.0, 0.05, x.shape) for x in air]
+    u, v, w = uvw_from_ned(*air, orientuv="otsm")  # instrument axes = body axes
+    out = {**mast, "u": u, "v": v, "w": w, "mount": "onboard (N mark along body x)"}
+    result.meta["anemometer_mount"] = out["mount"]
+    return out
 
 
 def describe(result: SimResult, files: list[Path] | None = None) -> str:
