@@ -285,6 +285,9 @@ def write(
                 result.params,
                 firmware=result.meta.get("firmware", default_fw),
                 utc_epoch=result.meta["utc_epoch"],
+                notes=[f"windcli: vehicle mass {result.meta['mass']:.3f} kg"]
+                if "mass" in result.meta
+                else None,
             )
         )
     a = result.anemometer

@@ -45,6 +45,7 @@ def write_ardupilot_bin(
     params: Mapping[str, float] | None = None,
     firmware: str = "ArduCopter V4.5.7 (windcli simulation)",
     utc_epoch: float | None = None,
+    notes: list[str] | None = None,
 ) -> Path:
     """Write the streams as a DataFlash ``.bin`` (with FMT/FMTU/UNIT/MULT, PARM, MSG).
 
@@ -61,11 +62,14 @@ def write_ardupilot_bin(
         reader takes the vehicle type from it).
     utc_epoch
         Unix time (s) of ``t = 0``, for the GPS week and time of week; required with ``gps``.
+    notes
+        Extra MSG texts (ArduPilot has no parameter for, say, the vehicle mass).
     """
     w = DataFlashWriter()
     t0 = min(float(s["t"][0]) for s in streams.values() if len(s["t"]))
     w.add_format("MSG", "QZ", "TimeUS,Message")
-    w.add_messages("MSG", TimeUS=[_us(t0)], Message=[firmware])
+    texts = [firmware, *(notes or [])]
+    w.add_messages("MSG", TimeUS=[_us(t0)] * len(texts), Message=texts)
     if "imu" in streams:
         s = streams["imu"]
         hz = int(round((len(s["t"]) - 1) / max(s["t"][-1] - s["t"][0], 1e-9)))
