@@ -363,7 +363,7 @@ def simulate(
     utc_start=None,
     *,
     mag_hz=50.0,
-    baro_hz=20.0,
+    baro_hz=50.0,  # = air_hz: Paparazzi logs both in AIR_DATA, so one time base
     air_hz=50.0,
     attitude_hz=20.0,
     noise: dict[str, float] | None = None,
