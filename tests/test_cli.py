@@ -195,3 +195,22 @@ def test_broken_paparazzi_log_is_one_line(tmp_path):
     r = run("info", p)
     assert r.exit_code == 2
     one_error_line(r, "x.log")
+
+
+def test_unforeseen_reader_failure_is_one_line_naming_a_bug(tmp_path, monkeypatch):
+    from windcli import io
+    from windcli.errors import LogError, ReaderBug
+
+    mod = io.reader_module("dataflash")
+
+    def broken(path, **kw):
+        raise ZeroDivisionError("division by zero")
+
+    monkeypatch.setattr(mod, "read", broken)
+    log = _a_log()
+    with pytest.raises(ReaderBug) as e:
+        io.read(log)
+    assert not isinstance(e.value, LogError)  # the corruption tests must not accept it
+    r = run("info", log)
+    assert r.exit_code == 2
+    one_error_line(r, log.name, "ZeroDivisionError", "windcli bug")
