@@ -214,3 +214,47 @@ def test_unforeseen_reader_failure_is_one_line_naming_a_bug(tmp_path, monkeypatc
     r = run("info", log)
     assert r.exit_code == 2
     one_error_line(r, log.name, "ZeroDivisionError", "windcli bug")
+
+
+def test_calibrate_on_the_sample_hover(tmp_path):
+    out = tmp_path / "cal" / "sk8_sim.toml"
+    args = [
+        "calibrate",
+        SAMPLES / "quad_calibration.bin",
+        "--truth",
+        SAMPLES / "quad_calibration_trisonica.txt",
+        "--mass",
+        "7.91",
+        "--clock-offset",
+        "0.8",
+        "--name",
+        "sk8_sim",
+        "-o",
+        out,
+    ]
+    r = run(*args)
+    assert r.exit_code == 0, r.output
+    assert "D2_xx" in r.output and out.exists()
+    from windcli.calibrate import read_toml
+
+    cal = read_toml(out)
+    assert cal.name == "sk8_sim" and cal.mass == 7.91
+    r = run(*args)  # the file exists now
+    assert r.exit_code == 2
+    one_error_line(r, "exists", "--force")
+
+
+def test_calibrate_without_the_needed_streams_names_them(tmp_path):
+    r = run(
+        "calibrate",
+        SAMPLES / "fixedwing_helix.bin",
+        "--truth",
+        SAMPLES / "quad_hover_trisonica.txt",
+        "--mass",
+        "3.3",
+        "-o",
+        tmp_path / "x.toml",
+    )
+    assert r.exit_code == 2, r.output
+    one_error_line(r)
+    assert not (tmp_path / "x.toml").exists()

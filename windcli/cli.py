@@ -243,6 +243,88 @@ def info(path, fmt, **kw):
     click.echo(format_summary(flight, str(path)))
 
 
+@main.command()
+@click.argument("hover_log", type=click.Path(path_type=Path))
+@click.option(
+    "--truth",
+    "truth_log",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="The anemometer log of the hover (TriSonica capture or tower CSV).",
+)
+@click.option("--mass", required=True, type=float, help="Vehicle mass (kg).")
+@click.option(
+    "--thrust",
+    type=click.Choice(["polynomial", "projection"]),
+    default="polynomial",
+    show_default=True,
+    help="Thrust model: eq. 34 polynomial in PWM and voltage, or the tilt projection (eq. 33).",
+)
+@click.option(
+    "--drag",
+    type=click.Choice(["quadratic", "linear", "both"]),
+    default="quadratic",
+    show_default=True,
+    help="Drag model (eq. 7): D2 |v_r| v_r, D1 v_r, or both terms.",
+)
+@click.option("--name", help="Vehicle / calibration name (default: the hover log's stem).")
+@click.option(
+    "-o",
+    "--out",
+    "out_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="TOML file to write (default: calibration/NAME.toml).",
+)
+@click.option(
+    "--clock-offset",
+    type=float,
+    default=0.0,
+    show_default=True,
+    help="Seconds the anemometer's clock runs ahead of the log's GPS time.",
+)
+@click.option("--start", type=float, help="Start of the hover segment (s, log time).")
+@click.option("--end", type=float, help="End of the hover segment (s, log time).")
+@click.option("--plot", is_flag=True, help="Save PNGs of measured vs fitted thrust and drag.")
+@click.option("--force", is_flag=True, help="Replace an existing calibration file.")
+@guarded
+def calibrate(
+    hover_log, truth_log, mass, thrust, drag, name, out_path, clock_offset, start, end, plot, force
+):
+    """Fit thrust and drag models from a calibration hover and its anemometer (paper 001).
+
+    Aligns the anemometer with the log (UTC epochs, --clock-offset, estimated lag reported),
+    finds the hover, computes the body-frame drag force and the air-relative velocity, fits
+    by least squares and writes calibration/NAME.toml.
+
+    \b
+    Examples:
+      windcli calibrate sample_logs/quad_calibration.bin \\
+          --truth sample_logs/quad_calibration_trisonica.txt --mass 7.91 --clock-offset 0.8
+      windcli calibrate hover.bin --truth anemo.txt --mass 7.91 --drag both --plot -o sk8.toml
+    """
+    from windcli.calibrate import calibrate as do_calibrate
+    from windcli.calibrate import write_toml
+
+    stem = name or hover_log.stem
+    target = out_path or Path("calibration") / f"{stem}.toml"
+    if target.exists() and not force:
+        raise WindcliError(f"{target} exists; use --force to replace it")
+    cal = do_calibrate(
+        hover_log,
+        truth_log,
+        mass,
+        thrust=thrust,
+        drag=drag,
+        name=stem,
+        clock_offset=clock_offset,
+        start=start,
+        end=end,
+        plot_dir=target.parent if plot else None,
+    )
+    click.echo(cal.table())
+    click.echo(f"wrote {write_toml(cal, target)}")
+
+
 def _wind_mean(value: str | None):
     if value is None:
         return None

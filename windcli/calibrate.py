@@ -1,0 +1,732 @@
+"""``windcli calibrate``: fit the thrust and drag models of paper 001 on a calibration hover.
+
+Inputs: a hover log (ArduPilot DataFlash, tlog, ULog... anything :func:`windcli.io.read`
+reads with ``imu``, ``attitude``, ``gps``, and for the polynomial thrust ``motors`` and
+``battery``) and an anemometer truth file (TriSonica or tower) at the hover point.
+
+Method (everything on the motor-output clock, 10 Hz on ArduPilot):
+
+1. the truth is put on the flight's clock (UTC epochs and ``clock_offset``,
+   :mod:`windcli.compare.align`); the remaining lag is estimated by cross-correlating the
+   high-passed horizontal specific force (which follows the drag, so ``|v_r|^2``) with the
+   high-passed square of the truth's horizontal wind speed, and reported;
+2. the hover segment is detected (airborne, altitude within a band of the hover altitude,
+   small vertical speed; take-off and landing trimmed) unless ``start``/``end`` are given;
+3. ``v_r = R^T (v_gps - w_truth)`` in body axes with R from the logged roll, pitch, yaw;
+4. **drag from the accelerometer**, not eq. 35: by eq. 5, ``m a = f_d - f_c b3`` in body
+   axes, so ``f_d,x = m a_x`` and ``f_d,y = m a_y`` need neither a thrust model nor the
+   attitude, while eq. 35 needs the GPS velocity differentiated (5 Hz, noisy) and 77 N of
+   gravity and thrust rotated away with an attitude good to 0.2 deg. Only ``f_d,z = m a_z +
+   f_c`` needs the thrust;
+5. the thrust: ``thrust_target="projection"`` is the paper's way (eq. 34 fitted to the eq. 33
+   projection thrust, then ``f_d,z = m a_z + f_c``); ``thrust_target="accel"`` (default) fits
+   eq. 34 and the vertical drag jointly to ``-m a_z = f_c(p, volt) + D_z(v_r)``, which is what
+   the accelerometer measures: eq. 33 neglects the vertical acceleration and the drag (eq. 32),
+   an error of about 1.8 N RMS on the sample calibration, as large as the thrust variations
+   that identify a2..a5. Either way only samples on the rising branch of the fitted eq. 34
+   (thrust growing with PWM) are kept, iterating the fit until that set is stable;
+6. the static tilt map (:mod:`windcli.models.tilt`) is fitted on the same samples.
+
+:func:`write_toml` / :func:`read_toml` store the result in ``calibration/NAME.toml``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from windcli.atomic import atomic_write
+from windcli.compare.align import AlignedTruth, align_truth, estimate_lag, interpolate
+from windcli.errors import WindcliError
+from windcli.flight import Flight
+from windcli.models.drag import (
+    DragModel,
+    _labels,
+    air_relative_velocity,
+    drag_design,
+    euler_to_rotmat,
+)
+from windcli.models.fit import FitResult, least_squares
+from windcli.models.thrust import (
+    PolynomialThrust,
+    ProjectionThrust,
+    ThrustNormalisation,
+    fit_polynomial,
+    poly_features,
+    projection_thrust,
+    thrust_from_dict,
+)
+from windcli.models.tilt import TiltMap, fit_tilt_map, tilt_angle
+
+DRAG_FORMS = {"linear": "linear", "quadratic": "quadratic", "both": "both"}
+#: below this range (m/s) of horizontal air-relative speed the drag fit is flagged
+MIN_WIND_RANGE = 3.0
+
+
+class CalibrationError(WindcliError, ValueError):
+    """The logs cannot be calibrated (missing streams, no hover, no truth overlap)."""
+
+
+@dataclass
+class Calibration:
+    """Result of :func:`calibrate`; ``print(cal)`` shows the table.
+
+    Attributes
+    ----------
+    name, mass
+        Vehicle name and mass (kg).
+    thrust
+        :class:`PolynomialThrust` or :class:`ProjectionThrust`.
+    drag
+        :class:`DragModel` (positive coefficients oppose ``v_r``).
+    tilt_map
+        :class:`TiltMap` or None (too few samples).
+    fits
+        Name -> :class:`FitResult` (``thrust``, ``drag_x``, ``drag_y``, ``drag_z``).
+    noise
+        Suggested noise levels from the residuals.
+    source
+        Logs, their sha256, clock offset, estimated lag, segment used.
+    warnings
+        Ill-conditioned fits, narrow wind range, lag, ...
+    samples
+        The arrays used (t, v_r, f_d, thrust target...) for plots; not written to TOML.
+    """
+
+    name: str
+    mass: float
+    thrust: PolynomialThrust | ProjectionThrust
+    drag: DragModel
+    tilt_map: TiltMap | None = None
+    fits: dict[str, FitResult] = field(default_factory=dict)
+    noise: dict[str, Any] = field(default_factory=dict)
+    source: dict[str, Any] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    samples: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
+    method: dict[str, Any] = field(default_factory=dict)
+
+    def table(self) -> str:
+        """The printable report: coefficients with standard errors and fit statistics."""
+        lines = [f"calibration {self.name!r}: mass {self.mass:.3f} kg"]
+        src = self.source
+        if src:
+            seg = src.get("segment", [math.nan, math.nan])
+            lag = src.get("lag")
+            lags = "not estimated" if lag is None else f"{lag:+.2f} s (r={src['lag_corr']:.2f})"
+            lines.append(
+                f"segment {seg[0]:.1f}-{seg[1]:.1f} s, clock offset "
+                f"{src.get('clock_offset', 0.0):+.2f} s, remaining truth lag {lags}"
+            )
+        lines.append(f"{'fit':<8} {'coefficient':<14} {'value':>12} {'std err':>10}")
+        for key, fr in self.fits.items():
+            for nm, c, s in zip(fr.names, fr.coef, fr.stderr, strict=True):
+                lines.append(f"{key:<8} {nm:<14} {c:>12.5g} {s:>10.2g}")
+            lines.append(
+                f"{key:<8} R^2 {fr.r2:.4f}  residual RMS {fr.rms:.3g} N  cond {fr.cond:.3g}  "
+                f"samples {fr.n}"
+            )
+        if isinstance(self.thrust, ProjectionThrust):
+            lines.append("thrust   projection model (eq. 33), no coefficients")
+        if self.tilt_map is not None:
+            tm = self.tilt_map
+            cv = ", ".join(f"{k} {v:.3f}" for k, v in tm.cv_rmse.items())
+            lines.append(
+                f"tilt map {tm.form} {np.round(tm.coefficients, 4).tolist()} (CV RMS {cv})"
+            )
+        for w in self.warnings:
+            lines.append(f"warning: {w}")
+        return "\n".join(lines)
+
+    __str__ = table
+
+    def to_dict(self) -> dict:
+        """Everything :func:`write_toml` writes."""
+        d: dict[str, Any] = {
+            "format": "windcli calibration 1",
+            "vehicle": {"name": self.name, "mass": self.mass},
+            "thrust": self.thrust.to_dict(),
+            "drag": self.drag.to_dict(),
+        }
+        if self.tilt_map is not None:
+            d["tilt_map"] = self.tilt_map.to_dict()
+        if self.noise:
+            d["noise"] = self.noise
+        if self.method:
+            d["method"] = self.method
+        if self.source:
+            d["source"] = {k: v for k, v in self.source.items() if v is not None}
+        if self.fits:
+            d["fit"] = {k: v.summary() for k, v in self.fits.items()}
+        if self.warnings:
+            d["warnings"] = list(self.warnings)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Calibration:
+        tm = d.get("tilt_map")
+        fits = {}
+        for k, v in d.get("fit", {}).items():
+            fits[k] = FitResult(
+                list(v["names"]),
+                np.asarray(v["coef"], float),
+                np.asarray(v["stderr"], float),
+                float(v["r2"]),
+                float(v["rms"]),
+                float(v["cond"]),
+                int(v["n"]),
+                np.empty(0),
+                np.empty((0, 0)),
+            )
+        return cls(
+            name=str(d["vehicle"]["name"]),
+            mass=float(d["vehicle"]["mass"]),
+            thrust=thrust_from_dict(d["thrust"]),
+            drag=DragModel.from_dict(d["drag"]),
+            tilt_map=TiltMap.from_dict(tm) if tm else None,
+            fits=fits,
+            noise=dict(d.get("noise", {})),
+            source=dict(d.get("source", {})),
+            warnings=list(d.get("warnings", [])),
+            method=dict(d.get("method", {})),
+        )
+
+
+# ----------------------------------------------------------------------------- helpers
+def _need(flight: Flight, names, path) -> None:
+    missing = [n for n in names if n not in flight]
+    if missing:
+        have = ", ".join(flight.streams) or "none"
+        raise CalibrationError(
+            f"{path}: calibration needs the stream(s) {', '.join(missing)} (the log has {have})"
+        )
+
+
+def _box(t: np.ndarray, x: np.ndarray, width: float) -> np.ndarray:
+    """Centred moving average of about ``width`` seconds (NaN-aware)."""
+    dt = float(np.median(np.diff(t)))
+    k = max(1, int(round(width / dt))) if width > 0 else 1
+    if k == 1:
+        return x
+    ok = np.isfinite(x)
+    ker = np.ones(k)
+    num = np.convolve(np.where(ok, x, 0.0), ker, mode="same")
+    den = np.convolve(ok.astype(float), ker, mode="same")
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return num / den
+
+
+def _highpass(t, x, width: float = 10.0):
+    return x - _box(t, x, width)
+
+
+def detect_hover(t, height, vel_d, margin: float = 5.0, band: float | None = None):
+    """The longest steady-hover interval (start, end) in s.
+
+    Airborne means above half the typical flight height; hover means within ``band``
+    (default max(1 m, 10 % of the hover height)) of the median airborne height with a
+    vertical speed under 0.5 m/s. ``margin`` seconds are trimmed at both ends.
+    """
+    t = np.asarray(t, float)
+    h = np.asarray(height, float)
+    h = h - np.nanpercentile(h, 2)  # ground level
+    top = np.nanpercentile(h, 98)
+    if not top > 1.0:
+        raise CalibrationError("the log never leaves the ground (height range under 1 m)")
+    air = h > 0.5 * top
+    h_ref = float(np.nanmedian(h[air]))
+    band = max(1.0, 0.1 * h_ref) if band is None else band
+    ok = air & (np.abs(h - h_ref) < band) & (np.abs(np.nan_to_num(vel_d, nan=9.0)) < 0.5)
+    # longest run of ok
+    best, cur, bstart, cstart = 0, 0, 0, 0
+    for i, o in enumerate(ok):
+        if o:
+            if cur == 0:
+                cstart = i
+            cur += 1
+            if cur > best:
+                best, bstart = cur, cstart
+        else:
+            cur = 0
+    if best < 2:
+        raise CalibrationError("no steady hover found (airborne at near-constant altitude)")
+    t0, t1 = t[bstart] + margin, t[bstart + best - 1] - margin
+    if t1 <= t0:
+        raise CalibrationError("the hover segment is shorter than the trimmed margins")
+    return float(t0), float(t1)
+
+
+def _fit_joint(pwm, volt, v_r, fz_meas, form, norm, max_iter=20):
+    """Eq. 34 and the vertical drag jointly: ``-m a_z = f_c(p, volt) + (D v_r)_z``.
+
+    Iterates on the rising branch of the fitted eq. 34. Returns the thrust model, the fit,
+    the vertical drag coefficients (names -> value) and the mask used.
+    """
+    p, v = norm.apply(pwm, volt)
+    Xt = poly_features(p, v)
+    Xd, dnames = drag_design(v_r, form, 2, diagonal=True, offset=False)
+    # drag_design's columns are -phi (opposing-positive f_d); -m a_z = f_c - f_d,z
+    X = np.column_stack([Xt, -Xd])
+    names = [f"a{i}" for i in range(1, 6)] + dnames
+    sel = np.all(np.isfinite(X), axis=1) & np.isfinite(fz_meas)
+    res = model = None
+    for _ in range(max_iter):
+        res = least_squares(X[sel], fz_meas[sel], names)
+        model = PolynomialThrust(tuple(res.coef[:5]), norm)
+        new = sel & model.rising(pwm, volt)
+        if np.array_equal(new, sel) or new.sum() < 20:
+            break
+        sel = new
+    return model, res, dict(zip(dnames, res.coef[5:], strict=True)), sel
+
+
+def _fit_poly_rising(pwm, volt, target, norm, max_iter=20):
+    sel = np.all(np.isfinite(pwm), axis=0) & np.isfinite(volt) & np.isfinite(target)
+    model = res = None
+    for _ in range(max_iter):
+        model, res = fit_polynomial(pwm[:, sel], volt[sel], target[sel], norm)
+        new = sel & model.rising(pwm, volt)
+        if np.array_equal(new, sel) or new.sum() < 20:
+            break
+        sel = new
+    return model, res, sel
+
+
+# ----------------------------------------------------------------------------- calibrate
+def calibrate(
+    hover_log,
+    truth_log,
+    mass: float,
+    thrust: str = "polynomial",
+    drag: str = "quadratic",
+    name: str | None = None,
+    clock_offset: float = 0.0,
+    start: float | None = None,
+    end: float | None = None,
+    plot_dir=None,
+    thrust_target: str = "accel",
+    drag_offset: bool = True,
+    apply_lag: bool = False,
+    accel_smoothing: float = 0.0,
+) -> Calibration:
+    """Fit the thrust and drag models on a calibration hover with anemometer truth.
+
+    Parameters
+    ----------
+    hover_log, truth_log
+        Paths (or already read :class:`Flight` objects) of the hover log and the truth.
+    mass
+        Vehicle mass, kg.
+    thrust
+        ``polynomial`` (eq. 34, fitted) or ``projection`` (eq. 33, nothing to fit).
+    drag
+        ``quadratic``, ``linear`` or ``both`` (eq. 7, diagonal matrices).
+    name
+        Vehicle name (default: the hover log's file stem).
+    clock_offset
+        Known amount (s) by which the truth's clock runs ahead of the log's GPS time.
+    start, end
+        Segment (s, flight clock) to use; auto-detected when omitted.
+    plot_dir
+        Folder for PNGs of measured vs fitted thrust and drag.
+    thrust_target
+        What eq. 34 is fitted to: ``accel`` (jointly with the vertical drag, to the
+        accelerometer's ``-m a_z``) or ``projection`` (the paper: eq. 33's thrust).
+    drag_offset
+        Fit the offset ``d0`` of eq. 7 on the body x and y axes (absorbs accelerometer bias).
+    apply_lag
+        Shift the truth by the estimated lag (otherwise it is only reported).
+    accel_smoothing
+        Width (s) of a centred moving average of the accelerometer before it is sampled at
+        the PWM times. Default 0: the sample at the same instant as the PWM and attitude
+        (on the sample calibration a 0.1 s average biased a4, a5 and D_z by a few percent
+        more, because the thrust changes within 0.1 s while PWM is an instantaneous sample).
+
+    Returns
+    -------
+    Calibration
+    """
+    from windcli.io import read
+
+    if thrust not in ("polynomial", "projection"):
+        raise ValueError(f"thrust must be 'polynomial' or 'projection', got {thrust!r}")
+    if drag not in DRAG_FORMS:
+        raise ValueError(f"drag must be one of {', '.join(DRAG_FORMS)}, got {drag!r}")
+    if thrust_target not in ("accel", "projection"):
+        raise ValueError(f"thrust_target must be 'accel' or 'projection', got {thrust_target!r}")
+    fl = hover_log if isinstance(hover_log, Flight) else read(hover_log)
+    tf = truth_log if isinstance(truth_log, Flight) else read(truth_log)
+    hpath = fl.meta.source_path or str(hover_log)
+    _need(fl, ["imu", "attitude", "gps"], hpath)
+    if thrust == "polynomial":
+        _need(fl, ["motors", "battery"], hpath)
+    _need(tf, ["wind_truth"], tf.meta.source_path or str(truth_log))
+    warnings: list[str] = []
+
+    # ---- common grid: the motor outputs (PWM is what eq. 34 needs), else the attitude
+    grid_stream = fl["motors"] if "motors" in fl else fl["attitude"]
+    t = grid_stream.t.copy()
+    dt = float(np.median(np.diff(t)))
+    att = fl["attitude"]
+    roll = interpolate(att.t, att["roll"], t)
+    pitch = interpolate(att.t, att["pitch"], t)
+    yaw_u = np.unwrap(att["yaw"])
+    yaw = interpolate(att.t, yaw_u, t)
+    imu = fl["imu"]
+    acc = np.stack(
+        [interpolate(imu.t, _box(imu.t, imu[f"accel_{c}"], accel_smoothing), t) for c in "xyz"], -1
+    )
+    gps = fl["gps"]
+    vel = np.stack([interpolate(gps.t, gps[f"vel_{c}"], t) for c in "ned"], -1)
+    if "pos_d" in gps:
+        height = -interpolate(gps.t, gps["pos_d"], t)
+    else:
+        height = interpolate(gps.t, gps["alt"], t)
+
+    # ---- truth on the flight clock
+    try:
+        aligned = align_truth(fl, tf, clock_offset)
+    except ValueError as e:
+        raise CalibrationError(str(e)) from None
+
+    # ---- hover segment
+    if start is None or end is None:
+        h0, h1 = detect_hover(t, height, vel[:, 2])
+        start = h0 if start is None else start
+        end = h1 if end is None else end
+    seg = (t >= start) & (t <= end)
+    if seg.sum() < 50:
+        raise CalibrationError(f"only {int(seg.sum())} samples between {start} and {end} s")
+
+    # ---- remaining lag of the truth behind the drag it causes
+    lag = None
+    try:
+        ts = aligned.stream.t
+        tsel = (ts >= start) & (ts <= end)
+        wsq = aligned.stream["wind_n"] ** 2 + aligned.stream["wind_e"] ** 2
+        ah = np.hypot(acc[:, 0], acc[:, 1])
+        lag = estimate_lag(
+            t[seg],
+            _highpass(t[seg], ah[seg]),
+            ts[tsel],
+            _highpass(ts[tsel], wsq[tsel]),
+            max_lag=min(5.0, (end - start) / 5.0),
+        )
+    except ValueError as e:
+        warnings.append(f"truth lag not estimated: {e}")
+    if lag is not None:
+        if apply_lag:
+            aligned = AlignedTruth(
+                _shifted(aligned.stream, -lag.lag), aligned.shift - lag.lag, clock_offset, lag
+            )
+        else:
+            aligned.lag = lag
+            if abs(lag.lag) > max(0.3, dt * 2) and lag.correlation > 0.3:
+                warnings.append(
+                    f"the truth appears to lag the log by {lag.lag:+.2f} s after the clock "
+                    f"offset; check clock_offset (or use apply_lag)"
+                )
+    w = aligned.at(t)
+    R = euler_to_rotmat(roll, pitch, yaw)
+    v_r = air_relative_velocity(R, vel, w)
+    use = seg & np.all(np.isfinite(v_r), axis=1) & np.all(np.isfinite(acc), axis=1)
+    if use.sum() < 50:
+        raise CalibrationError(
+            "the truth does not cover the hover segment (check the clocks: UTC epochs and "
+            "clock_offset)"
+        )
+
+    # ---- drag x, y from the accelerometer (eq. 5): f_d,xy = m a_xy
+    f_d = mass * acc
+    fits: dict[str, FitResult] = {}
+    D = {lab: np.zeros((3, 3)) for lab in _labels(drag)}
+    d0 = np.zeros(3)
+    for ax in (0, 1):
+        X, names = drag_design(v_r[use], drag, ax, True, drag_offset)
+        fr = least_squares(X, f_d[use, ax], names)
+        fits[f"drag_{'xyz'[ax]}"] = fr
+        for nm, c in zip(names, fr.coef, strict=True):
+            if nm.startswith("d0"):
+                d0[ax] = c
+            else:
+                D[nm.split("_")[0]][ax, ax] = c
+
+    # ---- thrust and the vertical drag
+    fc_proj = projection_thrust(mass, roll, pitch)
+    method = {"drag_force": "accelerometer (eq. 5): f_d = m a + f_c b3", "thrust": thrust}
+    if thrust == "polynomial":
+        mot = fl["motors"]
+        pcols = sorted((c for c in mot.columns if c.startswith("pwm_")), key=lambda c: int(c[4:]))
+        if len(pcols) != 4:
+            raise CalibrationError(f"{hpath}: eq. 34 needs 4 motors, the log has {len(pcols)}")
+        pwm = np.stack([interpolate(mot.t, mot[c], t) for c in pcols])
+        bat = fl["battery"]
+        volt = interpolate(bat.t, bat["voltage"], t)
+        ok = use & np.all(np.isfinite(pwm), axis=0) & np.isfinite(volt)
+        norm = ThrustNormalisation.fit(pwm[:, ok], volt[ok])
+        method["thrust_target"] = thrust_target
+        if thrust_target == "accel":
+            model, fr, dz, sel = _fit_joint(
+                pwm[:, ok], volt[ok], v_r[ok], -mass * acc[ok, 2], drag, norm
+            )
+            for nm, c in dz.items():
+                D[nm.split("_")[0]][2, 2] = c
+            f_c = model(pwm, volt)
+            f_d[:, 2] = mass * acc[:, 2] + f_c
+            # the vertical-drag statistics: same residuals as the joint fit
+            Xz, zn = drag_design(v_r[ok][sel], drag, 2, True, False)
+            fits["drag_z"] = least_squares(Xz, f_d[ok][sel, 2], zn)
+            fits["thrust"] = fr
+        else:
+            model, fr, sel = _fit_poly_rising(pwm[:, ok], volt[ok], fc_proj[ok], norm)
+            fits["thrust"] = fr
+            f_c = model(pwm, volt)
+            f_d[:, 2] = mass * acc[:, 2] + f_c
+        rising = np.zeros_like(use)
+        rising[np.flatnonzero(ok)[sel]] = True
+        dropped = int(ok.sum() - sel.sum())
+        if dropped:
+            warnings.append(
+                f"{dropped} of {int(ok.sum())} hover samples lie below the vertex of the fitted "
+                f"eq. 34 (thrust falling with PWM) and were left out of the thrust fit"
+            )
+        thrust_model: PolynomialThrust | ProjectionThrust = model
+    else:
+        thrust_model = ProjectionThrust(mass)
+        f_c = fc_proj
+        f_d[:, 2] = mass * acc[:, 2] + f_c
+        rising = use
+        pwm = volt = None
+    if "drag_z" not in fits:
+        Xz, zn = drag_design(v_r[rising], drag, 2, True, False)
+        fr = least_squares(Xz, f_d[rising, 2], zn)
+        fits["drag_z"] = fr
+        for nm, c in zip(zn, fr.coef, strict=True):
+            D[nm.split("_")[0]][2, 2] = c
+    drag_model = DragModel(drag, D.get("D1"), D.get("D2"), d0, diagonal=True)
+    fits = {k: fits[k] for k in ("thrust", "drag_x", "drag_y", "drag_z") if k in fits}
+
+    # ---- warnings on the fits and the data
+    for k, fr in fits.items():
+        if fr.ill_conditioned:
+            warnings.append(f"{k} fit is ill-conditioned (condition number {fr.cond:.3g})")
+    vh = np.hypot(v_r[use, 0], v_r[use, 1])
+    lo, hi = np.percentile(vh, [5, 95])
+    if hi - lo < MIN_WIND_RANGE:
+        warnings.append(
+            f"narrow wind range: horizontal airspeed {lo:.1f}-{hi:.1f} m/s (5-95 %); the drag "
+            f"fit extrapolates outside it"
+        )
+
+    # ---- tilt map
+    tilt = tilt_angle(roll, pitch)
+    speed_h = np.hypot(w[:, 0], w[:, 1])
+    tilt_map = None
+    try:
+        tilt_map = fit_tilt_map(tilt[use], speed_h[use])
+    except ValueError as e:
+        warnings.append(f"tilt map not fitted: {e}")
+
+    # ---- noise suggestions from the residuals
+    drag_rms = [fits[f"drag_{c}"].rms for c in "xyz"]
+    noise = {
+        "note": "suggested from the calibration residuals (1 sigma)",
+        "drag_force": drag_rms,
+        "accel_model": [r / mass for r in drag_rms],
+        "thrust": fits["thrust"].rms if "thrust" in fits else float(np.std(f_d[use, 2])),
+        "truth_lag": None if lag is None else lag.lag,
+    }
+    noise = {k: v for k, v in noise.items() if v is not None}
+
+    source = {
+        "hover_log": fl.meta.source_path or str(hover_log),
+        "hover_sha256": fl.meta.source_sha256,
+        "truth_log": tf.meta.source_path or str(truth_log),
+        "truth_sha256": tf.meta.source_sha256,
+        "clock_offset": float(clock_offset),
+        "truth_shift": float(aligned.shift),
+        "lag": None if lag is None else float(lag.lag),
+        "lag_corr": None if lag is None else float(lag.correlation),
+        "lag_applied": bool(apply_lag),
+        "segment": [float(start), float(end)],
+        "samples": int(use.sum()),
+    }
+    samples = {
+        "t": t[use],
+        "v_r": v_r[use],
+        "f_d": f_d[use],
+        "f_c": f_c[use],
+        "f_c_projection": fc_proj[use],
+        "tilt": tilt[use],
+        "wind_speed": speed_h[use],
+        "rising": rising[use],
+    }
+    if thrust == "polynomial" and thrust_target == "accel":
+        drag_z = drag_model.force(v_r[use])[:, 2]
+        samples["thrust_measured"] = -mass * acc[use, 2] + drag_z
+    elif thrust == "polynomial":
+        samples["thrust_measured"] = fc_proj[use]
+    cal = Calibration(
+        name=name or Path(str(source["hover_log"])).stem,
+        mass=float(mass),
+        thrust=thrust_model,
+        drag=drag_model,
+        tilt_map=tilt_map,
+        fits=fits,
+        noise=noise,
+        source=source,
+        warnings=warnings,
+        samples=samples,
+        method=method,
+    )
+    if plot_dir is not None:
+        plot_calibration(cal, plot_dir)
+    return cal
+
+
+def _shifted(stream, dt: float):
+    from windcli.flight import Stream
+
+    cols = dict(stream.columns)
+    cols["t"] = stream.t + dt
+    return Stream(stream.name, cols, stream.units, stream.attrs)
+
+
+# ----------------------------------------------------------------------------- plots
+def plot_calibration(cal: Calibration, folder) -> list[Path]:
+    """PNGs of measured vs fitted thrust and drag into ``folder``; returns the paths."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    s = cal.samples
+    out = []
+    if "thrust_measured" in s:
+        fig, ax = plt.subplots(figsize=(6, 5))
+        r = s["rising"]
+        ax.plot(s["thrust_measured"][r], s["f_c"][r], ".", ms=2, label="fitted samples")
+        ax.plot(s["thrust_measured"][~r], s["f_c"][~r], ".", ms=2, label="below vertex")
+        lim = [np.nanmin(s["f_c"]), np.nanmax(s["f_c"])]
+        ax.plot(lim, lim, "k-", lw=0.8)
+        ax.set_xlabel("measured thrust (N)")
+        ax.set_ylabel("eq. 34 fitted thrust (N)")
+        ax.set_title(f"{cal.name}: thrust")
+        ax.legend()
+        p = folder / f"{cal.name}_thrust.png"
+        fig.savefig(p, dpi=110, bbox_inches="tight")
+        plt.close(fig)
+        out.append(p)
+    fig, axs = plt.subplots(1, 3, figsize=(13, 4))
+    fit = cal.drag.force(s["v_r"])
+    for i, ax in enumerate(axs):
+        ax.plot(s["v_r"][:, i], s["f_d"][:, i], ".", ms=2, label="measured")
+        o = np.argsort(s["v_r"][:, i])
+        ax.plot(s["v_r"][o, i], fit[o, i], ".", ms=1, label="model")
+        ax.set_xlabel(f"v_r {'xyz'[i]} (m/s)")
+        ax.set_ylabel(f"f_d {'xyz'[i]} (N)")
+        ax.legend()
+    fig.suptitle(f"{cal.name}: drag ({cal.drag.form})")
+    p = folder / f"{cal.name}_drag.png"
+    fig.savefig(p, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    out.append(p)
+    return out
+
+
+# ----------------------------------------------------------------------------- TOML
+def _toml_key(k: str) -> str:
+    k = str(k)
+    if k and all(c.isalnum() or c in "_-" for c in k):
+        return k
+    return _toml_str(k)
+
+
+def _toml_str(s: str) -> str:
+    out = ['"']
+    for c in s:
+        if c == '"':
+            out.append('\\"')
+        elif c == "\\":
+            out.append("\\\\")
+        elif c == "\n":
+            out.append("\\n")
+        elif c == "\t":
+            out.append("\\t")
+        elif ord(c) < 0x20 or ord(c) == 0x7F:
+            out.append(f"\\u{ord(c):04x}")
+        else:
+            out.append(c)
+    out.append('"')
+    return "".join(out)
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool | np.bool_):
+        return "true" if v else "false"
+    if isinstance(v, int | np.integer):
+        return str(int(v))
+    if isinstance(v, float | np.floating):
+        x = float(v)
+        if math.isnan(x):
+            return "nan"
+        if math.isinf(x):
+            return "inf" if x > 0 else "-inf"
+        return repr(x)
+    if isinstance(v, str):
+        return _toml_str(v)
+    if isinstance(v, np.ndarray):
+        v = v.tolist()
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()) + "}"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def dumps_toml(d: dict, header: str = "") -> str:
+    """A nested dict as TOML (tables for dicts, arrays for lists; None values are left out)."""
+    lines = [f"# {h}" if h else "#" for h in header.splitlines()] if header else []
+
+    def emit(table: dict, path: list[str]):
+        scalars = {k: v for k, v in table.items() if not isinstance(v, dict) and v is not None}
+        subs = {k: v for k, v in table.items() if isinstance(v, dict)}
+        if path and (scalars or not subs):
+            if lines:
+                lines.append("")
+            lines.append("[" + ".".join(_toml_key(p) for p in path) + "]")
+        for k, v in scalars.items():
+            lines.append(f"{_toml_key(k)} = {_toml_value(v)}")
+        for k, v in subs.items():
+            emit(v, [*path, k])
+
+    emit(d, [])
+    return "\n".join(lines) + "\n"
+
+
+def write_toml(cal: Calibration, path=None) -> Path:
+    """Write ``cal`` as TOML (default ``calibration/NAME.toml``), atomically; returns the path."""
+    path = Path(path) if path is not None else Path("calibration") / f"{cal.name}.toml"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = dumps_toml(
+        cal.to_dict(),
+        header=f"windcli calibration of {cal.name}\nwritten by windcli.calibrate.write_toml",
+    )
+    return atomic_write(path, text)
+
+
+def read_toml(path) -> Calibration:
+    """Read a calibration TOML written by :func:`write_toml` (or by hand, same tables)."""
+    import tomllib
+
+    with open(path, "rb") as f:
+        d = tomllib.load(f)
+    try:
+        return Calibration.from_dict(d)
+    except (KeyError, TypeError, ValueError) as e:
+        raise CalibrationError(f"{path}: not a windcli calibration ({e})") from None

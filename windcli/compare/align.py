@@ -1,0 +1,235 @@
+"""Put a truth stream (anemometer, tower) on a flight's clock, and find what lag remains.
+
+Clocks: a flight's streams have ``t`` on its own clock with ``meta.utc_epoch`` the UTC of
+``t = 0``; a truth file read by :func:`windcli.io.read` has the same. A sample at truth time
+``t_truth`` is at flight time::
+
+    t_flight = t_truth + (truth.utc_epoch - flight.utc_epoch) - clock_offset
+
+where ``clock_offset`` (s) is how far the truth logger's clock runs AHEAD of the flight's
+(GPS) time, when known (e.g. +0.8 s for the sample TriSonica capture). Whatever lag remains
+is estimated by cross-correlation of two signals (:func:`estimate_lag`).
+
+Interpolation (:func:`interpolate`) is linear, NaN outside the truth's time span (never
+extrapolated) and across gaps longer than ``max_gap``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from windcli.flight import Flight, Stream
+
+
+def truth_time_shift(flight: Flight, truth: Flight, clock_offset: float = 0.0) -> float:
+    """Seconds to add to truth times to put them on the flight's clock.
+
+    Raises
+    ------
+    ValueError
+        One file has a UTC epoch and the other not (the clocks cannot be related).
+    """
+    fe, te = flight.meta.utc_epoch, truth.meta.utc_epoch
+    if fe is None and te is None:
+        return -float(clock_offset)
+    if fe is None or te is None:
+        which = "flight log" if fe is None else "truth file"
+        raise ValueError(
+            f"the {which} has no UTC time, so the truth cannot be put on the flight's clock"
+        )
+    return float(te) - float(fe) - float(clock_offset)
+
+
+def interpolate(t_src, values, t_query, max_gap: float | None = None) -> np.ndarray:
+    """Linear interpolation of ``values`` (n,) or (n, k) at ``t_query``; NaN where not covered.
+
+    Parameters
+    ----------
+    t_src : array_like (n,)
+        Increasing sample times of the source.
+    values : array_like (n,) or (n, k)
+        Source values; NaN samples are treated as gaps.
+    t_query : array_like (m,)
+        Times wanted.
+    max_gap : float, optional
+        Longest source spacing (s) to interpolate across; default 3x the median spacing.
+
+    Returns
+    -------
+    ndarray (m,) or (m, k)
+        NaN before the first sample, after the last, and inside gaps.
+    """
+    t = np.asarray(t_src, dtype=np.float64)
+    v = np.asarray(values, dtype=np.float64)
+    tq = np.asarray(t_query, dtype=np.float64)
+    one = v.ndim == 1
+    v2 = v[:, None] if one else v
+    out = np.full((tq.size, v2.shape[1]), np.nan)
+    if t.size < 2:
+        return out[:, 0] if one else out
+    if max_gap is None:
+        max_gap = 3.0 * float(np.median(np.diff(t)))
+    for j in range(v2.shape[1]):
+        ok = np.isfinite(v2[:, j]) & np.isfinite(t)
+        ts, vs = t[ok], v2[ok, j]
+        if ts.size < 2:
+            continue
+        col = np.interp(tq, ts, vs)
+        i = np.searchsorted(ts, tq, side="right")  # ts[i-1] <= tq < ts[i]
+        inside = (tq >= ts[0]) & (tq <= ts[-1])
+        lo = np.clip(i - 1, 0, ts.size - 1)
+        hi = np.clip(i, 0, ts.size - 1)
+        gap = ts[hi] - ts[lo]
+        exact = ts[lo] == tq
+        bad = ~inside | ((gap > max_gap) & ~exact)
+        col[bad] = np.nan
+        out[:, j] = col
+    return out[:, 0] if one else out
+
+
+@dataclass
+class LagEstimate:
+    """Result of :func:`estimate_lag`.
+
+    Attributes
+    ----------
+    lag : float
+        Seconds by which signal ``b`` lags ``a``: ``b(t) ~ a(t - lag)``. To align ``b`` with
+        ``a``, shift its times by ``-lag``.
+    correlation : float
+        Normalised cross-correlation at the peak (-1..1).
+    dt : float
+        Grid spacing used, s.
+    samples : int
+        Overlapping samples.
+    """
+
+    lag: float
+    correlation: float
+    dt: float
+    samples: int
+
+
+def estimate_lag(t_a, a, t_b, b, max_lag: float = 5.0, dt: float | None = None) -> LagEstimate:
+    """Lag of signal ``b`` behind signal ``a`` by normalised cross-correlation.
+
+    Both signals are interpolated onto one uniform grid over their common span (spacing
+    ``dt``, default the coarser median spacing of the two, at most 0.1 s), detrended, and
+    correlated over lags up to ``max_lag``; the peak is refined by a parabola through the
+    three highest points. NaN samples are left out of each product.
+    """
+    ta, va = np.asarray(t_a, float), np.asarray(a, float)
+    tb, vb = np.asarray(t_b, float), np.asarray(b, float)
+    if dt is None:
+        dt = min(0.1, max(float(np.median(np.diff(ta))), float(np.median(np.diff(tb)))))
+    t0, t1 = max(ta[0], tb[0]), min(ta[-1], tb[-1])
+    if t1 - t0 < 4 * max_lag:
+        raise ValueError(
+            f"the signals overlap for {max(t1 - t0, 0):.1f} s, too short for lags up to {max_lag} s"
+        )
+    grid = np.arange(t0, t1, dt)
+    ga = interpolate(ta, va, grid)
+    gb = interpolate(tb, vb, grid)
+    ga = ga - np.nanmean(ga)
+    gb = gb - np.nanmean(gb)
+    kmax = int(math.ceil(max_lag / dt))
+    lags = np.arange(-kmax, kmax + 1)
+    corr = np.full(lags.size, np.nan)
+    n = grid.size
+    for i, k in enumerate(lags):
+        # b(t) ~ a(t - lag): compare b[j] with a[j - k]
+        if k >= 0:
+            x, y = ga[: n - k], gb[k:]
+        else:
+            x, y = ga[-k:], gb[: n + k]
+        ok = np.isfinite(x) & np.isfinite(y)
+        if ok.sum() < 10:
+            continue
+        xa, ya = x[ok] - x[ok].mean(), y[ok] - y[ok].mean()
+        den = math.sqrt(float(xa @ xa) * float(ya @ ya))
+        corr[i] = float(xa @ ya) / den if den > 0 else np.nan
+    if not np.isfinite(corr).any():
+        raise ValueError("the signals have no finite overlap to correlate")
+    i = int(np.nanargmax(corr))
+    frac = 0.0
+    if 0 < i < lags.size - 1 and np.isfinite(corr[i - 1 : i + 2]).all():
+        c0, c1, c2 = corr[i - 1], corr[i], corr[i + 1]
+        den = c0 - 2 * c1 + c2
+        if den < 0:
+            frac = 0.5 * (c0 - c2) / den
+    ok = np.isfinite(ga) & np.isfinite(gb)
+    return LagEstimate(float((lags[i] + frac) * dt), float(corr[i]), float(dt), int(ok.sum()))
+
+
+@dataclass
+class AlignedTruth:
+    """A truth stream on the flight's clock.
+
+    Attributes
+    ----------
+    stream : Stream
+        The truth stream with ``t`` shifted by ``shift`` (other columns unchanged).
+    shift : float
+        Seconds added to the truth's own times (UTC epochs and the clock offset).
+    clock_offset : float
+        The known offset that was applied, s.
+    lag : LagEstimate or None
+        The remaining lag of the truth behind the flight's proxy signal, when estimated.
+    """
+
+    stream: Stream
+    shift: float
+    clock_offset: float
+    lag: LagEstimate | None = None
+
+    def at(self, t, columns=("wind_n", "wind_e", "wind_d"), max_gap: float | None = None):
+        """The truth columns interpolated at flight times ``t``: (len(t), len(columns))."""
+        vals = np.stack([self.stream[c] for c in columns], -1)
+        return interpolate(self.stream.t, vals, t, max_gap)
+
+
+def align_truth(
+    flight: Flight,
+    truth: Flight,
+    clock_offset: float = 0.0,
+    stream: str = "wind_truth",
+    proxy: tuple[np.ndarray, np.ndarray] | None = None,
+    truth_signal=None,
+    max_lag: float = 5.0,
+) -> AlignedTruth:
+    """Put ``truth[stream]`` on the flight's clock; optionally estimate the remaining lag.
+
+    Parameters
+    ----------
+    flight, truth
+        As read by :func:`windcli.io.read`.
+    clock_offset
+        Known amount (s) by which the truth's clock runs ahead of the flight's.
+    stream
+        The truth stream.
+    proxy
+        ``(t, signal)`` on the flight's clock that should follow ``truth_signal``: e.g. the
+        horizontal specific force of a hovering multirotor, which follows the square of the
+        horizontal wind speed. Without it no lag is estimated.
+    truth_signal
+        Callable ``Stream -> array`` giving the truth signal to correlate; default the
+        square of the horizontal wind speed ``wind_n^2 + wind_e^2``.
+    max_lag
+        Largest lag searched, s.
+    """
+    s = truth[stream]
+    shift = truth_time_shift(flight, truth, clock_offset)
+    cols = dict(s.columns)
+    cols["t"] = s.t + shift
+    shifted = Stream(s.name, cols, s.units, {**s.attrs, "time_shift": shift})
+    lag = None
+    if proxy is not None:
+        if truth_signal is None:
+            sig = shifted["wind_n"] ** 2 + shifted["wind_e"] ** 2
+        else:
+            sig = np.asarray(truth_signal(shifted), dtype=np.float64)
+        lag = estimate_lag(proxy[0], proxy[1], shifted.t, sig, max_lag=max_lag)
+    return AlignedTruth(shifted, shift, float(clock_offset), lag)
