@@ -38,7 +38,7 @@ def test_version_and_help():
     assert r.exit_code == 0 and "ingest" in r.output and "info" in r.output
 
 
-@pytest.mark.parametrize("command", ["ingest", "info"])
+@pytest.mark.parametrize("command", ["ingest", "info", "simulate", "calibrate"])
 def test_every_command_has_help_with_examples(command):
     r = run(command, "--help")
     assert r.exit_code == 0
