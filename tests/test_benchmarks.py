@@ -25,3 +25,13 @@ def test_ingest_benchmark_runs_on_a_small_log(tmp_path):
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
     assert "x faster than pymavlink" in r.stdout and "windcli ingest" in r.stdout
+
+
+def test_filters_benchmark_runs_briefly():
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "filters.py"), "--hours", "0.05",
+         "--baseline-seconds", "20"],
+        capture_output=True, text=True, timeout=300, check=False,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert "x real time" in r.stdout and "numba kernel is" in r.stdout

@@ -38,7 +38,7 @@ def test_version_and_help():
     assert r.exit_code == 0 and "ingest" in r.output and "info" in r.output
 
 
-@pytest.mark.parametrize("command", ["ingest", "info", "simulate", "calibrate"])
+@pytest.mark.parametrize("command", ["ingest", "info", "simulate", "calibrate", "estimate"])
 def test_every_command_has_help_with_examples(command):
     r = run(command, "--help")
     assert r.exit_code == 0
@@ -258,3 +258,34 @@ def test_calibrate_without_the_needed_streams_names_them(tmp_path):
     assert r.exit_code == 2, r.output
     one_error_line(r)
     assert not (tmp_path / "x.toml").exists()
+
+
+def test_estimate_on_the_sample_hover(tmp_path):
+    out = tmp_path / "est"
+    r = run(
+        "estimate",
+        SAMPLES / "quad_hover.bin",
+        "--calibration",
+        ROOT / "calibration" / "sk8_paper.toml",
+        "--filter",
+        "tekf",
+        "--start",
+        "15",
+        "--end",
+        "105",
+        "-o",
+        out,
+    )
+    assert r.exit_code == 0, r.output
+    assert "tekf:" in r.output and (out / "tekf.parquet").exists()
+    est = Flight.read(out)["tekf"]
+    # the sample's wind is 8 m/s from 300 deg (its README); the TEKF gets it within 1 m/s
+    speed = np.hypot(est["wind_n"], est["wind_e"])[est.t > 25]
+    assert abs(np.mean(speed) - 8.0) < 1.0
+
+
+def test_estimate_with_an_unknown_filter_is_one_line(tmp_path):
+    r = run("estimate", SAMPLES / "quad_hover.bin", "--calibration",
+            ROOT / "calibration" / "sk8_paper.toml", "--filter", "ukf", "-o", tmp_path)  # fmt: skip
+    assert r.exit_code == 2
+    one_error_line(r, "unknown filter", "tekf")

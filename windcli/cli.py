@@ -325,6 +325,62 @@ def calibrate(
     click.echo(f"wrote {write_toml(cal, target)}")
 
 
+@main.command()
+@click.argument("log", type=click.Path(path_type=Path))
+@click.option(
+    "--calibration",
+    "calibration_path",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="Calibration TOML of the vehicle (from windcli calibrate).",
+)
+@click.option(
+    "--filter",
+    "filters",
+    default="tekf,static",
+    show_default=True,
+    help="Comma-separated estimators (available: tekf, static).",
+)
+@click.option("--start", type=float, help="Start time (s, log time).")
+@click.option("--end", type=float, help="End time (s, log time).")
+@click.option(
+    "-o",
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Folder receiving one estimates Parquet file per filter (default: estimates/LOGSTEM).",
+)
+@click.option("--force", is_flag=True, help="Replace estimates that already exist.")
+@guarded
+def estimate(log, calibration_path, filters, start, end, out_dir, force):
+    """Run wind estimators offline on a log and write their estimates.
+
+    Each filter's estimates (time, wind_n/e/d and their standard deviations, the other
+    states, NIS per measurement) go to OUT/<filter>.parquet; a summary per filter is printed.
+
+    \b
+    Examples:
+      windcli estimate sample_logs/quad_hover.bin --calibration calibration/sk8_paper.toml
+      windcli estimate flights/hover --calibration calibration/sk8.toml --filter tekf -o est/
+    """
+    from windcli.estimate import estimate as do_estimate
+    from windcli.estimate import format_summary
+    from windcli.filters import FILTERS
+
+    names = [f.strip() for f in filters.split(",") if f.strip()]
+    unknown = [f for f in names if f not in FILTERS]
+    if unknown:
+        raise WindcliError(
+            f"unknown filter(s) {', '.join(unknown)}; available: {', '.join(FILTERS)}"
+        )
+    out = out_dir or Path("estimates") / log.stem
+    results = do_estimate(
+        log, calibration_path, filters=names, start=start, end=end, out=out, force=force
+    )
+    click.echo(format_summary(results))
+    click.echo(f"wrote {out}/")
+
+
 def _wind_mean(value: str | None):
     if value is None:
         return None

@@ -1,0 +1,121 @@
+"""The shared filter runner: schedule, missing streams, divergence, packaging."""
+
+import numpy as np
+import pytest
+
+from windcli.calibrate import read_toml
+from windcli.filters import FILTERS, runner, tekf
+from windcli.flight import Flight, Stream
+
+CAL = "calibration/sk8_paper.toml"
+
+
+def test_schedule_tiny_flight():
+    t_in = np.array([0.0, 0.1, 0.2, 0.3, 0.4])
+    gps = np.array([-0.05, 0.1, 0.25, 0.4, 0.5])  # before, tie, between, tie at end, after
+    vel = np.array([0.1, 0.3])
+    s = runner.build_schedule(t_in, {"gps_pos": gps, "gps_vel": vel}, ("gps_pos", "gps_vel"))
+    # leading measurement and trailing one dropped; at ties measurements come first
+    assert s.t.tolist() == [0.0, 0.1, 0.1, 0.1, 0.2, 0.25, 0.3, 0.3, 0.4, 0.4]
+    assert s.kind.tolist() == [0, 1, 2, 0, 0, 1, 2, 0, 1, 0]
+    assert s.index.tolist() == [0, 1, 0, 1, 2, 2, 1, 3, 3, 4]
+    assert s.kind.dtype == np.int8 and s.index.dtype == np.int64 and s.t.dtype == np.float64
+    assert s.counts() == {"input": 5, "gps_pos": 3, "gps_vel": 2}
+    s2 = runner.build_schedule(t_in, {"gps_pos": gps}, ("gps_pos", "gps_vel"), start=0.15, end=0.3)
+    assert s2.t.tolist() == [0.2, 0.25, 0.3] and s2.kind.tolist() == [0, 1, 0]
+
+
+def test_schedule_no_input_in_range():
+    with pytest.raises(runner.FilterError, match="no input sample"):
+        runner.build_schedule(np.array([0.0, 1.0]), {}, ("gps_pos",), start=2.0)
+
+
+def _tiny_flight(with_gps=True, n=40):
+    t = np.arange(n) * 0.1 + 1.0
+    f = Flight()
+    f.add(Stream("attitude", {"t": t, "roll": 0 * t, "pitch": 0 * t, "yaw": 0 * t}))
+    if with_gps:
+        tg = t[::2]
+        f.add(
+            Stream(
+                "gps",
+                {"t": tg, "pos_n": 0 * tg, "pos_e": 0 * tg, "pos_d": 0 * tg - 10.0},
+            )
+        )
+    return f
+
+
+def _projection_cal():
+    from windcli.models.thrust import ProjectionThrust
+
+    cal = read_toml(CAL)
+    cal.thrust = ProjectionThrust(cal.mass)
+    return cal
+
+
+def test_missing_stream_names_it_and_alternatives():
+    cal = read_toml(CAL)  # polynomial thrust: needs motors and battery too
+    f = _tiny_flight(with_gps=False)
+    with pytest.raises(runner.FilterError) as e:
+        runner.run("tekf", f, cal)
+    msg = str(e.value)
+    assert "gps" in msg and "motors" in msg and "battery" in msg and "static" in msg
+
+
+def test_unknown_filter():
+    with pytest.raises(runner.FilterError, match="unknown filter"):
+        runner.run("nope", _tiny_flight(), _projection_cal())
+    assert set(FILTERS) >= {"tekf", "static"}
+
+
+def test_packaging_tiny_flight_at_rest():
+    cal = _projection_cal()
+    est = runner.run("tekf", _tiny_flight(), cal)
+    assert est["t"].tolist() == (np.arange(40) * 0.1 + 1.0).tolist()
+    for c in tekf.STATES:
+        assert np.all(np.isfinite(est[c])) and np.all(est[c + "_std"] > 0)
+    nis = est["nis_gps_pos"]
+    # GPS at 5 Hz on a 10 Hz input: an update in every second row (the tie rows); the fix
+    # tied with the first input is applied just after it and shows in row 1
+    assert np.isnan(nis[0]) and np.isfinite(nis[1]) and np.isfinite(nis[2::2]).all()
+    assert np.isnan(nis[3::2]).all()
+    assert np.isnan(est["nis_gps_vel"]).all()
+    a = est.attrs
+    assert (
+        a["filter"] == "tekf" and a["calibration"] == "sk8_paper" and len(a["flight_sha256"]) == 64
+    )
+    assert a["measurements"]["gps_pos"]["used"] == 20
+    # at rest with zero tilt, the wind stays 0 and the position at the GPS one
+    assert np.abs(est["wind_n"]).max() < 1e-9 and np.allclose(est["pos_d"], -10.0, atol=1e-6)
+
+
+def test_divergence_nan_measurement_reported_with_time():
+    cal = _projection_cal()
+    f = _tiny_flight()
+    cfg = tekf.Config()
+    prep = tekf.prepare(f, cal, cfg)
+    prep.measurements["gps_pos"][7, 2] = np.nan  # injected after prepare (which drops NaN rows)
+    t_bad = prep.measurements["gps_pos"][7, 0]
+    sched = runner.build_schedule(
+        prep.inputs["t"], {"gps_pos": prep.measurements["gps_pos"][:, 0]}, tekf.MEASUREMENTS
+    )
+    out = runner.execute(tekf, prep, sched)
+    assert out["status"][0] == 1 and out["status"][2] == pytest.approx(t_bad)
+
+
+def test_divergence_broken_config_raises():
+    cal = _projection_cal()
+    cfg = tekf.Config(gps_pos_std=(0.0, 0.0, 0.0), p0_std=(0.0, 0.0, 0.0), q_pos=0.0)
+    with pytest.raises(runner.FilterDiverged) as e:
+        runner.run("tekf", _tiny_flight(), cal, cfg)
+    assert e.value.time == pytest.approx(1.0) and "diverged at t = 1.000 s" in str(e.value)
+
+
+def test_nan_measurement_rows_dropped_and_counted():
+    cal = _projection_cal()
+    f = _tiny_flight()
+    f["gps"]["pos_n"][3] = np.nan
+    est = runner.run("tekf", f, cal)
+    m = est.attrs["measurements"]["gps_pos"]
+    assert m["dropped_nonfinite"] == 1 and m["used"] == 19
+    assert np.all(np.isfinite(est["wind_n"]))

@@ -1,0 +1,128 @@
+"""The library behind ``windcli estimate``: run wind estimators on a log, write, summarise.
+
+:func:`estimate` reads the log (or takes a :class:`~windcli.flight.Flight`), reads the
+calibration TOML, checks every requested filter's streams before running any, runs them
+through :func:`windcli.filters.runner.run` and, with ``out``, writes one Parquet file per
+filter (``OUT/<filter>.parquet``, units in each field's metadata, the flight metadata and the
+estimates' attributes under ``windcli.stream``; :meth:`Flight.write` conventions, so
+``Flight.read(OUT)`` opens them). Each estimates stream gets ``attrs["summary"]``, a few
+lines: mean wind speed and direction FROM, duration, measurements used / rejected.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from windcli.errors import WindcliError
+from windcli.filters import FILTERS, runner
+from windcli.flight import Flight, Stream
+from windcli.geometry import direction_from
+
+
+def _calibration(cal):
+    from windcli.calibrate import Calibration, read_toml
+
+    if isinstance(cal, Calibration):
+        return cal
+    p = Path(cal)
+    if not p.exists():
+        raise WindcliError(f"{p}: calibration file not found (make one with windcli calibrate)")
+    return read_toml(p)
+
+
+def summarise(est: Stream) -> str:
+    """The one-screen summary of one filter's estimates."""
+    t = est["t"]
+    wn, we = est["wind_n"], est["wind_e"]
+    speed = np.hypot(wn, we)
+    d = math.degrees(float(direction_from(np.mean(wn), np.mean(we))))
+    lines = [
+        f"{est.attrs.get('filter', est.name)}: {len(t)} rows, "
+        f"{t[0]:.1f}-{t[-1]:.1f} s ({t[-1] - t[0]:.1f} s)",
+        f"  mean horizontal wind {np.mean(speed):.2f} m/s from {d:.0f} deg "
+        f"(mean vector {np.hypot(np.mean(wn), np.mean(we)):.2f} m/s), "
+        f"std of speed {np.std(speed):.2f} m/s",
+    ]
+    if "wind_d" in est:
+        lines.append(f"  mean vertical wind {np.mean(est['wind_d']):+.2f} m/s (down +)")
+    meas = est.attrs.get("measurements", {})
+    if not meas:
+        lines.append("  measurements: none (no filter loop)")
+    for k, m in meas.items():
+        if m["used"] or m["rejected"] or m["dropped_nonfinite"]:
+            lines.append(
+                f"  {k}: {m['used']} used, {m['rejected']} rejected by the gate, "
+                f"{m['dropped_nonfinite']} non-finite dropped; mean NIS {m['mean_nis']:.2f} "
+                f"(expected {m['dim']})"
+            )
+    return "\n".join(lines)
+
+
+def estimate(
+    log_or_flight: str | os.PathLike | Flight,
+    calibration_path,
+    filters: Sequence[str] = ("tekf", "static"),
+    start: float | None = None,
+    end: float | None = None,
+    out: str | os.PathLike | None = None,
+    configs: dict | None = None,
+    force: bool = False,
+) -> dict[str, Stream]:
+    """Run ``filters`` on a log; dict filter name -> estimates :class:`Stream`.
+
+    Parameters
+    ----------
+    log_or_flight
+        A log file, an ingested flight folder, or a Flight.
+    calibration_path
+        ``calibration/NAME.toml`` (or a :class:`windcli.calibrate.Calibration`).
+    filters
+        Names from :data:`windcli.filters.FILTERS`.
+    start, end
+        Time range, s (log clock).
+    out
+        Folder to write ``<filter>.parquet`` files into (replaced only with ``force``).
+    configs
+        Filter name -> its Config (defaults otherwise).
+    """
+    if isinstance(log_or_flight, Flight):
+        flight = log_or_flight
+    else:
+        from windcli.ingest import load
+
+        flight = load(log_or_flight)
+    cal = _calibration(calibration_path)
+    filters = list(filters)
+    for name in filters:  # every check before any filter runs
+        if name not in FILTERS:
+            raise runner.FilterError(f"unknown filter {name!r}; choose one of {', '.join(FILTERS)}")
+        runner.check_needs(importlib.import_module(FILTERS[name]), flight, cal)
+    if "static" in filters and getattr(cal, "tilt_map", None) is None:
+        raise runner.FilterError(
+            f"filter 'static' needs a tilt map and the calibration {cal.name!r} has none; "
+            f"drop it (e.g. --filter tekf) or re-run windcli calibrate"
+        )
+    configs = configs or {}
+    results: dict[str, Stream] = {}
+    for name in filters:
+        est = runner.run(name, flight, cal, configs.get(name), start, end)
+        est.name = name
+        est.attrs["summary"] = summarise(est)
+        results[name] = est
+    if out is not None:
+        f = Flight(meta=flight.meta)
+        for est in results.values():
+            f.add(est)
+        f.write(out, force=force)
+    return results
+
+
+def format_summary(results: dict[str, Stream]) -> str:
+    """All filters' summaries, one block each."""
+    return "\n".join(s.attrs["summary"] for s in results.values())

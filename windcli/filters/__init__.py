@@ -1,0 +1,13 @@
+"""Wind estimators (DESIGN.md, section Filters) and the shared runner.
+
+:data:`FILTERS` maps a filter name to its module; every module follows the contract of
+:mod:`windcli.filters.runner` (NAME, DESCRIPTION, NEEDS, MEASUREMENTS, Config, prepare,
+kernel, or estimate for loop-free filters). Run one with :func:`windcli.filters.runner.run`.
+"""
+
+FILTERS: dict[str, str] = {
+    "tekf": "windcli.filters.tekf",
+    "static": "windcli.filters.static",
+}
+
+__all__ = ["FILTERS"]

@@ -1,0 +1,335 @@
+"""The shared filter runner: one event loop contract for every estimator in windcli.filters.
+
+A filter module (``windcli.filters.tekf`` ...) declares
+
+* ``NAME``, ``DESCRIPTION``, ``NEEDS`` (stream names), ``MEASUREMENTS`` (kind names, in the
+  order of the kind codes 1, 2, ...), ``STATES`` (state column names), a ``Config``
+  dataclass;
+* ``prepare(flight, calibration, config) -> Prepared`` done vectorised over the log: the
+  ``inputs`` (dict of float64 arrays aligned to the input stream, ``inputs["t"]`` its time),
+  the ``measurements`` (dict kind -> 2-D float64 array, column 0 the time, then the values),
+  ``x0``, ``P0`` and a flat ``params`` array;
+* ``kernel(t, kind, index, *inputs, *measurements, x0, P0, params)``, a numba ``@njit``
+  function running the whole loop and returning :data:`KERNEL_OUTPUTS`;
+* optionally ``estimate(flight, calibration, config) -> dict of columns`` instead of a
+  kernel (no loop, e.g. ``static``).
+
+**Schedule** (:func:`build_schedule`): the times of the input samples and of every measurement
+row are concatenated and stable-sorted into ``t`` (float64), ``kind`` (int8: 0 = input
+sample, k = ``MEASUREMENTS[k-1]``) and ``index`` (int64 row in that array). At equal times a
+measurement comes *before* the input sample, so the row recorded at an input time is the
+posterior including the measurements stamped at that time (except at the very first input,
+which must come first: measurements tied with it are applied just after it and show in the
+second row). Events before the first input sample or after the last one are dropped (no
+input to propagate with, no row to record in).
+The filter propagates between events with the log's own dt (never a constant).
+
+**Output rows** are at the input rate: row ``i`` is the state after processing every event
+up to and including input sample ``i`` (propagated to its time). ``nis_<kind>`` holds the NIS
+of the update(s) applied since the previous row (the last one when several), NaN where none.
+
+**Divergence**: the kernel stops at the first event leaving a non-finite state or covariance
+(or a singular innovation covariance) and reports it; :func:`run` then raises
+:class:`FilterDiverged` with the time. Nothing non-finite is ever written out silently.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import importlib
+import json
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from windcli.errors import WindcliError
+from windcli.flight import Flight, Stream
+
+#: what a kernel returns, in order
+KERNEL_OUTPUTS = (
+    "X",  # (n_input, nx) state after each input row
+    "std",  # (n_input, nx) sqrt(diag P)
+    "meas_kind",  # (n_meas,) int8 kind code of each measurement event processed
+    "meas_row",  # (n_meas,) int64 index of the measurement in its array
+    "meas_out",  # (n_meas,) int64 output row the update falls in
+    "nis",  # (n_meas,) normalised innovation squared
+    "accepted",  # (n_meas,) int8 1 = applied, 0 = rejected by the gate
+    "innov",  # (n_meas, max_dim) innovation, NaN-padded
+    "status",  # (3,) float64: diverged flag, event index, time
+)
+
+
+class FilterError(WindcliError, ValueError):
+    """A filter cannot run on this flight (missing stream, calibration, bad config)."""
+
+
+class FilterDiverged(WindcliError, RuntimeError):
+    """The filter's state or covariance became non-finite; ``time`` is when (s, log clock)."""
+
+    def __init__(self, filter_name: str, time: float, event: int, detail: str = ""):
+        self.filter_name, self.time, self.event = filter_name, time, event
+        super().__init__(
+            f"filter {filter_name!r} diverged at t = {time:.3f} s (event {event}): state or "
+            f"covariance became non-finite{'; ' + detail if detail else ''}"
+        )
+
+
+@dataclass
+class Schedule:
+    """Time-ordered events: ``t`` (s), ``kind`` (int8, 0 = input), ``index`` (int64 row)."""
+
+    t: np.ndarray
+    kind: np.ndarray
+    index: np.ndarray
+    kinds: tuple[str, ...]
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def counts(self) -> dict[str, int]:
+        names = ("input",) + self.kinds
+        return {n: int(np.count_nonzero(self.kind == k)) for k, n in enumerate(names)}
+
+
+@dataclass
+class Prepared:
+    """What ``prepare`` returns (see the module docstring)."""
+
+    inputs: dict[str, np.ndarray]
+    measurements: dict[str, np.ndarray]
+    x0: np.ndarray
+    P0: np.ndarray
+    params: np.ndarray
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+def build_schedule(
+    t_input: np.ndarray,
+    measurement_times: dict[str, np.ndarray],
+    kinds: tuple[str, ...],
+    start: float | None = None,
+    end: float | None = None,
+) -> Schedule:
+    """Merge the input times and each measurement kind's times into one event schedule.
+
+    Parameters
+    ----------
+    t_input
+        Times of the input (propagation) samples, increasing.
+    measurement_times
+        Kind name -> times of its rows (increasing). Kinds absent here have no events.
+    kinds
+        The filter's measurement kinds, in code order (code = position + 1).
+    start, end
+        Keep only events in ``[start, end]`` (s, log clock).
+    """
+    t_input = np.asarray(t_input, dtype=np.float64)
+    ts, ks, ix, pr = [t_input], [np.zeros(len(t_input), np.int8)], [], []
+    ix.append(np.arange(len(t_input), dtype=np.int64))
+    pr.append(np.ones(len(t_input), np.int8))  # inputs sort after measurements at ties
+    for code, name in enumerate(kinds, start=1):
+        tm = measurement_times.get(name)
+        if tm is None:
+            continue
+        tm = np.asarray(tm, dtype=np.float64)
+        ts.append(tm)
+        ks.append(np.full(len(tm), code, np.int8))
+        ix.append(np.arange(len(tm), dtype=np.int64))
+        pr.append(np.zeros(len(tm), np.int8))
+    t = np.concatenate(ts)
+    kind = np.concatenate(ks)
+    index = np.concatenate(ix)
+    prio = np.concatenate(pr)
+    order = np.lexsort((prio, t))  # stable: by t, then measurements before the input
+    t, kind, index = t[order], kind[order], index[order]
+    keep = np.isfinite(t)
+    lo, hi = start, end
+    if len(t_input):
+        lo = t_input[0] if lo is None else max(lo, t_input[0])
+        hi = t_input[-1] if hi is None else min(hi, t_input[-1])
+    if lo is not None:
+        keep &= t >= lo
+    if hi is not None:
+        keep &= t <= hi
+    sched = Schedule(t[keep], kind[keep], index[keep], tuple(kinds))
+    # the first event must be an input sample (a measurement needs an input to propagate with)
+    first_in = np.flatnonzero(sched.kind == 0)
+    if first_in.size == 0:
+        raise FilterError("no input sample inside the requested time range")
+    f = int(first_in[0])
+    if f > 0:
+        # drop measurements before the first input; those tied with it go just after it
+        tie = np.flatnonzero(sched.t[:f] == sched.t[f])
+        order = np.concatenate([[f], tie, np.arange(f + 1, len(sched.t))]).astype(np.int64)
+        sched = Schedule(sched.t[order], sched.kind[order], sched.index[order], sched.kinds)
+    return sched
+
+
+# ----------------------------------------------------------------------------- registry
+def _module(name: str):
+    from windcli.filters import FILTERS
+
+    if name not in FILTERS:
+        raise FilterError(f"unknown filter {name!r}; choose one of {', '.join(FILTERS)}")
+    return importlib.import_module(FILTERS[name])
+
+
+def working_filters(flight: Flight, calibration=None) -> list[str]:
+    """Filters whose NEEDS the flight satisfies."""
+    from windcli.filters import FILTERS
+
+    out = []
+    for name in FILTERS:
+        mod = importlib.import_module(FILTERS[name])
+        if all(s in flight for s in needs(mod, calibration)):
+            out.append(name)
+    return out
+
+
+def needs(mod, calibration=None) -> tuple[str, ...]:
+    """Streams a filter needs (``mod.needs(calibration)`` when the calibration matters)."""
+    if hasattr(mod, "needs") and calibration is not None:
+        return tuple(mod.needs(calibration))
+    return tuple(mod.NEEDS)
+
+
+def check_needs(mod, flight: Flight, calibration=None) -> None:
+    """Raise :class:`FilterError` naming the missing streams and the filters that would work."""
+    missing = [s for s in needs(mod, calibration) if s not in flight]
+    if missing:
+        ok = [f for f in working_filters(flight, calibration) if f != mod.NAME]
+        alt = ", ".join(ok) if ok else "none (the flight lacks the streams of every filter)"
+        have = ", ".join(flight.streams) or "none"
+        raise FilterError(
+            f"filter {mod.NAME!r} needs stream(s) {', '.join(missing)} which the flight lacks "
+            f"(it has: {have}); filters that would work on it: {alt}"
+        )
+
+
+def flight_sha256(flight: Flight) -> str:
+    """The source log's sha256, or a hash of the stream contents when there is none."""
+    if flight.meta.source_sha256:
+        return flight.meta.source_sha256
+    h = hashlib.sha256()
+    for name, s in flight.streams.items():
+        h.update(name.encode())
+        for k, v in s.columns.items():
+            h.update(k.encode())
+            h.update(np.ascontiguousarray(v).tobytes())
+    return h.hexdigest()
+
+
+# ----------------------------------------------------------------------------- running
+def execute(mod, prep: Prepared, sched: Schedule) -> dict[str, np.ndarray]:
+    """Call the module's kernel on a prepared problem and schedule; dict of KERNEL_OUTPUTS."""
+    ins = [np.ascontiguousarray(prep.inputs[k], dtype=np.float64) for k in mod.INPUTS]
+    ms = []
+    for k in mod.MEASUREMENTS:
+        a = prep.measurements.get(k)
+        ms.append(np.zeros((0, 2)) if a is None else np.ascontiguousarray(a, dtype=np.float64))
+    out = mod.kernel(
+        sched.t,
+        sched.kind,
+        sched.index,
+        *ins,
+        *ms,
+        np.ascontiguousarray(prep.x0, dtype=np.float64),
+        np.ascontiguousarray(prep.P0, dtype=np.float64),
+        np.ascontiguousarray(prep.params, dtype=np.float64),
+    )
+    return dict(zip(KERNEL_OUTPUTS, out, strict=True))
+
+
+def run(
+    filter_name: str,
+    flight: Flight,
+    calibration,
+    config=None,
+    start: float | None = None,
+    end: float | None = None,
+) -> Stream:
+    """Run one filter on a flight; the estimates as a :class:`~windcli.flight.Stream`.
+
+    Parameters
+    ----------
+    filter_name
+        A key of :data:`windcli.filters.FILTERS`.
+    flight
+        The log.
+    calibration
+        A :class:`windcli.calibrate.Calibration` (thrust, drag, tilt map).
+    config
+        The filter's ``Config`` (defaults from the paper when None).
+    start, end
+        Time range (s, log clock).
+
+    Returns
+    -------
+    Stream
+        Named ``estimates``: ``t`` (input rate), ``wind_n/e/d`` and ``*_std``, the other
+        states and their ``*_std``, ``nis_<kind>`` (NaN where no update). ``attrs`` carry the
+        filter, config, calibration name, flight sha256 and counts of measurements
+        used / rejected.
+    """
+    mod = _module(filter_name)
+    check_needs(mod, flight, calibration)
+    config = config if config is not None else mod.Config()
+    attrs: dict[str, Any] = {
+        "filter": mod.NAME,
+        "config": _jsonable(dataclasses.asdict(config)),
+        "calibration": getattr(calibration, "name", None),
+        "flight_sha256": flight_sha256(flight),
+    }
+    if hasattr(mod, "estimate"):  # no loop: the module computes the columns itself
+        cols, units = mod.estimate(flight, calibration, config, start, end)
+        attrs["measurements"] = {}
+        return Stream("estimates", cols, units=units, attrs=attrs)
+    prep = mod.prepare(flight, calibration, config)
+    tin = prep.inputs["t"]
+    mtimes = {k: v[:, 0] for k, v in prep.measurements.items()}
+    sched = build_schedule(tin, mtimes, tuple(mod.MEASUREMENTS), start, end)
+    if hasattr(mod, "initial_state"):  # x0 at the first event (start may trim the log)
+        prep.x0 = mod.initial_state(prep, float(sched.t[0]), config)
+    out = execute(mod, prep, sched)
+    status = out["status"]
+    if status[0] != 0:
+        raise FilterDiverged(mod.NAME, float(status[2]), int(status[1]), prep.info.get("hint", ""))
+    rows = np.unique(sched.index[sched.kind == 0])
+    cols: dict[str, np.ndarray] = {"t": tin[rows]}
+    units: dict[str, str] = {}
+    X, S = out["X"][rows], out["std"][rows]
+    for j, (name, unit) in enumerate(zip(mod.STATES, mod.STATE_UNITS, strict=True)):
+        cols[name] = X[:, j]
+        cols[name + "_std"] = S[:, j]
+        units[name] = units[name + "_std"] = unit
+    # NIS per kind at the output rows
+    pos = np.full(len(tin), -1, np.int64)
+    pos[rows] = np.arange(len(rows))
+    counts = {}
+    for code, kname in enumerate(mod.MEASUREMENTS, start=1):
+        m = out["meas_kind"] == code
+        col = np.full(len(rows), np.nan)
+        r = pos[out["meas_out"][m]]
+        ok = r >= 0
+        col[r[ok]] = out["nis"][m][ok]
+        cols[f"nis_{kname}"] = col
+        units[f"nis_{kname}"] = "1"
+        acc = out["accepted"][m]
+        counts[kname] = {
+            "used": int(np.count_nonzero(acc == 1)),
+            "rejected": int(np.count_nonzero(acc == 0)),
+            "dropped_nonfinite": int(prep.info.get("dropped", {}).get(kname, 0)),
+            "mean_nis": float(np.mean(out["nis"][m][acc == 1])) if np.any(acc == 1) else math.nan,
+            "dim": int(mod.MEAS_DIMS[code - 1]),
+        }
+    for k, v in prep.info.get("derived", {}).items():
+        cols[k] = np.asarray(v)[rows]
+    attrs["measurements"] = counts
+    return Stream("estimates", cols, units=units, attrs=attrs)
+
+
+def _jsonable(d):
+    return json.loads(json.dumps(d, default=lambda o: np.asarray(o).tolist()))
