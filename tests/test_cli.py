@@ -289,3 +289,13 @@ def test_estimate_with_an_unknown_filter_is_one_line(tmp_path):
             ROOT / "calibration" / "sk8_paper.toml", "--filter", "ukf", "-o", tmp_path)  # fmt: skip
     assert r.exit_code == 2
     one_error_line(r, "unknown filter", "tekf")
+
+
+def test_estimate_runs_on_the_airborne_part_by_default(tmp_path):
+    cal = ROOT / "calibration" / "sk8_paper.toml"
+    r = run("estimate", SAMPLES / "quad_hover.bin", "--calibration", cal, "-o", tmp_path / "e",
+            "--filter", "tekf")  # fmt: skip
+    assert r.exit_code == 0, r.output
+    assert "airborne part" in r.output and "0 rejected by the gate" in r.output
+    est = Flight.read(tmp_path / "e")["tekf"]
+    assert est.t[0] > 5.0 and est.t[-1] < 115.0  # take-off and landing left out

@@ -44,7 +44,8 @@ def summarise(est: Stream) -> str:
     d = math.degrees(float(direction_from(np.mean(wn), np.mean(we))))
     lines = [
         f"{est.attrs.get('filter', est.name)}: {len(t)} rows, "
-        f"{t[0]:.1f}-{t[-1]:.1f} s ({t[-1] - t[0]:.1f} s)",
+        f"{t[0]:.1f}-{t[-1]:.1f} s ({t[-1] - t[0]:.1f} s)"
+        + (f", {est.attrs['segment']}" if est.attrs.get("segment", "given") != "given" else ""),
         f"  mean horizontal wind {np.mean(speed):.2f} m/s from {d:.0f} deg "
         f"(mean vector {np.hypot(np.mean(wn), np.mean(we)):.2f} m/s), "
         f"std of speed {np.std(speed):.2f} m/s",
@@ -62,6 +63,30 @@ def summarise(est: Stream) -> str:
                 f"(expected {m['dim']})"
             )
     return "\n".join(lines)
+
+
+def airborne_segment(flight: Flight, margin: float = 3.0) -> tuple[float, float] | None:
+    """The time range (s) in which the vehicle is airborne, from the GPS height.
+
+    Airborne is more than max(2 m, 30 % of the flight's height range) above the ground level
+    (the 2nd percentile of height); ``margin`` s are trimmed at both ends, where take-off and
+    landing (ground contact, spin-up) break the flight models. ``None`` without a usable GPS.
+    """
+    if "gps" not in flight:
+        return None
+    g = flight["gps"]
+    h = -np.asarray(g["pos_d"], float) if "pos_d" in g else np.asarray(g["alt"], float)
+    ok = np.isfinite(h)
+    if ok.sum() < 2:
+        return None
+    h = h - np.nanpercentile(h[ok], 2)
+    top = np.nanpercentile(h[ok], 98)
+    air = ok & (h > max(2.0, 0.3 * top))
+    if not air.any():
+        return None
+    idx = np.flatnonzero(air)
+    t0, t1 = g.t[idx[0]] + margin, g.t[idx[-1]] - margin
+    return (float(t0), float(t1)) if t1 > t0 else None
 
 
 def estimate(
@@ -85,7 +110,8 @@ def estimate(
     filters
         Names from :data:`windcli.filters.FILTERS`.
     start, end
-        Time range, s (log clock).
+        Time range, s (log clock). When neither is given the filters run over the airborne
+        part of the flight (:func:`airborne_segment`).
     out
         Folder to write ``<filter>.parquet`` files into (replaced only with ``force``).
     configs
@@ -109,10 +135,19 @@ def estimate(
             f"drop it (e.g. --filter tekf) or re-run windcli calibrate"
         )
     configs = configs or {}
+    segment = "given"
+    if start is None and end is None:
+        seg = airborne_segment(flight)
+        if seg is not None:
+            start, end = seg
+            segment = f"airborne part {start:.1f}-{end:.1f} s (choose with --start/--end)"
+        else:
+            segment = "whole log (no GPS height to find the airborne part)"
     results: dict[str, Stream] = {}
     for name in filters:
         est = runner.run(name, flight, cal, configs.get(name), start, end)
         est.name = name
+        est.attrs["segment"] = segment
         est.attrs["summary"] = summarise(est)
         results[name] = est
     if out is not None:
