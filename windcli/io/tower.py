@@ -382,16 +382,12 @@ def read(
         )
     levels = _select(path, flight, wind_levels, height)
 
-    times = None
-    if stamps is not None:
-        times = tc.parse_times(
-            stamps, mapping.get("time_format", "auto"), mapping.get("utc_offset", 0.0)
-        )
     t = tc.time_base(
         flight,
         path,
         len(table),
-        times=times,
+        stamps=stamps,
+        mapping=mapping,
         rate=rate,
         time_offset=time_offset,
         row_index=table.row_index,

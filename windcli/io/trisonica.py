@@ -282,16 +282,12 @@ def read(
         progress(0.7)
 
     n = len(row_index)
-    times = None
-    if stamps is not None:
-        times = tc.parse_times(
-            stamps, mapping.get("time_format", "auto"), mapping.get("utc_offset", 0.0)
-        )
     t = tc.time_base(
         flight,
         path,
         n,
-        times=times,
+        stamps=stamps,
+        mapping=mapping,
         rate=rate,
         time_offset=time_offset,
         row_index=row_index,

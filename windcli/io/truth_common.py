@@ -423,7 +423,8 @@ def time_base(
     path: Path,
     n: int,
     *,
-    times: tuple[np.ndarray, float, str] | None,
+    stamps,
+    mapping: Mapping[str, Any],
     rate: float | None,
     time_offset: float | None,
     row_index: np.ndarray | None = None,
@@ -431,12 +432,19 @@ def time_base(
 ) -> np.ndarray:
     """The ``t`` column (s since the first record) and ``flight.meta.utc_epoch``.
 
+    ``stamps`` are the file's time-stamp strings or ``None``; ``mapping`` gives their
+    ``time_format`` and ``utc_offset`` (the ``--columns`` TOML keys).
     With time stamps (:func:`parse_times`): ``t = stamp - first readable stamp``;
     ``utc_epoch`` is that first stamp
     plus ``time_offset`` when the stamps are absolute. Without: ``t = row / rate`` (row
     ordinals keep gaps for dropped lines) and no ``utc_epoch``; no rate is a LogError.
     """
     info = flight.meta.info
+    times = None
+    if stamps is not None:
+        times = parse_times(
+            stamps, mapping.get("time_format", "auto"), mapping.get("utc_offset", 0.0)
+        )
     if times is not None:
         rel, t0, kind = times
         if rate is not None:
