@@ -96,3 +96,13 @@ def test_wind_direction_convention():
     n, e = g.wind_from_speed_direction(3.0, np.radians(270))
     assert e == pytest.approx(3.0)
     assert np.degrees(g.direction_from(n, e)) == pytest.approx(270.0)
+
+
+def test_rotation_matrices_agree_and_are_orthonormal():
+    rng = np.random.default_rng(4)
+    r, p, y = rng.uniform(-3, 3, 50), rng.uniform(-1.5, 1.5, 50), rng.uniform(-3, 3, 50)
+    R = g.euler_to_rotmat(r, p, y)
+    assert np.allclose(R, g.quat_to_rotmat(g.euler_to_quat(r, p, y)), atol=1e-12)
+    assert np.allclose(np.einsum("nji,njk->nik", R, R), np.eye(3), atol=1e-12)
+    # body x of a vehicle yawed 90 deg points east
+    assert np.allclose(g.euler_to_rotmat(0, 0, np.pi / 2)[0][:, 0], [0, 1, 0], atol=1e-12)

@@ -179,6 +179,36 @@ def euler_to_quat(roll, pitch, yaw):
     )
 
 
+def quat_to_rotmat(q):
+    """Hamilton quaternions (n, 4) (w, x, y, z) -> rotation matrices body -> NED (n, 3, 3)."""
+    q = np.asarray(q, dtype=np.float64)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
+
+
+def euler_to_rotmat(roll, pitch, yaw) -> np.ndarray:
+    """ZYX Euler angles (rad) -> rotation matrices body -> NED, shape (n, 3, 3)."""
+    r = np.atleast_1d(np.asarray(roll, dtype=np.float64))
+    p = np.atleast_1d(np.asarray(pitch, dtype=np.float64))
+    y = np.atleast_1d(np.asarray(yaw, dtype=np.float64))
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    return np.stack(
+        [
+            np.stack([cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy], -1),
+            np.stack([cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy], -1),
+            np.stack([-sp, sr * cp, cr * cp], -1),
+        ],
+        -2,
+    )
+
+
 def quat_to_euler(q):
     """Hamilton quaternion(s) (w, x, y, z), body -> NED -> ZYX roll, pitch, yaw (rad)."""
     q = np.asarray(q, dtype=np.float64)

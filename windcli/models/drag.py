@@ -18,23 +18,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from windcli.geometry import euler_to_rotmat  # noqa: F401  (re-exported: part of the models API)
+
 FORMS = ("linear", "quadratic", "both")
-
-
-def euler_to_rotmat(roll, pitch, yaw) -> np.ndarray:
-    """ZYX Euler angles (rad) -> rotation matrices body -> NED, shape (n, 3, 3)."""
-    r = np.atleast_1d(np.asarray(roll, dtype=np.float64))
-    p = np.atleast_1d(np.asarray(pitch, dtype=np.float64))
-    y = np.atleast_1d(np.asarray(yaw, dtype=np.float64))
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    return np.stack(
-        [
-            np.stack([cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy], -1),
-            np.stack([cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy], -1),
-            np.stack([-sp, sr * cp, cr * cp], -1),
-        ],
-        -2,
-    )
 
 
 def air_relative_velocity(R, v_ned, wind_ned) -> np.ndarray:

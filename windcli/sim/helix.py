@@ -68,6 +68,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from windcli.geometry import euler_to_quat, ned_to_geodetic, quat_to_euler
+from windcli.geometry import quat_to_rotmat as _rotmats
 from windcli.sim.base import SimResult
 
 G = 9.80665  # m/s^2
@@ -710,19 +711,6 @@ def _simulate_batch(seeds, vector, winds, aero, body, opts) -> list[SimResult]:
         o = {"seed": seed, **opts, "wind": wdesc}
         out.append(_assemble(Y[..., j], K1[..., j], U[..., j], W, ds, h, rng, P, tr, rho, o))
     return out
-
-
-def _rotmats(q):
-    """(n, 3, 3) body -> NED rotation matrices of unit quaternions (n, 4)."""
-    w, x, y, z = q.T
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        -2,
-    )
 
 
 def _gauss_markov(rng, n, h, tau, sigma, sigma0):

@@ -48,6 +48,7 @@ from windcli.geometry import (
     quat_to_euler,
     wind_from_speed_direction,
 )
+from windcli.geometry import quat_to_rotmat as _rotmat
 from windcli.sim.base import SimResult
 
 G = 9.80665  # m/s^2
@@ -238,19 +239,6 @@ def _gauss_markov(rng, n, dt, tau, sigma):
     w = rng.normal(0.0, sigma * math.sqrt(1 - a * a), (3, n))
     w[:, 0] = x0[:, 0]
     return lfilter([1.0], [1.0, -a], w, axis=1)
-
-
-def _rotmat(q):
-    """(n, 4) quaternions -> (n, 3, 3) rotation matrices body -> NED."""
-    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        -2,
-    )
 
 
 # ------------------------------------------------------------------------- the loop
