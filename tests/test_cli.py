@@ -299,3 +299,12 @@ def test_estimate_runs_on_the_airborne_part_by_default(tmp_path):
     assert "airborne part" in r.output and "0 rejected by the gate" in r.output
     est = Flight.read(tmp_path / "e")["tekf"]
     assert est.t[0] > 5.0 and est.t[-1] < 115.0  # take-off and landing left out
+
+
+def test_estimate_refuses_to_overwrite_without_force(tmp_path):
+    (tmp_path / "e").mkdir()
+    cal = ROOT / "calibration" / "sk8_paper.toml"
+    r = run("estimate", SAMPLES / "quad_hover.bin", "--calibration", cal, "--filter", "tekf",
+            "-o", tmp_path / "e")  # fmt: skip
+    assert r.exit_code == 2
+    one_error_line(r, "exists", "--force")

@@ -117,6 +117,8 @@ def estimate(
     configs
         Filter name -> its Config (defaults otherwise).
     """
+    if out is not None and Path(out).exists() and not force:
+        raise WindcliError(f"{out} exists; use --force to replace it")  # before any work
     if isinstance(log_or_flight, Flight):
         flight = log_or_flight
     else:
