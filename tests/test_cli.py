@@ -308,3 +308,10 @@ def test_estimate_refuses_to_overwrite_without_force(tmp_path):
             "-o", tmp_path / "e")  # fmt: skip
     assert r.exit_code == 2
     one_error_line(r, "exists", "--force")
+
+
+def test_estimate_help_lists_every_filter():
+    from windcli.filters import FILTERS
+
+    r = run("estimate", "--help")
+    assert all(name in r.output for name in FILTERS)

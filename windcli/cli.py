@@ -339,7 +339,7 @@ def calibrate(
     "filters",
     default="tekf,static",
     show_default=True,
-    help="Comma-separated estimators (available: tekf, static).",
+    help="Comma-separated estimators (available: tekf, static, iekf).",
 )
 @click.option("--start", type=float, help="Start time (s, log time).")
 @click.option("--end", type=float, help="End time (s, log time).")
@@ -361,7 +361,7 @@ def estimate(log, calibration_path, filters, start, end, out_dir, force):
     \b
     Examples:
       windcli estimate sample_logs/quad_hover.bin --calibration calibration/sk8_paper.toml
-      windcli estimate flights/hover --calibration calibration/sk8.toml --filter tekf -o est/
+      windcli estimate flights/hover --calibration calibration/sk8.toml --filter iekf,tekf -o est/
     """
     from windcli.estimate import estimate as do_estimate
     from windcli.estimate import format_summary

@@ -8,6 +8,7 @@ kernel, or estimate for loop-free filters). Run one with :func:`windcli.filters.
 FILTERS: dict[str, str] = {
     "tekf": "windcli.filters.tekf",
     "static": "windcli.filters.static",
+    "iekf": "windcli.filters.iekf",
 }
 
 __all__ = ["FILTERS"]

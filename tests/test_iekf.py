@@ -1,0 +1,198 @@
+"""IEKF (paper 001 Section III): invariant-error Jacobians vs finite differences, hover accuracy."""
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from windcli.calibrate import read_toml
+from windcli.filters import iekf, runner, tekf
+from windcli.filters.iekf import rotmat_to_rotvec, rotvec_to_rotmat
+from windcli.geometry import euler_to_quat
+from windcli.models.drag import DragModel
+
+CAL = "calibration/sk8_paper.toml"
+FORMS = ("quadratic", "linear", "both-full")
+
+
+def _params(form):
+    cal = read_toml(CAL)
+    full = np.random.default_rng(5).uniform(0.1, 0.5, (3, 3))
+    cal.drag = {
+        "quadratic": cal.drag,
+        "linear": DragModel("linear", D1=[2.74, 1.44, 2.67]),
+        "both-full": DragModel("both", D1=full * 5, D2=full, d0=[0.1, -0.2, 0.3], diagonal=False),
+    }[form]
+    cfg = iekf.Config(A=tuple((-0.05 * np.eye(3) + 0.01).ravel()))
+    return iekf.params_array(cal, cfg, b_ref=(0.183, 0.005, 0.445))
+
+
+def _random_state(seed):
+    rng = np.random.default_rng(seed)
+    q = np.asarray(euler_to_quat(*rng.uniform(-0.4, 0.4, 2), rng.uniform(0, 6.28)), float)
+    xs = np.concatenate(
+        [rng.normal(0, 5, 3), rng.normal(0, 4, 3), q, rng.normal(0, 6, 3)]
+        + [rng.normal(0, 0.05, 3), rng.normal(0, 0.3, 3)]
+    )
+    return xs, rng.normal(0, 0.5, 3), float(rng.uniform(60, 90))
+
+
+def _R(xs):
+    return iekf.quat_rot(xs[6:10])
+
+
+def _error(xs, xh):
+    """The invariant error (eq. 25, rotation vector for the attitude) of xs about xh."""
+    Rh = _R(xh)
+    return np.concatenate(
+        [
+            xs[0:3] - xh[0:3],
+            Rh @ (xs[3:6] - xh[3:6]),
+            rotmat_to_rotvec(_R(xs) @ Rh.T),
+            xs[10:13] - xh[10:13],
+            Rh @ (xs[13:16] - xh[13:16]),
+            Rh @ (xs[16:19] - xh[16:19]),
+        ]
+    )
+
+
+def _flow(xs, gyro, fc, p, h):
+    """Nonlinear model step of +-h (first order in h, exact rotation): x + h f(x)."""
+    xd, vd, w, Ad = iekf.derivatives(xs, gyro, fc, p)
+    out = xs.copy()
+    out[0:3] += h * xd
+    out[3:6] += h * vd
+    out[10:13] += h * Ad
+    R = _R(xs) @ rotvec_to_rotmat(h * w)
+    from scipy.spatial.transform import Rotation
+
+    x, y, z, w_ = Rotation.from_matrix(R).as_quat()
+    out[6:10] = [w_, x, y, z]
+    return out
+
+
+def _error_rate(xi, xh, gyro, fc, p, h=1e-5):
+    """d/dt of the invariant error of X = retract(xh, xi) about xh, both on the true model."""
+    xs = iekf.retract(xh, xi)
+    ep = _error(_flow(xs, gyro, fc, p, h), _flow(xh, gyro, fc, p, h))
+    em = _error(_flow(xs, gyro, fc, p, -h), _flow(xh, gyro, fc, p, -h))
+    return (ep - em) / (2 * h)
+
+
+def _fd(f, n, eps):
+    cols = []
+    for j in range(n):
+        e = np.zeros(n)
+        e[j] = eps
+        cols.append((f(e) - f(-e)) / (2 * eps))
+    return np.stack(cols, -1)
+
+
+def test_retract_inverts_error():
+    xh, _, _ = _random_state(3)
+    xi = np.random.default_rng(1).normal(0, 0.1, 18)
+    np.testing.assert_allclose(_error(iekf.retract(xh, xi), xh), xi, atol=1e-12)
+
+
+@pytest.mark.parametrize("form", FORMS)
+@pytest.mark.parametrize("seed", range(3))
+def test_error_dynamics_jacobian_vs_central_differences(form, seed):
+    p = _params(form)
+    xh, gyro, fc = _random_state(seed)
+    A = iekf.error_jacobian(xh, gyro, fc, p)
+    An = _fd(lambda xi: _error_rate(xi, xh, gyro, fc, p), 18, 1e-4)
+    np.testing.assert_allclose(A, An, rtol=1e-4, atol=2e-5)
+    # and the error dynamics vanish at xi = 0 (the estimate follows the model)
+    np.testing.assert_allclose(_error_rate(np.zeros(18), xh, gyro, fc, p), 0, atol=1e-8)
+
+
+@pytest.mark.parametrize("form", FORMS)
+@pytest.mark.parametrize("kind", [1, 2, 3], ids=iekf.MEASUREMENTS)
+def test_measurement_jacobian_vs_central_differences(kind, form):
+    p = _params(form)
+    xh, _, fc = _random_state(11 + kind)
+    T = np.eye(3) if kind == 1 else _R(xh)  # eq. 21
+    yh = iekf.meas_model(kind, xh, fc, p)
+
+    def z(xi):
+        return T @ (iekf.meas_model(kind, iekf.retract(xh, xi), fc, p) - yh)
+
+    H = iekf.meas_jacobian(kind, xh, fc, p)
+    np.testing.assert_allclose(H, _fd(z, 18, 1e-6), rtol=1e-6, atol=1e-7)
+
+
+def test_hover_at_rest_balance():
+    cal = read_toml(CAL)
+    p = iekf.params_array(cal, iekf.Config())
+    xs = np.zeros(19)
+    xs[6] = 1.0
+    xd, vd, w, Ad = iekf.derivatives(xs, np.zeros(3), cal.mass * iekf.G, p)
+    np.testing.assert_allclose(np.concatenate([xd, vd, w, Ad]), 0, atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def hover():
+    from windcli.sim.scenarios import run
+
+    r = run("quad-hover", seed=0, duration=60)
+    cal = read_toml(CAL)  # its eq. 34 normalisation = the simulator's (tests/test_tekf.py)
+    f = r.to_flight()
+    est = runner.run("iekf", f, cal, iekf.Config(), start=12.0, end=48.0)
+    ref = runner.run("tekf", f, cal, tekf.Config(gps_pos_std=(0.15, 0.15, 0.3)), 12.0, 48.0)
+    return r, est, ref
+
+
+def _rmse(r, est, c):
+    tr = r.truth_stream()
+    t = est["t"]
+    m = t > 22.0
+    err = est[f"wind_{c}"][m] - np.interp(t[m], tr.t, tr[f"wind_{c}"])
+    return float(np.sqrt(np.mean(err**2)))
+
+
+def test_hover_wind_rmse(hover):
+    r, est, ref = hover
+    for c in "ne":
+        rm, rt = _rmse(r, est, c), _rmse(r, ref, c)
+        # measured IEKF 0.47 (N), 0.36 (E); TEKF 0.53, 0.52 m/s (seed 0)
+        assert rm < 0.6, (c, rm)
+        assert rm < rt * 1.05, (c, rm, rt)
+    assert np.hypot(est["wind_n"][0], est["wind_e"][0]) < 0.5  # started from wind0 = 0
+    m = est["t"] > 22.0
+    assert np.hypot(est["wind_n"][m].mean(), est["wind_e"][m].mean()) > 5.5
+
+
+def test_hover_attitude_error_small(hover):
+    r, est, _ = hover
+    tr = r.truth_stream()
+    t = est["t"]
+    m = t > 22.0
+    for c, bound in (("roll", 1.0), ("pitch", 1.0), ("yaw", 3.0)):  # deg
+        e = np.angle(np.exp(1j * (est[c][m] - np.interp(t[m], tr.t, np.unwrap(tr[c])))))
+        assert np.degrees(np.sqrt(np.mean(e**2))) < bound, c
+
+
+def test_hover_gps_nis_inside_chi_square_band(hover):
+    _, est, _ = hover
+    g = est.attrs["measurements"]["gps_pos"]
+    n = g["used"]
+    assert n == 181 and g["rejected"] == 0
+    lo, hi = chi2.ppf([0.005, 0.995], 3 * n) / n
+    assert lo < g["mean_nis"] < hi, (g["mean_nis"], lo, hi)
+    for k in ("accel", "mag"):  # conservative by design (model error lumped in the noise)
+        m = est.attrs["measurements"][k]
+        assert m["used"] > 0 and 0.1 < m["mean_nis"] < 4.0, (k, m)
+
+
+def test_biases_frozen_by_default(hover):
+    _, est, _ = hover
+    for c in ("gyro_bias_x", "accel_bias_z"):
+        assert np.all(est[c] == 0.0) and np.all(est[c + "_std"] == 0.0)
+
+
+def test_missing_stream_raises():
+    from windcli.sim.scenarios import run
+
+    f = run("quad-hover", seed=0, duration=20).to_flight()
+    del f.streams["mag"]
+    with pytest.raises(runner.FilterError, match="mag"):
+        runner.run("iekf", f, read_toml(CAL))
