@@ -1,14 +1,15 @@
-"""Filter speed: TEKF (numba kernel) and static on a 1-hour simulated hover log.
+"""Filter speed: TEKF and IEKF (numba kernels) and static on a 1-hour simulated hover log.
 
     python benchmarks/filters.py [--hours 1] [--baseline-seconds 120]
 
 The log: a 120 s ``quad-hover`` simulation whose 90 s hover segment (attitude, motors and
-battery 10 Hz, GPS 5 Hz) is tiled end to end to the requested length (the timing does not
-depend on the wind). Prints, per filter, the wall time and "x real time" (log seconds per
-wall second; numba compilation excluded, it is cached on disk and timed separately), and for
-the TEKF the ratio against a plain-numpy implementation of the same propagate/update step
-(below, same equations) run in this process on the first ``--baseline-seconds`` of the log,
-extrapolated per event; the two are checked to agree on that slice.
+battery 10 Hz, GPS 5 Hz, IMU 200 Hz, mag) is tiled end to end to the requested length (the
+timing does not depend on the wind). Prints, per filter, the wall time and "x real time"
+(log seconds per wall second; numba compilation excluded, it is cached on disk and timed
+separately), and for the TEKF the ratio against a plain-numpy implementation of the same
+propagate/update step (below, same equations) run in this process on the first
+``--baseline-seconds`` of the log, extrapolated per event; the two are checked to agree on
+that slice.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ import time
 import numpy as np
 
 from windcli.calibrate import read_toml
-from windcli.filters import runner, tekf
+from windcli.filters import iekf, runner, tekf
 from windcli.flight import Flight, Stream
 from windcli.models.tilt import TiltMap
 
@@ -34,7 +35,7 @@ def tiled_flight(hours: float, seed: int = 0) -> Flight:
     span = hi - lo
     reps = int(math.ceil(hours * 3600.0 / span))
     out = Flight(meta=f.meta)
-    for name in ("attitude", "motors", "battery", "gps"):
+    for name in ("attitude", "motors", "battery", "gps", "imu", "mag"):
         s = f[name]
         m = (s.t >= lo) & (s.t < hi)
         cols = {}
@@ -174,6 +175,27 @@ def main(argv=None) -> int:
         f"numpy baseline: {k} events in {t_np:.3f} s ({a.baseline_seconds / t_np:,.0f}x real "
         f"time); numba kernel is {per_np / per_nb:,.0f}x faster per event; "
         f"max |state difference| {diff:.2e}"
+    )
+
+    # IEKF: gyro + thrust in at the IMU rate (200 Hz), accel updates at the IMU rate, GPS, mag
+    t0 = time.perf_counter()
+    runner.run("iekf", flight, cal, end=flight["imu"].t[0] + 2.0)
+    print(f"iekf: first call (numba compile or cache load) {time.perf_counter() - t0:.2f} s")
+    icfg = iekf.Config()
+    t0 = time.perf_counter()
+    iprep = iekf.prepare(flight, cal, icfg)
+    t_prep = time.perf_counter() - t0
+    isched = runner.build_schedule(
+        iprep.inputs["t"], {k: v[:, 0] for k, v in iprep.measurements.items()}, iekf.MEASUREMENTS
+    )
+    iprep.x0 = iekf.initial_state(iprep, float(isched.t[0]), icfg)
+    t0 = time.perf_counter()
+    iout = runner.execute(iekf, iprep, isched)
+    t_kernel = time.perf_counter() - t0
+    assert iout["status"][0] == 0
+    print(
+        f"iekf: {len(isched)} events ({len(iprep.inputs['t'])} IMU samples); prepare "
+        f"{t_prep:.3f} s, kernel {t_kernel:.3f} s ({dur / t_kernel:,.0f}x real time)"
     )
 
     t0 = time.perf_counter()

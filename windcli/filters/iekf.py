@@ -421,46 +421,75 @@ def derivatives(xs, gyro, fc, p):
 
 
 @njit(cache=True, error_model="numpy")
-def error_jacobian(xs, gyro, fc, p):
-    """A (18 x 18) of the linearised invariant error dynamics (module docstring)."""
+def _rjrt(R, J):
+    """R J R^T (3 x 3), explicit loops (no BLAS call for a 3 x 3)."""
+    T = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            T[i, j] = R[i, 0] * J[0, j] + R[i, 1] * J[1, j] + R[i, 2] * J[2, j]
+    M = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            M[i, j] = T[i, 0] * R[j, 0] + T[i, 1] * R[j, 1] + T[i, 2] * R[j, 2]
+    return M
+
+
+@njit(cache=True, error_model="numpy")
+def _skew_into(F, r0, c0, u0, u1, u2):
+    """F[r0:r0+3, c0:c0+3] = S(u)."""
+    F[r0, c0], F[r0 + 1, c0 + 1], F[r0 + 2, c0 + 2] = 0.0, 0.0, 0.0
+    F[r0, c0 + 1], F[r0, c0 + 2] = -u2, u1
+    F[r0 + 1, c0], F[r0 + 1, c0 + 2] = u2, -u0
+    F[r0 + 2, c0], F[r0 + 2, c0 + 1] = -u1, u0
+
+
+@njit(cache=True, error_model="numpy")
+def _jacobian_into(F, xs, gyro, p):
+    """Write the structurally non-zero entries of the error-dynamics matrix into F (18 x 18);
+    the other entries are left untouched (the caller zeroes F once). Scalars, no temporaries
+    beyond R and the drag Jacobian."""
     R = quat_rot(xs[6:10])
     m, g = p[P_MASS], p[P_G]
     vr = xs[3:6]
-    Iv = R @ vr
-    w = np.empty(3)
+    w0, w1, w2 = gyro[0] - xs[13], gyro[1] - xs[14], gyro[2] - xs[15]
+    v0 = R[0, 0] * vr[0] + R[0, 1] * vr[1] + R[0, 2] * vr[2]
+    v1 = R[1, 0] * vr[0] + R[1, 1] * vr[1] + R[1, 2] * vr[2]
+    v2 = R[2, 0] * vr[0] + R[2, 1] * vr[1] + R[2, 2] * vr[2]
+    i0 = R[0, 0] * w0 + R[0, 1] * w1 + R[0, 2] * w2
+    i1 = R[1, 0] * w0 + R[1, 1] * w1 + R[1, 2] * w2
+    i2 = R[2, 0] * w0 + R[2, 1] * w1 + R[2, 2] * w2
+    J = drag_jacobian(vr, p)
     for i in range(3):
-        w[i] = gyro[i] - xs[13 + i]
-    Iw = R @ w
-    M = R @ drag_jacobian(vr, p) @ R.T
-    G0 = np.zeros(3)
-    for i in range(3):
-        for j in range(3):
-            G0[i] -= p[P_A + 3 * i + j] * xs[10 + j]
-    G0[2] += g
-    F = np.zeros((NE, NE))
-    Sv = np.zeros((3, 3))
-    Sv[0, 1], Sv[0, 2], Sv[1, 2] = -Iv[2], Iv[1], -Iv[0]
-    Sv[1, 0], Sv[2, 0], Sv[2, 1] = Iv[2], -Iv[1], Iv[0]
-    Sw = np.zeros((3, 3))
-    Sw[0, 1], Sw[0, 2], Sw[1, 2] = -Iw[2], Iw[1], -Iw[0]
-    Sw[1, 0], Sw[2, 0], Sw[2, 1] = Iw[2], -Iw[1], Iw[0]
-    Sg = np.zeros((3, 3))
-    Sg[0, 1], Sg[0, 2], Sg[1, 2] = -G0[2], G0[1], -G0[0]
-    Sg[1, 0], Sg[2, 0], Sg[2, 1] = G0[2], -G0[1], G0[0]
-    for i in range(3):
+        # row i of R J, then (R J R^T)[i, j]
+        t0 = R[i, 0] * J[0, 0] + R[i, 1] * J[1, 0] + R[i, 2] * J[2, 0]
+        t1 = R[i, 0] * J[0, 1] + R[i, 1] * J[1, 1] + R[i, 2] * J[2, 1]
+        t2 = R[i, 0] * J[0, 2] + R[i, 1] * J[1, 2] + R[i, 2] * J[2, 2]
         F[i, 3 + i] = 1.0
         F[i, 9 + i] = 1.0
         F[6 + i, 12 + i] = -1.0
         for j in range(3):
             a = p[P_A + 3 * i + j]
-            F[i, 6 + j] = -Sv[i, j]
-            F[3 + i, 3 + j] = M[i, j] / m
-            F[3 + i, 6 + j] = Sg[i, j]
+            F[3 + i, 3 + j] = (t0 * R[j, 0] + t1 * R[j, 1] + t2 * R[j, 2]) / m
             F[3 + i, 9 + j] = -a
-            F[3 + i, 12 + j] = -Sv[i, j]
             F[9 + i, 9 + j] = a
-            F[12 + i, 12 + j] = Sw[i, j]
-            F[15 + i, 15 + j] = Sw[i, j]
+    g0, g1, g2 = 0.0, 0.0, g
+    for j in range(3):
+        g0 -= p[P_A + j] * xs[10 + j]
+        g1 -= p[P_A + 3 + j] * xs[10 + j]
+        g2 -= p[P_A + 6 + j] * xs[10 + j]
+    # F[x, th] = -S(I_v), F[v, th] = S(g e3 - A d), F[v, bw] = -S(I_v), F[b, b] = S(I_w)
+    _skew_into(F, 0, 6, -v0, -v1, -v2)
+    _skew_into(F, 3, 6, g0, g1, g2)
+    _skew_into(F, 3, 12, -v0, -v1, -v2)
+    _skew_into(F, 12, 12, i0, i1, i2)
+    _skew_into(F, 15, 15, i0, i1, i2)
+
+
+@njit(cache=True, error_model="numpy")
+def error_jacobian(xs, gyro, fc, p):
+    """A (18 x 18) of the linearised invariant error dynamics (module docstring)."""
+    F = np.zeros((NE, NE))
+    _jacobian_into(F, xs, gyro, p)
     return F
 
 
@@ -491,7 +520,7 @@ def meas_jacobian(k, xs, fc, p):
             H[i, i] = 1.0
     elif k == 2:
         R = quat_rot(xs[6:10])
-        M = R @ drag_jacobian(xs[3:6], p) @ R.T
+        M = _rjrt(R, drag_jacobian(xs[3:6], p))
         for i in range(3):
             H[i, 15 + i] = 1.0
             for j in range(3):
@@ -524,11 +553,31 @@ def retract(xs, xi):
 
 
 @njit(cache=True, error_model="numpy")
-def _propagate(xs, P, gyro, fc, p, dt, frozen):
-    F = error_jacobian(xs, gyro, fc, p)
+def _sparse_rows(F, ne, nzc, nnz):
+    """Column indices of the non-zero entries of each row of F[:ne, :ne] (skipping exact zeros
+    changes no sum: the covariance is finite)."""
+    for i in range(ne):
+        c = 0
+        for j in range(ne):
+            if F[i, j] != 0.0:
+                nzc[i, c] = j
+                c += 1
+        nnz[i] = c
+
+
+@njit(cache=True, error_model="numpy")
+def _propagate(xs, P, gyro, fc, p, dt, frozen, F, Y, Pn, nzc, nnz):
+    """One Euler step of the state and P <- Phi P Phi^T + Q_rot dt, Phi = I + F dt.
+
+    F, Y, Pn (18 x 18), nzc (18 x 18 int), nnz (18 int) are work arrays; F holds zeros off the
+    structural pattern of the error dynamics (the kernel zeroes it once). Phi P Phi^T is formed
+    row by row over the non-zero entries of F only (F is block sparse: 2-5 per row)."""
+    _jacobian_into(F, xs, gyro, p)
     xd, vd, w, Ad = derivatives(xs, gyro, fc, p)
     R = quat_rot(xs[6:10])
-    Iv = R @ xs[3:6]
+    Iv = np.empty(3)
+    for i in range(3):
+        Iv[i] = R[i, 0] * xs[3] + R[i, 1] * xs[4] + R[i, 2] * xs[5]
     for i in range(3):
         xs[i] += xd[i] * dt
         xs[3 + i] += vd[i] * dt
@@ -541,14 +590,29 @@ def _propagate(xs, P, gyro, fc, p, dt, frozen):
     for i in range(4):
         xs[6 + i] = q[i] / n
     ne = 12 if frozen else NE
-    # Phi = I + F dt on the active block; P <- Phi P Phi^T + Q_rot dt
-    Phi = np.empty((ne, ne))
+    _sparse_rows(F, ne, nzc, nnz)
+    # Y = Phi P (row i: P[i] + dt sum_j F[i, j] P[j])
     for i in range(ne):
-        for j in range(ne):
-            Phi[i, j] = F[i, j] * dt
-        Phi[i, i] += 1.0
-    Pa = np.ascontiguousarray(P[:ne, :ne])
-    Pn = Phi @ Pa @ Phi.T
+        for k in range(ne):
+            Y[i, k] = P[i, k]
+        for c in range(nnz[i]):
+            j = nzc[i, c]
+            a = F[i, j] * dt
+            for k in range(ne):
+                Y[i, k] += a * P[j, k]
+    # Pn = Y Phi^T = Phi Y^T (row i: Y^T[i] + dt sum_j F[i, j] Y^T[j]); Y^T kept in Pn first
+    for i in range(ne):
+        for k in range(ne):
+            Pn[i, k] = Y[k, i]
+    for i in range(ne):
+        for k in range(ne):
+            Y[i, k] = Pn[i, k]  # Y <- Y^T
+    for i in range(ne):
+        for c in range(nnz[i]):
+            j = nzc[i, c]
+            a = F[i, j] * dt
+            for k in range(ne):
+                Pn[i, k] += a * Y[j, k]
     qp, qv, qg, qw = (
         p[P_QPOS] ** 2 * dt,
         p[P_QVEL] ** 2 * dt,
@@ -556,17 +620,18 @@ def _propagate(xs, P, gyro, fc, p, dt, frozen):
         p[P_QWIND] ** 2 * dt,
     )
     # N Q N^T: gyro noise enters th_dot = -R w_g and dv_dot = -S(I_v) R w_g (module docstring)
-    S = np.zeros((3, 3))
+    S = np.empty((3, 3))
+    S[0, 0], S[1, 1], S[2, 2] = 0.0, 0.0, 0.0
     S[0, 1], S[0, 2], S[1, 2] = -Iv[2], Iv[1], -Iv[0]
     S[1, 0], S[2, 0], S[2, 1] = Iv[2], -Iv[1], Iv[0]
-    SS = S @ S.T
     for i in range(3):
         Pn[i, i] += qp
         Pn[3 + i, 3 + i] += qv
         Pn[6 + i, 6 + i] += qg
         Pn[9 + i, 9 + i] += qw
         for j in range(3):
-            Pn[3 + i, 3 + j] += qg * SS[i, j]
+            ss = S[i, 0] * S[j, 0] + S[i, 1] * S[j, 1] + S[i, 2] * S[j, 2]
+            Pn[3 + i, 3 + j] += qg * ss
             Pn[3 + i, 6 + j] += qg * S[i, j]
             Pn[6 + j, 3 + i] += qg * S[i, j]
     if not frozen:
@@ -574,8 +639,10 @@ def _propagate(xs, P, gyro, fc, p, dt, frozen):
             Pn[12 + i, 12 + i] += p[P_QBW] ** 2 * dt
             Pn[15 + i, 15 + i] += p[P_QBA] ** 2 * dt
     for i in range(ne):
-        for j in range(ne):
-            P[i, j] = 0.5 * (Pn[i, j] + Pn[j, i])
+        for j in range(i, ne):
+            s = 0.5 * (Pn[i, j] + Pn[j, i])
+            P[i, j] = s
+            P[j, i] = s
 
 
 @njit(cache=True, error_model="numpy")
@@ -599,8 +666,13 @@ def _inv3(S):
 
 
 @njit(cache=True, error_model="numpy")
-def _update(xs, P, k, y, fc, p, gate, innov_out, frozen):
-    """Invariant update of kind k with measurement y; Joseph form. (nis, accepted, ok)."""
+def _update(xs, P, k, y, fc, p, gate, innov_out, frozen, Y, Pn, U, hc, hn):
+    """Invariant update of kind k with measurement y; Joseph form. (nis, accepted, ok).
+
+    Y, Pn (18 x 18), U (18 x 15), hc (>= 3 x 18 int), hn (>= 3 int) are work arrays. H has at
+    most 6 non-zeros per row on the active block, so
+    (I - K H) P (I - K H)^T is formed as Y = P - K (H P), then Y - (Y H^T) K^T (same product,
+    no dense ne x ne matrix product)."""
     R = quat_rot(xs[6:10])
     yh = meas_model(k, xs, fc, p)
     H = meas_jacobian(k, xs, fc, p)
@@ -623,18 +695,27 @@ def _update(xs, P, k, y, fc, p, gate, innov_out, frozen):
     for i in range(3):
         innov_out[i] = z[i]
     ne = 12 if frozen else NE
-    PHt = np.zeros((ne, 3))
+    # non-zero columns of H on the active block
+    for j in range(3):
+        hn[j] = 0
+        for l in range(ne):
+            if H[j, l] != 0.0:
+                hc[j, hn[j]] = l
+                hn[j] += 1
+    PHt = U[:ne, 0:3]
     for i in range(ne):
         for j in range(3):
             s = 0.0
-            for l in range(ne):
+            for c in range(hn[j]):
+                l = hc[j, c]
                 s += P[i, l] * H[j, l]
             PHt[i, j] = s
     S = Rm.copy()
     for i in range(3):
         for j in range(3):
             s = 0.0
-            for l in range(ne):
+            for c in range(hn[i]):
+                l = hc[i, c]
                 s += H[i, l] * PHt[l, j]
             S[i, j] += s
     Si, det = _inv3(S)
@@ -646,7 +727,10 @@ def _update(xs, P, k, y, fc, p, gate, innov_out, frozen):
             nis += z[i] * Si[i, j] * z[j]
     if not (nis <= gate):
         return nis, 0, np.isfinite(nis)
-    K = PHt @ Si
+    K = U[:ne, 3:6]
+    for i in range(ne):
+        for j in range(3):
+            K[i, j] = PHt[i, 0] * Si[0, j] + PHt[i, 1] * Si[1, j] + PHt[i, 2] * Si[2, j]
     xi = np.zeros(NE)
     for i in range(ne):
         for j in range(3):
@@ -654,16 +738,40 @@ def _update(xs, P, k, y, fc, p, gate, innov_out, frozen):
     xn = retract(xs, xi)
     for i in range(NX):
         xs[i] = xn[i]
-    IKH = np.eye(ne)
+    # HP = H P (3 x ne), Y = (I - K H) P = P - K HP
+    HP = U[:ne, 12:15]  # (H P)^T
+    for m in range(ne):
+        for j in range(3):
+            s = 0.0
+            for c in range(hn[j]):
+                l = hc[j, c]
+                s += H[j, l] * P[l, m]
+            HP[m, j] = s
     for i in range(ne):
-        for j in range(ne):
-            for l in range(3):
-                IKH[i, j] -= K[i, l] * H[l, j]
-    Pa = np.ascontiguousarray(P[:ne, :ne])
-    Pn = IKH @ Pa @ IKH.T + K @ Rm @ K.T
+        for m in range(ne):
+            Y[i, m] = P[i, m] - (K[i, 0] * HP[m, 0] + K[i, 1] * HP[m, 1] + K[i, 2] * HP[m, 2])
+    # Pn = Y (I - K H)^T + K Rm K^T = Y - (Y H^T) K^T + (K Rm) K^T
+    YH = U[:ne, 6:9]
+    KR = U[:ne, 9:12]
     for i in range(ne):
-        for j in range(ne):
-            P[i, j] = 0.5 * (Pn[i, j] + Pn[j, i])
+        for j in range(3):
+            s = 0.0
+            for c in range(hn[j]):
+                l = hc[j, c]
+                s += Y[i, l] * H[j, l]
+            YH[i, j] = s
+            KR[i, j] = K[i, 0] * Rm[0, j] + K[i, 1] * Rm[1, j] + K[i, 2] * Rm[2, j]
+    for i in range(ne):
+        for m in range(ne):
+            s = 0.0
+            for j in range(3):
+                s += (KR[i, j] - YH[i, j]) * K[m, j]
+            Pn[i, m] = Y[i, m] + s
+    for i in range(ne):
+        for j in range(i, ne):
+            s = 0.5 * (Pn[i, j] + Pn[j, i])
+            P[i, j] = s
+            P[j, i] = s
     return nis, 1, True
 
 
@@ -737,13 +845,20 @@ def kernel(t, kind, index, gyro, thrust, pos, acc, mag, x0, P0, params):
     tc = t[0]
     im = 0
     y = np.empty(3)
+    # work arrays of _propagate / _update, allocated once (F zero off its structural pattern)
+    Fw = np.zeros((NE, NE))
+    Yw = np.empty((NE, NE))
+    Pw = np.empty((NE, NE))
+    Uw = np.empty((NE, 15))
+    nzc = np.empty((NE, NE), np.int64)
+    nnz = np.empty(NE, np.int64)
     for e in range(n_ev):
         dt = t[e] - tc
         if cur >= 0 and dt > 0.0:
             nsub = int(math.ceil(dt / max_step)) if max_step > 0.0 else 1
             h = dt / nsub
             for _ in range(nsub):
-                _propagate(xs, P, gyro[cur], thrust[cur], params, h, frozen)
+                _propagate(xs, P, gyro[cur], thrust[cur], params, h, frozen, Fw, Yw, Pw, nzc, nnz)
         tc = t[e]
         k = kind[e]
         ok = True
@@ -757,7 +872,10 @@ def kernel(t, kind, index, gyro, thrust, pos, acc, mag, x0, P0, params):
             for i in range(3):
                 y[i] = src[r, 1 + i]
             fc = thrust[cur] if cur >= 0 else thrust[0]
-            v, a, ok = _update(xs, P, k, y, fc, params, params[P_GATE + k - 1], innov[im], frozen)
+            gate = params[P_GATE + k - 1]
+            v, a, ok = _update(
+                xs, P, k, y, fc, params, gate, innov[im], frozen, Yw, Pw, Uw, nzc, nnz
+            )
             nis[im], acc_[im] = v, a
             im += 1
         if not ok or not _finite(xs, P):
