@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 from windcli.calibrate import read_toml
-from windcli.filters import iekf, runner, tekf
+from windcli.filters import common, iekf, runner, tekf
 from windcli.flight import Flight, Stream
 from windcli.models.tilt import TiltMap
 
@@ -52,12 +52,12 @@ def tiled_flight(hours: float, seed: int = 0) -> Flight:
 # ----------------------------------------------------------------------------- numpy baseline
 def _np_unpack(p):
     return (
-        p[tekf.P_MASS],
-        p[tekf.P_G],
-        p[tekf.P_D1 : tekf.P_D1 + 9].reshape(3, 3),
-        p[tekf.P_D2 : tekf.P_D2 + 9].reshape(3, 3),
-        p[tekf.P_D0 : tekf.P_D0 + 3],
-        p[tekf.P_A : tekf.P_A + 9].reshape(3, 3),
+        p[common.P_MASS],
+        p[common.P_G],
+        p[common.P_D1 : common.P_D1 + 9].reshape(3, 3),
+        p[common.P_D2 : common.P_D2 + 9].reshape(3, 3),
+        p[common.P_D0 : common.P_D0 + 3],
+        p[common.P_A : common.P_A + 9].reshape(3, 3),
     )
 
 

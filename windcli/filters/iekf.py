@@ -48,9 +48,19 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from windcli.filters.common import (
+    P_A,
+    P_G,
+    P_MASS,
+    drag_force,
+    drag_jacobian,
+    fill_model_params,
+    gate_threshold,
+    inv3,
+)
 from windcli.filters.runner import FilterError, Prepared
 from windcli.filters.tekf import _interp, gps_ned, thrust_input
-from windcli.models.thrust import G, PolynomialThrust
+from windcli.models.thrust import G, PolynomialThrust  # noqa: F401 (G: the model's gravity)
 
 NAME = "iekf"
 DESCRIPTION = "invariant EKF of paper 001 (Section III): gyro + thrust model in, GPS/accel/mag"
@@ -69,7 +79,6 @@ STATE_UNITS = (
 NX = 19  # internal state: x, v_r, q (4), d, b_w, b_a
 NE = 18  # error state
 
-P_MASS, P_G, P_D1, P_D2, P_D0, P_A = 0, 1, 2, 11, 20, 23
 P_QPOS, P_QVEL, P_QGYRO, P_QWIND, P_QBW, P_QBA = 32, 33, 34, 35, 36, 37
 P_RPOS, P_RACC, P_RMAG = 38, 41, 44
 P_GATE, P_B, P_MAXSTEP = 47, 50, 53
@@ -193,17 +202,8 @@ def _rot_to_quat(R) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- prepare
 def params_array(calibration, config: Config, b_ref=(0.0, 0.0, 1.0)) -> np.ndarray:
-    from scipy.stats import chi2
-
     p = np.zeros(N_PARAMS)
-    p[P_MASS], p[P_G] = calibration.mass, G
-    drag = calibration.drag
-    if drag.D1 is not None:
-        p[P_D1 : P_D1 + 9] = np.asarray(drag.D1, dtype=np.float64).ravel()
-    if drag.D2 is not None:
-        p[P_D2 : P_D2 + 9] = np.asarray(drag.D2, dtype=np.float64).ravel()
-    p[P_D0 : P_D0 + 3] = drag.d0
-    p[P_A : P_A + 9] = np.asarray(config.A, dtype=np.float64).ravel()
+    fill_model_params(p, calibration, config.A)
     p[P_QPOS], p[P_QVEL], p[P_QGYRO], p[P_QWIND] = (
         config.q_pos,
         config.q_vel,
@@ -215,8 +215,7 @@ def params_array(calibration, config: Config, b_ref=(0.0, 0.0, 1.0)) -> np.ndarr
     p[P_RPOS : P_RPOS + 3] = config.gps_pos_std
     p[P_RACC : P_RACC + 3] = config.accel_std
     p[P_RMAG : P_RMAG + 3] = config.mag_std
-    gate = math.inf if config.gate_probability <= 0 else float(chi2.isf(config.gate_probability, 3))
-    p[P_GATE : P_GATE + 3] = gate
+    p[P_GATE : P_GATE + 3] = gate_threshold(config.gate_probability)
     b = np.asarray(b_ref, dtype=np.float64)
     p[P_B : P_B + 3] = b / np.linalg.norm(b)
     p[P_MAXSTEP] = config.max_step
@@ -361,34 +360,6 @@ def quat_exp(th):
     for i in range(3):
         q[1 + i] = s * th[i]
     return q
-
-
-@njit(cache=True, error_model="numpy")
-def drag_force(vr, p):
-    """f_d (body, N) = d0 - D1 vr - D2 |vr| vr."""
-    n = math.sqrt(vr[0] ** 2 + vr[1] ** 2 + vr[2] ** 2)
-    f = np.empty(3)
-    for i in range(3):
-        s = p[P_D0 + i]
-        for j in range(3):
-            s -= (p[P_D1 + 3 * i + j] + p[P_D2 + 3 * i + j] * n) * vr[j]
-        f[i] = s
-    return f
-
-
-@njit(cache=True, error_model="numpy")
-def drag_jacobian(vr, p):
-    """d f_d / d vr = -(D1 + D2 (|vr| I + vr vr^T / |vr|))."""
-    n = math.sqrt(vr[0] ** 2 + vr[1] ** 2 + vr[2] ** 2)
-    J = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            q = 0.0
-            for k in range(3):
-                dk = (n if k == j else 0.0) + (vr[k] * vr[j] / n if n > 0.0 else 0.0)
-                q += p[P_D2 + 3 * i + k] * dk
-            J[i, j] = -(p[P_D1 + 3 * i + j] + q)
-    return J
 
 
 @njit(cache=True, error_model="numpy")
@@ -646,26 +617,6 @@ def _propagate(xs, P, gyro, fc, p, dt, frozen, F, Y, Pn, nzc, nnz):
 
 
 @njit(cache=True, error_model="numpy")
-def _inv3(S):
-    a, b, c = S[0, 0], S[0, 1], S[0, 2]
-    d, e, f = S[1, 0], S[1, 1], S[1, 2]
-    g, h, k = S[2, 0], S[2, 1], S[2, 2]
-    A = e * k - f * h
-    B = -(d * k - f * g)
-    C = d * h - e * g
-    det = a * A + b * B + c * C
-    out = np.empty((3, 3))
-    out[0, 0], out[1, 0], out[2, 0] = A / det, B / det, C / det
-    out[0, 1] = -(b * k - c * h) / det
-    out[1, 1] = (a * k - c * g) / det
-    out[2, 1] = -(a * h - b * g) / det
-    out[0, 2] = (b * f - c * e) / det
-    out[1, 2] = -(a * f - c * d) / det
-    out[2, 2] = (a * e - b * d) / det
-    return out, det
-
-
-@njit(cache=True, error_model="numpy")
 def _update(xs, P, k, y, fc, p, gate, innov_out, frozen, Y, Pn, U, hc, hn):
     """Invariant update of kind k with measurement y; Joseph form. (nis, accepted, ok).
 
@@ -718,7 +669,7 @@ def _update(xs, P, k, y, fc, p, gate, innov_out, frozen, Y, Pn, U, hc, hn):
                 l = hc[i, c]
                 s += H[i, l] * PHt[l, j]
             S[i, j] += s
-    Si, det = _inv3(S)
+    Si, det = inv3(S)
     if not (det > 0.0) or not np.isfinite(det):
         return math.nan, 0, False
     nis = 0.0

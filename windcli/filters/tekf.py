@@ -38,9 +38,19 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from windcli.filters.common import (
+    P_A,
+    P_G,
+    P_MASS,
+    drag_force,
+    drag_jacobian,
+    fill_model_params,
+    gate_threshold,
+    inv3,
+)
 from windcli.filters.runner import FilterError, Prepared
 from windcli.models.drag import euler_to_rotmat
-from windcli.models.thrust import G, PolynomialThrust, ProjectionThrust
+from windcli.models.thrust import G, PolynomialThrust, ProjectionThrust  # noqa: F401 (G: the model's gravity)
 
 NAME = "tekf"
 DESCRIPTION = "translational EKF of paper 001 eq. 37: logged attitude + thrust/drag models, GPS"
@@ -53,7 +63,6 @@ STATE_UNITS = ("m",) * 3 + ("m/s",) * 6
 NX = 9
 
 # params layout
-P_MASS, P_G, P_D1, P_D2, P_D0, P_A = 0, 1, 2, 11, 20, 23
 P_QPOS, P_QVEL, P_QWIND, P_RPOS, P_RVEL, P_GATE_POS, P_GATE_VEL, P_MAXSTEP = (
     32,
     33,
@@ -165,23 +174,12 @@ def gps_ned(flight) -> tuple[np.ndarray, np.ndarray]:
 
 
 def params_array(calibration, config: Config) -> np.ndarray:
-    from scipy.stats import chi2
-
     p = np.zeros(N_PARAMS)
-    p[P_MASS] = calibration.mass
-    p[P_G] = G
-    drag = calibration.drag
-    if drag.D1 is not None:
-        p[P_D1 : P_D1 + 9] = np.asarray(drag.D1, dtype=np.float64).ravel()
-    if drag.D2 is not None:
-        p[P_D2 : P_D2 + 9] = np.asarray(drag.D2, dtype=np.float64).ravel()
-    p[P_D0 : P_D0 + 3] = drag.d0
-    p[P_A : P_A + 9] = np.asarray(config.A, dtype=np.float64).ravel()
+    fill_model_params(p, calibration, config.A)
     p[P_QPOS], p[P_QVEL], p[P_QWIND] = config.q_pos, config.q_vel, config.q_wind
     p[P_RPOS : P_RPOS + 3] = config.gps_pos_std
     p[P_RVEL : P_RVEL + 3] = config.gps_vel_std
-    gate = math.inf if config.gate_probability <= 0 else float(chi2.isf(config.gate_probability, 3))
-    p[P_GATE_POS] = p[P_GATE_VEL] = gate
+    p[P_GATE_POS] = p[P_GATE_VEL] = gate_threshold(config.gate_probability)
     p[P_MAXSTEP] = config.max_step
     return p
 
@@ -244,36 +242,6 @@ def initial_state(prep: Prepared, t0: float, config: Config) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- model (numba)
-@njit(cache=True, error_model="numpy")
-def drag_force(vr, p):
-    """f_d (body, N) = d0 - D1 vr - D2 |vr| vr."""
-    n = math.sqrt(vr[0] ** 2 + vr[1] ** 2 + vr[2] ** 2)
-    f = np.empty(3)
-    for i in range(3):
-        s = p[P_D0 + i]
-        for j in range(3):
-            s -= (p[P_D1 + 3 * i + j] + p[P_D2 + 3 * i + j] * n) * vr[j]
-        f[i] = s
-    return f
-
-
-@njit(cache=True, error_model="numpy")
-def drag_jacobian(vr, p):
-    """d f_d / d vr = -(D1 + D2 (|vr| I + vr vr^T / |vr|))."""
-    n = math.sqrt(vr[0] ** 2 + vr[1] ** 2 + vr[2] ** 2)
-    J = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            s = p[P_D1 + 3 * i + j]
-            # D2 row i times d(|vr| vr)/d vr
-            q = 0.0
-            for k in range(3):
-                dk = (n if k == j else 0.0) + (vr[k] * vr[j] / n if n > 0.0 else 0.0)
-                q += p[P_D2 + 3 * i + k] * dk
-            J[i, j] = -(s + q)
-    return J
-
-
 @njit(cache=True, error_model="numpy")
 def dynamics(x, Rf, fc, p):
     """x_dot of the state (pos, vel, wind) for rotation R (row-major 9) and thrust fc."""
@@ -355,26 +323,6 @@ def _propagate(x, P, Rf, fc, p, dt):
     for i in range(NX):
         for j in range(NX):
             P[i, j] = 0.5 * (Pn[i, j] + Pn[j, i])
-
-
-@njit(cache=True, error_model="numpy")
-def inv3(S):
-    a, b, c = S[0, 0], S[0, 1], S[0, 2]
-    d, e, f = S[1, 0], S[1, 1], S[1, 2]
-    g, h, k = S[2, 0], S[2, 1], S[2, 2]
-    A = e * k - f * h
-    B = -(d * k - f * g)
-    C = d * h - e * g
-    det = a * A + b * B + c * C
-    out = np.empty((3, 3))
-    out[0, 0], out[1, 0], out[2, 0] = A / det, B / det, C / det
-    out[0, 1] = -(b * k - c * h) / det
-    out[1, 1] = (a * k - c * g) / det
-    out[2, 1] = -(a * h - b * g) / det
-    out[0, 2] = (b * f - c * e) / det
-    out[1, 2] = -(a * f - c * d) / det
-    out[2, 2] = (a * e - b * d) / det
-    return out, det
 
 
 @njit(cache=True, error_model="numpy")

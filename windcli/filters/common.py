@@ -1,0 +1,89 @@
+"""What the multirotor filters (paper 001: ``tekf``, ``iekf``) share: the head of their
+parameter arrays (mass, gravity, drag model, wind dynamics A), the drag model (eq. 7) and
+its Jacobian as numba functions, a 3x3 inverse and the chi-square gate.
+
+Drag sign convention (as :mod:`windcli.models.drag`): f_d = d0 - (D1 v_r + D2 |v_r| v_r),
+positive coefficients oppose the air-relative velocity v_r (body axes).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from windcli.models.thrust import G
+
+#: offsets into a filter's float64 parameter array; the filter's own entries start at
+#: N_MODEL_PARAMS
+P_MASS, P_G, P_D1, P_D2, P_D0, P_A = 0, 1, 2, 11, 20, 23
+N_MODEL_PARAMS = 32
+
+
+def fill_model_params(p: np.ndarray, calibration, A) -> None:
+    """Write the calibration's mass and drag model and the wind matrix ``A`` into ``p``."""
+    p[P_MASS], p[P_G] = calibration.mass, G
+    drag = calibration.drag
+    if drag.D1 is not None:
+        p[P_D1 : P_D1 + 9] = np.asarray(drag.D1, dtype=np.float64).ravel()
+    if drag.D2 is not None:
+        p[P_D2 : P_D2 + 9] = np.asarray(drag.D2, dtype=np.float64).ravel()
+    p[P_D0 : P_D0 + 3] = drag.d0
+    p[P_A : P_A + 9] = np.asarray(A, dtype=np.float64).ravel()
+
+
+def gate_threshold(probability: float, dof: int = 3) -> float:
+    """Chi-square NIS threshold rejecting an innovation with this false-alarm probability."""
+    from scipy.stats import chi2
+
+    return math.inf if probability <= 0 else float(chi2.isf(probability, dof))
+
+
+@njit(cache=True, error_model="numpy")
+def drag_force(vr, p):
+    """f_d (body, N) = d0 - D1 vr - D2 |vr| vr."""
+    n = math.sqrt(vr[0] ** 2 + vr[1] ** 2 + vr[2] ** 2)
+    f = np.empty(3)
+    for i in range(3):
+        s = p[P_D0 + i]
+        for j in range(3):
+            s -= (p[P_D1 + 3 * i + j] + p[P_D2 + 3 * i + j] * n) * vr[j]
+        f[i] = s
+    return f
+
+
+@njit(cache=True, error_model="numpy")
+def drag_jacobian(vr, p):
+    """d f_d / d vr = -(D1 + D2 (|vr| I + vr vr^T / |vr|))."""
+    n = math.sqrt(vr[0] ** 2 + vr[1] ** 2 + vr[2] ** 2)
+    J = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            q = 0.0
+            for k in range(3):
+                dk = (n if k == j else 0.0) + (vr[k] * vr[j] / n if n > 0.0 else 0.0)
+                q += p[P_D2 + 3 * i + k] * dk
+            J[i, j] = -(p[P_D1 + 3 * i + j] + q)
+    return J
+
+
+@njit(cache=True, error_model="numpy")
+def inv3(S):
+    """Inverse of a 3x3 matrix by cofactors, and its determinant."""
+    a, b, c = S[0, 0], S[0, 1], S[0, 2]
+    d, e, f = S[1, 0], S[1, 1], S[1, 2]
+    g, h, k = S[2, 0], S[2, 1], S[2, 2]
+    A = e * k - f * h
+    B = -(d * k - f * g)
+    C = d * h - e * g
+    det = a * A + b * B + c * C
+    out = np.empty((3, 3))
+    out[0, 0], out[1, 0], out[2, 0] = A / det, B / det, C / det
+    out[0, 1] = -(b * k - c * h) / det
+    out[1, 1] = (a * k - c * g) / det
+    out[2, 1] = -(a * h - b * g) / det
+    out[0, 2] = (b * f - c * e) / det
+    out[1, 2] = -(a * f - c * d) / det
+    out[2, 2] = (a * e - b * d) / det
+    return out, det
