@@ -1,6 +1,7 @@
 """What the multirotor filters (paper 001: ``tekf``, ``iekf``) share: the head of their
-parameter arrays (mass, gravity, drag model, wind dynamics A), the drag model (eq. 7) and
-its Jacobian as numba functions, a 3x3 inverse and the chi-square gate.
+parameter arrays (mass, gravity, drag model, wind dynamics A), the model thrust over a whole
+log and the GPS position in NED (vectorised, for ``prepare``), the drag model (eq. 7) and its
+Jacobian as numba functions, a 3x3 inverse and the chi-square gate.
 
 Drag sign convention (as :mod:`windcli.models.drag`): f_d = d0 - (D1 v_r + D2 |v_r| v_r),
 positive coefficients oppose the air-relative velocity v_r (body axes).
@@ -13,7 +14,8 @@ import math
 import numpy as np
 from numba import njit
 
-from windcli.models.thrust import G
+from windcli.filters.runner import FilterError
+from windcli.models.thrust import G, PolynomialThrust, ProjectionThrust
 
 #: offsets into a filter's float64 parameter array; the filter's own entries start at
 #: N_MODEL_PARAMS
@@ -31,6 +33,50 @@ def fill_model_params(p: np.ndarray, calibration, A) -> None:
         p[P_D2 : P_D2 + 9] = np.asarray(drag.D2, dtype=np.float64).ravel()
     p[P_D0 : P_D0 + 3] = drag.d0
     p[P_A : P_A + 9] = np.asarray(A, dtype=np.float64).ravel()
+
+
+# ------------------------------------------------------------------ vectorised inputs
+def _interp(t_src, y, t):
+    return np.interp(t, t_src, np.asarray(y, dtype=np.float64))
+
+
+def thrust_input(flight, calibration, t_att, roll, pitch) -> np.ndarray:
+    """The calibration's thrust model over the whole log, at the attitude times (N)."""
+    th = calibration.thrust
+    if isinstance(th, PolynomialThrust):
+        mot, bat = flight["motors"], flight["battery"]
+        cols = sorted(
+            (c for c in mot.columns if c.startswith("pwm_")), key=lambda c: int(c.split("_")[1])
+        )
+        if len(cols) != 4:
+            raise FilterError(
+                f"polynomial thrust (eq. 34) needs 4 motor PWM columns, motors has {cols}"
+            )
+        pwm = np.stack([_interp(mot.t, mot[c], t_att) for c in cols])
+        volt = _interp(bat.t, bat["voltage"], t_att)
+        return np.asarray(th.thrust(pwm, volt), dtype=np.float64)
+    if isinstance(th, ProjectionThrust):
+        return np.asarray(th.thrust(roll, pitch), dtype=np.float64)
+    raise FilterError(f"unsupported thrust model {type(th).__name__}")
+
+
+def gps_ned(flight) -> tuple[np.ndarray, np.ndarray]:
+    """GPS times and NED position (n, 3) about the flight origin (first fix when none)."""
+    from windcli.geometry import geodetic_to_ned
+
+    gps = flight["gps"]
+    if "pos_n" in gps:
+        pos = np.stack([gps["pos_n"], gps["pos_e"], gps["pos_d"]], -1).astype(np.float64)
+        return gps.t, pos
+    ok = np.isfinite(gps["lat"]) & np.isfinite(gps["lon"]) & np.isfinite(gps["alt"])
+    if not ok.any():
+        raise FilterError("the gps stream has no finite lat/lon/alt")
+    o = flight.meta.origin
+    if o is None:
+        i = np.flatnonzero(ok)[0]
+        o = {"lat": float(gps["lat"][i]), "lon": float(gps["lon"][i]), "alt": float(gps["alt"][i])}
+    n, e, d = geodetic_to_ned(gps["lat"], gps["lon"], gps["alt"], o["lat"], o["lon"], o["alt"])
+    return gps.t, np.stack([n, e, d], -1)
 
 
 def gate_threshold(probability: float, dof: int = 3) -> float:

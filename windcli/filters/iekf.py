@@ -52,14 +52,16 @@ from windcli.filters.common import (
     P_A,
     P_G,
     P_MASS,
+    _interp,
     drag_force,
     drag_jacobian,
     fill_model_params,
     gate_threshold,
+    gps_ned,
     inv3,
+    thrust_input,
 )
 from windcli.filters.runner import FilterError, Prepared
-from windcli.filters.tekf import _interp, gps_ned, thrust_input
 from windcli.models.thrust import G, PolynomialThrust  # noqa: F401 (G: the model's gravity)
 
 NAME = "iekf"

@@ -46,7 +46,9 @@ from windcli.filters.common import (
     drag_jacobian,
     fill_model_params,
     gate_threshold,
+    gps_ned,
     inv3,
+    thrust_input,
 )
 from windcli.filters.runner import FilterError, Prepared
 from windcli.models.drag import euler_to_rotmat
@@ -130,49 +132,6 @@ def needs(calibration) -> tuple[str, ...]:
 
 
 # ----------------------------------------------------------------------------- prepare
-def _interp(t_src, y, t):
-    return np.interp(t, t_src, np.asarray(y, dtype=np.float64))
-
-
-def thrust_input(flight, calibration, t_att, roll, pitch) -> np.ndarray:
-    """The calibration's thrust model over the whole log, at the attitude times (N)."""
-    th = calibration.thrust
-    if isinstance(th, PolynomialThrust):
-        mot, bat = flight["motors"], flight["battery"]
-        cols = sorted(
-            (c for c in mot.columns if c.startswith("pwm_")), key=lambda c: int(c.split("_")[1])
-        )
-        if len(cols) != 4:
-            raise FilterError(
-                f"polynomial thrust (eq. 34) needs 4 motor PWM columns, motors has {cols}"
-            )
-        pwm = np.stack([_interp(mot.t, mot[c], t_att) for c in cols])
-        volt = _interp(bat.t, bat["voltage"], t_att)
-        return np.asarray(th.thrust(pwm, volt), dtype=np.float64)
-    if isinstance(th, ProjectionThrust):
-        return np.asarray(th.thrust(roll, pitch), dtype=np.float64)
-    raise FilterError(f"unsupported thrust model {type(th).__name__}")
-
-
-def gps_ned(flight) -> tuple[np.ndarray, np.ndarray]:
-    """GPS times and NED position (n, 3) about the flight origin (first fix when none)."""
-    from windcli.geometry import geodetic_to_ned
-
-    gps = flight["gps"]
-    if "pos_n" in gps:
-        pos = np.stack([gps["pos_n"], gps["pos_e"], gps["pos_d"]], -1).astype(np.float64)
-        return gps.t, pos
-    ok = np.isfinite(gps["lat"]) & np.isfinite(gps["lon"]) & np.isfinite(gps["alt"])
-    if not ok.any():
-        raise FilterError("the gps stream has no finite lat/lon/alt")
-    o = flight.meta.origin
-    if o is None:
-        i = np.flatnonzero(ok)[0]
-        o = {"lat": float(gps["lat"][i]), "lon": float(gps["lon"][i]), "alt": float(gps["alt"][i])}
-    n, e, d = geodetic_to_ned(gps["lat"], gps["lon"], gps["alt"], o["lat"], o["lon"], o["alt"])
-    return gps.t, np.stack([n, e, d], -1)
-
-
 def params_array(calibration, config: Config) -> np.ndarray:
     p = np.zeros(N_PARAMS)
     fill_model_params(p, calibration, config.A)
