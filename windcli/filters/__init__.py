@@ -9,6 +9,7 @@ FILTERS: dict[str, str] = {
     "tekf": "windcli.filters.tekf",
     "static": "windcli.filters.static",
     "iekf": "windcli.filters.iekf",
+    "ekf": "windcli.filters.ekf",
 }
 
 __all__ = ["FILTERS"]

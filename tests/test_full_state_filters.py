@@ -1,11 +1,14 @@
-"""IEKF (paper 001 Section III): invariant-error Jacobians vs finite differences, hover accuracy."""
+"""The full-state filters of paper 001, ``iekf`` (invariant errors, Section III) and ``ekf``
+(multiplicative attitude error): Jacobians vs finite differences of the nonlinear model under
+each filter's own error definition (one parametrised test per law, manif style), and accuracy
+and consistency on simulated hovers."""
 
 import numpy as np
 import pytest
 from scipy.stats import chi2
 
 from windcli.calibrate import read_toml
-from windcli.filters import iekf, runner, tekf
+from windcli.filters import ekf, iekf, runner, tekf
 from windcli.filters.iekf import rotmat_to_rotvec, rotvec_to_rotmat
 from windcli.geometry import euler_to_quat
 from windcli.models.drag import DragModel
@@ -14,7 +17,10 @@ CAL = "calibration/sk8_paper.toml"
 FORMS = ("quadratic", "linear", "both-full")
 
 
-def _params(form):
+MODS = {"iekf": iekf, "ekf": ekf}
+
+
+def _params(form, mod=iekf):
     cal = read_toml(CAL)
     full = np.random.default_rng(5).uniform(0.1, 0.5, (3, 3))
     cal.drag = {
@@ -22,8 +28,8 @@ def _params(form):
         "linear": DragModel("linear", D1=[2.74, 1.44, 2.67]),
         "both-full": DragModel("both", D1=full * 5, D2=full, d0=[0.1, -0.2, 0.3], diagonal=False),
     }[form]
-    cfg = iekf.Config(A=tuple((-0.05 * np.eye(3) + 0.01).ravel()))
-    return iekf.params_array(cal, cfg, b_ref=(0.183, 0.005, 0.445))
+    cfg = mod.Config(A=tuple((-0.05 * np.eye(3) + 0.01).ravel()))
+    return mod.params_array(cal, cfg, b_ref=(0.183, 0.005, 0.445))
 
 
 def _random_state(seed):
@@ -40,7 +46,7 @@ def _R(xs):
     return iekf.quat_rot(xs[6:10])
 
 
-def _error(xs, xh):
+def _error_iekf(xs, xh):
     """The invariant error (eq. 25, rotation vector for the attitude) of xs about xh."""
     Rh = _R(xh)
     return np.concatenate(
@@ -53,6 +59,15 @@ def _error(xs, xh):
             Rh @ (xs[16:19] - xh[16:19]),
         ]
     )
+
+
+def _error_ekf(xs, xh):
+    """The conventional error: additive, body-frame rotation vector R = R_hat exp(S(th))."""
+    d = xs - xh
+    return np.concatenate([d[0:6], rotmat_to_rotvec(_R(xh).T @ _R(xs)), d[10:19]])
+
+
+ERRORS = {"iekf": _error_iekf, "ekf": _error_ekf}
 
 
 def _flow(xs, gyro, fc, p, h):
@@ -70,11 +85,12 @@ def _flow(xs, gyro, fc, p, h):
     return out
 
 
-def _error_rate(xi, xh, gyro, fc, p, h=1e-5):
-    """d/dt of the invariant error of X = retract(xh, xi) about xh, both on the true model."""
-    xs = iekf.retract(xh, xi)
-    ep = _error(_flow(xs, gyro, fc, p, h), _flow(xh, gyro, fc, p, h))
-    em = _error(_flow(xs, gyro, fc, p, -h), _flow(xh, gyro, fc, p, -h))
+def _error_rate(name, xi, xh, gyro, fc, p, h=1e-5):
+    """d/dt of the error of X = retract(xh, xi) about xh, both on the true model."""
+    err = ERRORS[name]
+    xs = MODS[name].retract(xh, xi)
+    ep = err(_flow(xs, gyro, fc, p, h), _flow(xh, gyro, fc, p, h))
+    em = err(_flow(xs, gyro, fc, p, -h), _flow(xh, gyro, fc, p, -h))
     return (ep - em) / (2 * h)
 
 
@@ -87,36 +103,51 @@ def _fd(f, n, eps):
     return np.stack(cols, -1)
 
 
-def test_retract_inverts_error():
+@pytest.mark.parametrize("name", MODS)
+def test_retract_inverts_error(name):
     xh, _, _ = _random_state(3)
     xi = np.random.default_rng(1).normal(0, 0.1, 18)
-    np.testing.assert_allclose(_error(iekf.retract(xh, xi), xh), xi, atol=1e-12)
+    np.testing.assert_allclose(ERRORS[name](MODS[name].retract(xh, xi), xh), xi, atol=1e-12)
 
 
+@pytest.mark.parametrize("name", MODS)
 @pytest.mark.parametrize("form", FORMS)
 @pytest.mark.parametrize("seed", range(3))
-def test_error_dynamics_jacobian_vs_central_differences(form, seed):
-    p = _params(form)
+def test_error_dynamics_jacobian_vs_central_differences(name, form, seed):
+    mod = MODS[name]
+    p = _params(form, mod)
     xh, gyro, fc = _random_state(seed)
-    A = iekf.error_jacobian(xh, gyro, fc, p)
-    An = _fd(lambda xi: _error_rate(xi, xh, gyro, fc, p), 18, 1e-4)
+    A = mod.error_jacobian(xh, gyro, fc, p)
+    An = _fd(lambda xi: _error_rate(name, xi, xh, gyro, fc, p), 18, 1e-4)
     np.testing.assert_allclose(A, An, rtol=1e-4, atol=2e-5)
     # and the error dynamics vanish at xi = 0 (the estimate follows the model)
-    np.testing.assert_allclose(_error_rate(np.zeros(18), xh, gyro, fc, p), 0, atol=1e-8)
+    np.testing.assert_allclose(_error_rate(name, np.zeros(18), xh, gyro, fc, p), 0, atol=1e-8)
 
 
+def test_the_two_error_dynamics_differ():
+    """The Jacobian tests compare each filter with its own error: make sure they are not
+    trivially the same matrix (the ekf's depends on the attitude, the iekf's does not)."""
+    xh, gyro, fc = _random_state(0)
+    Ai = iekf.error_jacobian(xh, gyro, fc, _params("quadratic", iekf))
+    Ae = ekf.error_jacobian(xh, gyro, fc, _params("quadratic", ekf))
+    assert np.abs(Ai - Ae).max() > 0.5
+
+
+@pytest.mark.parametrize("name", MODS)
 @pytest.mark.parametrize("form", FORMS)
 @pytest.mark.parametrize("kind", [1, 2, 3], ids=iekf.MEASUREMENTS)
-def test_measurement_jacobian_vs_central_differences(kind, form):
-    p = _params(form)
+def test_measurement_jacobian_vs_central_differences(name, kind, form):
+    mod = MODS[name]
+    p = _params(form, mod)
     xh, _, fc = _random_state(11 + kind)
-    T = np.eye(3) if kind == 1 else _R(xh)  # eq. 21
-    yh = iekf.meas_model(kind, xh, fc, p)
+    # the innovation frame: eq. 21 for the iekf (T = R_hat on body-frame measurements)
+    T = _R(xh) if (kind != 1 and name == "iekf") else np.eye(3)
+    yh = mod.meas_model(kind, xh, fc, p)
 
     def z(xi):
-        return T @ (iekf.meas_model(kind, iekf.retract(xh, xi), fc, p) - yh)
+        return T @ (mod.meas_model(kind, mod.retract(xh, xi), fc, p) - yh)
 
-    H = iekf.meas_jacobian(kind, xh, fc, p)
+    H = mod.meas_jacobian(kind, xh, fc, p)
     np.testing.assert_allclose(H, _fd(z, 18, 1e-6), rtol=1e-6, atol=1e-7)
 
 
