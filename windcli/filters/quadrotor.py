@@ -85,14 +85,20 @@ NE = 18  # error state
 
 P_QPOS, P_QVEL, P_QGYRO, P_QWIND, P_QBW, P_QBA = 32, 33, 34, 35, 36, 37
 P_RPOS, P_RACC, P_RMAG = 38, 41, 44
-P_GATE, P_B, P_MAXSTEP, P_MODE = 47, 50, 53, 54
-N_PARAMS = 55
+P_GATE, P_B, P_MAXSTEP, P_MODE, P_WIND_IN_VR = 47, 50, 53, 54, 55
+N_PARAMS = 56
 
 
 @dataclass
 class Config:
     """IEKF / EKF settings. P0 as paper 001 Section IV-E (1^2 on position, velocity, wind);
-    the noise levels are windcli's (the paper gives none), set for the simulator's sensors.
+    the noise levels are windcli's (the paper gives none): chosen on 8 simulated 60 s hovers
+    (seeds 0-7, 7 m/s with 1 m/s von Karman turbulence) for the lowest wind RMSE with a wind
+    NEES near its dimension (q_wind 2.0 / q_vel 0.05: RMSE N/E 0.27/0.36 m/s, NEES(2) 2.4;
+    the earlier 0.3/0.3 gave 0.58/0.52 m/s, NEES 6.7). The wind random walk stands in for
+    the turbulence, hence its size. ``accel_std`` is 3-4x the accelerometer's white residual
+    on truth (0.08 m/s^2): the model error (thrust from 10 Hz PWM) is coloured, and a
+    smaller value makes the filter overconfident (NEES 4.8 at 0.15).
 
     Attributes
     ----------
@@ -104,6 +110,11 @@ class Config:
         Gyro white noise, rad/s/sqrt(Hz) -> rad/sqrt(s).
     q_wind : float
         Wind random walk, m/s/sqrt(s).
+    wind_noise_in_vr : bool
+        The wind's random walk also moves v_r (``v_r = R^T (v - d)``: a gust changes the
+        air-relative velocity at once, the ground velocity only through the forces), i.e.
+        the ``-R^T d_dot`` of eq. 1 kept in the noise. Eq. 3 drops it (paper's filter:
+        False); True lets the accelerometer see a wind change directly.
     q_gyro_bias, q_accel_bias : float
         Bias random walks (used only when the biases are estimated).
     gps_pos_std : tuple
@@ -136,9 +147,10 @@ class Config:
     """
 
     q_pos: float = 0.02
-    q_vel: float = 0.3
+    q_vel: float = 0.05
     q_gyro: float = 0.005
-    q_wind: float = 0.3
+    q_wind: float = 2.0
+    wind_noise_in_vr: bool = True
     q_gyro_bias: float = 1e-4
     q_accel_bias: float = 1e-3
     gps_pos_std: tuple[float, float, float] = (0.15, 0.15, 0.3)
@@ -224,6 +236,7 @@ def params_array(calibration, config: Config, b_ref=(0.0, 0.0, 1.0), mode=MODE_I
     p[P_B : P_B + 3] = b / np.linalg.norm(b)
     p[P_MAXSTEP] = config.max_step
     p[P_MODE] = mode
+    p[P_WIND_IN_VR] = 1.0 if config.wind_noise_in_vr else 0.0
     return p
 
 
@@ -692,6 +705,15 @@ def _propagate(xs, P, gyro, fc, p, dt, mode, ne, F, Y, nzc, nnz, R, J, wk):
             if j >= i:
                 P[3 + i, 3 + j] += qg * (S[i, 0] * S[j, 0] + S[i, 1] * S[j, 1] + S[i, 2] * S[j, 2])
             P[3 + i, 6 + j] += qg * S[i, j]
+    if p[P_WIND_IN_VR] != 0.0:
+        # wind noise n_d: dd_dot = n_d and v_r_dot = -R^T n_d, i.e. dv_dot = -n_d (invariant,
+        # NED) or -R^T n_d (body): blocks qw [I, -T; -T^T, I] on (dv, dd), T = I or R^T
+        for i in range(3):
+            P[3 + i, 3 + i] += qw
+            for j in range(3):
+                P[3 + i, 9 + j] -= qw * (
+                    (1.0 if i == j else 0.0) if mode == MODE_INVARIANT else R[j, i]
+                )
     if ne > 12:
         for i in range(3):
             P[12 + i, 12 + i] += p[P_QBW] ** 2 * dt

@@ -82,7 +82,9 @@ N_PARAMS = 44
 class Config:
     """TEKF settings. Defaults: P0 of paper 001 Section IV-E (1^2 on every state), A = 0,
     C = I (Section IV-D); noise levels are windcli's choice (the paper gives none for the
-    TEKF), set for a 5 Hz u-blox-class GPS and the turbulence of a hover in 5-10 m/s wind.
+    TEKF), set for a 5 Hz u-blox-class GPS and the turbulence of a hover in 5-10 m/s wind
+    (q_wind 0.45: on the sample hover with its fitted calibration wind RMSE N/E ~0.7/0.6 m/s
+    with a NEES per component near 1; 0.3 gave 0.80/0.64 and NEES 2.0).
 
     Attributes
     ----------
@@ -113,7 +115,7 @@ class Config:
 
     q_pos: float = 0.02
     q_vel: float = 0.3
-    q_wind: float = 0.3
+    q_wind: float = 0.45
     gps_pos_std: tuple[float, float, float] = (0.2, 0.2, 0.4)
     gps_vel_std: tuple[float, float, float] = (0.1, 0.1, 0.15)
     use_gps_vel: bool = False
