@@ -381,6 +381,172 @@ def estimate(log, calibration_path, filters, start, end, out_dir, force):
     click.echo(f"wrote {out}/")
 
 
+def _lag_option(ctx, param, value):
+    if value is None or value == "auto":
+        return value
+    try:
+        return float(value)
+    except ValueError:
+        raise click.BadParameter("give 'auto' or a number of seconds, e.g. --lag 0.4") from None
+
+
+@main.command()
+@click.argument("estimates", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option(
+    "--truth",
+    "truth_path",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="Ground truth: tower CSV, TriSonica log, or NAME_truth.parquet from windcli simulate.",
+)
+@click.option(
+    "--truth-format",
+    type=click.Choice(["auto", "tower", "trisonica", "truth"]),
+    default="auto",
+    show_default=True,
+    help="Format of the truth file (truth: the simulator's Parquet truth).",
+)
+@click.option(
+    "--height",
+    type=float,
+    help="Tower level to compare with (m); default the nearest to the aircraft's mean height.",
+)
+@click.option(
+    "--offset",
+    type=float,
+    help="Seconds the truth's clock runs ahead of the log's (needed when one has no UTC time).",
+)
+@click.option(
+    "--lag",
+    callback=_lag_option,
+    metavar="auto|S",
+    help="Apply a lag of the estimates behind the truth: 'auto' (estimated) or seconds. "
+    "The estimated lag is always reported.",
+)
+@click.option("--start", type=float, help="Start of the comparison (s, estimates' clock).")
+@click.option("--end", type=float, help="End of the comparison (s, estimates' clock).")
+@click.option("--airborne", is_flag=True, help="Compare only the airborne part of the flight.")
+@click.option(
+    "--skip-transient",
+    type=float,
+    default=0.0,
+    show_default=True,
+    help="Seconds left out after each filter's first estimate (its convergence).",
+)
+@click.option("--window", type=float, help="Also compare block means over WINDOW seconds.")
+@click.option(
+    "--min-speed",
+    type=float,
+    default=1.0,
+    show_default=True,
+    help="Truth speed (m/s) below which direction errors are left out.",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
+@click.option("--csv", "as_csv", is_flag=True, help="Print the report as CSV, one row a filter.")
+@click.option(
+    "--plot",
+    "plot_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Folder receiving compare_timeseries.png, compare_error_hist.png, compare_scatter.png.",
+)
+@click.option(
+    "--max-rmse",
+    type=float,
+    help="Exit with code 1 when a filter's horizontal speed RMSE exceeds this (m/s).",
+)
+@click.option(
+    "--aligned",
+    "aligned_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Write the paired samples (estimates at the truth times) to this Parquet file.",
+)
+@click.option("--force", is_flag=True, help="Replace an existing --aligned file or plots.")
+@guarded
+def compare(
+    estimates,
+    truth_path,
+    truth_format,
+    height,
+    offset,
+    lag,
+    start,
+    end,
+    airborne,
+    skip_transient,
+    window,
+    min_speed,
+    as_json,
+    as_csv,
+    plot_dir,
+    max_rmse,
+    aligned_path,
+    force,
+):
+    """Compare wind estimates with a ground truth: mean error / RMSE table, plots.
+
+    ESTIMATES are folders written by windcli estimate (or their <filter>.parquet files);
+    each filter is one row. The truth is put on the log's clock by the UTC times of both
+    and --offset; the lag of each filter behind the truth is estimated by cross-correlation
+    and reported (applied with --lag auto). Errors are estimate - truth; directions are
+    meteorological (FROM, degrees clockwise from north).
+
+    \b
+    Examples:
+      windcli compare estimates/quad_hover --truth sample_logs/quad_hover_truth.parquet
+      windcli compare estimates/quad_hover --truth sample_logs/quad_hover_trisonica.txt \\
+          --offset 0.8 --lag auto --skip-transient 10 --window 10 --plot plots/
+      windcli compare est/a est/b/tekf.parquet --truth tower.csv --height 45 --json
+      windcli compare est/hover --truth anemo.txt --max-rmse 1.5 --aligned paired.parquet
+    """
+    from windcli.compare.core import compare as do_compare
+    from windcli.compare.plot import plot_comparison, plot_targets
+    from windcli.compare.report import check_target, format_table, to_csv, to_json, write_aligned
+
+    if as_json and as_csv:
+        raise WindcliError("--json and --csv exclude each other")
+    if max_rmse is not None and not max_rmse > 0:
+        raise WindcliError(f"--max-rmse must be > 0 m/s, not {max_rmse}")
+    if aligned_path is not None:  # before any work
+        check_target(aligned_path, force)
+    if plot_dir is not None:
+        plot_targets(plot_dir, force)
+    result = do_compare(
+        list(estimates),
+        truth_path,
+        truth_format=truth_format,
+        height=height,
+        offset=offset,
+        lag=lag,
+        start=start,
+        end=end,
+        airborne=airborne,
+        skip_transient=skip_transient,
+        window=window,
+        min_speed=min_speed,
+    )
+    scripted = as_json or as_csv
+    if as_json:
+        click.echo(to_json(result))
+    elif as_csv:
+        click.echo(to_csv(result), nl=False)
+    else:
+        click.echo(format_table(result))
+    if aligned_path is not None:
+        click.echo(f"wrote {write_aligned(result, aligned_path, force)}", err=scripted)
+    if plot_dir is not None:
+        for p in plot_comparison(result, plot_dir, force):
+            click.echo(f"wrote {p}", err=scripted)
+    if max_rmse is not None:
+        over = result.over(max_rmse)
+        if over:
+            each = ", ".join(f"{r.label} {r.metrics['speed_rmse']:.3f} m/s" for r in over)
+            click.echo(
+                f"windcli: horizontal speed RMSE above --max-rmse {max_rmse:g} m/s: {each}",
+                err=True,
+            )
+            sys.exit(1)
+
+
 def _wind_mean(value: str | None):
     if value is None:
         return None

@@ -120,9 +120,41 @@ def estimate_lag(t_a, a, t_b, b, max_lag: float = 5.0, dt: float | None = None) 
     ``dt``, default the coarser median spacing of the two, at most 0.1 s), detrended, and
     correlated over lags up to ``max_lag``; the peak is refined by a parabola through the
     three highest points. NaN samples are left out of each product.
+
+    Parameters
+    ----------
+    t_a, t_b : array_like (n,), (m,)
+        Increasing sample times, s.
+    a, b : array_like (n,) or (n, k), (m,) or (m, k)
+        The signals. With k components (e.g. the north and east wind, m/s) the correlation
+        is the joint one: the sum over components of the covariances, divided by the
+        square root of the product of the summed variances, so that the components with
+        the larger variance weigh more.
+    max_lag : float
+        Largest lag searched, s.
+    dt : float, optional
+        Grid spacing, s.
+
+    Returns
+    -------
+    LagEstimate
+        ``lag`` > 0 when ``b`` comes later than ``a``: ``b(t) ~ a(t - lag)``.
+
+    Raises
+    ------
+    ValueError
+        The signals overlap for less than ``4 max_lag`` or have no finite overlap.
     """
     ta, va = np.asarray(t_a, float), np.asarray(a, float)
     tb, vb = np.asarray(t_b, float), np.asarray(b, float)
+    if va.ndim == 1:
+        va = va[:, None]
+    if vb.ndim == 1:
+        vb = vb[:, None]
+    if va.shape[1] != vb.shape[1]:
+        raise ValueError(f"the signals have {va.shape[1]} and {vb.shape[1]} components")
+    if ta.size < 2 or tb.size < 2:
+        raise ValueError("a signal has fewer than two samples")
     if dt is None:
         dt = min(0.1, max(float(np.median(np.diff(ta))), float(np.median(np.diff(tb)))))
     t0, t1 = max(ta[0], tb[0]), min(ta[-1], tb[-1])
@@ -133,8 +165,8 @@ def estimate_lag(t_a, a, t_b, b, max_lag: float = 5.0, dt: float | None = None) 
     grid = np.arange(t0, t1, dt)
     ga = interpolate(ta, va, grid)
     gb = interpolate(tb, vb, grid)
-    ga = ga - np.nanmean(ga)
-    gb = gb - np.nanmean(gb)
+    ga = ga - np.nanmean(ga, axis=0)
+    gb = gb - np.nanmean(gb, axis=0)
     kmax = int(math.ceil(max_lag / dt))
     lags = np.arange(-kmax, kmax + 1)
     corr = np.full(lags.size, np.nan)
@@ -145,12 +177,12 @@ def estimate_lag(t_a, a, t_b, b, max_lag: float = 5.0, dt: float | None = None) 
             x, y = ga[: n - k], gb[k:]
         else:
             x, y = ga[-k:], gb[: n + k]
-        ok = np.isfinite(x) & np.isfinite(y)
+        ok = np.isfinite(x).all(axis=1) & np.isfinite(y).all(axis=1)
         if ok.sum() < 10:
             continue
-        xa, ya = x[ok] - x[ok].mean(), y[ok] - y[ok].mean()
-        den = math.sqrt(float(xa @ xa) * float(ya @ ya))
-        corr[i] = float(xa @ ya) / den if den > 0 else np.nan
+        xa, ya = x[ok] - x[ok].mean(axis=0), y[ok] - y[ok].mean(axis=0)
+        den = math.sqrt(float(np.sum(xa * xa)) * float(np.sum(ya * ya)))
+        corr[i] = float(np.sum(xa * ya)) / den if den > 0 else np.nan
     if not np.isfinite(corr).any():
         raise ValueError("the signals have no finite overlap to correlate")
     i = int(np.nanargmax(corr))
@@ -160,7 +192,7 @@ def estimate_lag(t_a, a, t_b, b, max_lag: float = 5.0, dt: float | None = None) 
         den = c0 - 2 * c1 + c2
         if den < 0:
             frac = 0.5 * (c0 - c2) / den
-    ok = np.isfinite(ga) & np.isfinite(gb)
+    ok = np.isfinite(ga).all(axis=1) & np.isfinite(gb).all(axis=1)
     return LagEstimate(float((lags[i] + frac) * dt), float(corr[i]), float(dt), int(ok.sum()))
 
 
