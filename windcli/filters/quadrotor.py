@@ -85,8 +85,9 @@ NE = 18  # error state
 
 P_QPOS, P_QVEL, P_QGYRO, P_QWIND, P_QBW, P_QBA = 32, 33, 34, 35, 36, 37
 P_RPOS, P_RACC, P_RMAG = 38, 41, 44
-P_GATE, P_B, P_MAXSTEP, P_MODE, P_WIND_IN_VR = 47, 50, 53, 54, 55
-N_PARAMS = 56
+P_GATE, P_B, P_MAXSTEP, P_MODE, P_WIND_IN_VR, P_GATE_RECOVER = 47, 50, 53, 54, 55, 56
+P_GATE_START = 57
+N_PARAMS = 58
 
 
 @dataclass
@@ -142,6 +143,16 @@ class Config:
         Wind dynamics matrix (3x3 row-major, 1/s).
     gate_probability : float
         Reject an update whose NIS exceeds the chi-square(3) quantile of ``1 - p`` (0: no gate).
+    gate_start : float
+        No gate in the first seconds of the run (s): the initial state is drawn far from the
+        truth (wind and v_r about 0, Section IV-E) and its first innovations are large by
+        design; gating them slows the convergence (on the campaign's Section IV-E draws,
+        IEKF north/east RMSE over the first 10 s 1.2/2.0 m/s ungated vs 2.8/5.8 gated).
+    gate_recover : float
+        After this many seconds of uninterrupted rejections of one kind (and at least 3 of
+        them), apply the next one of that kind ungated (0: never). A filter started far from
+        the truth (paper 001 Section IV-E draws the wind and v_r about 0) otherwise locks
+        itself out of the GPS and is lost for good; a short glitch is still rejected.
     max_step : float
         Longest propagation step, s.
     """
@@ -166,6 +177,8 @@ class Config:
     wind0: tuple[float, float, float] = (0.0, 0.0, 0.0)
     A: tuple[float, ...] = (0.0,) * 9
     gate_probability: float = 1e-6
+    gate_start: float = 10.0
+    gate_recover: float = 1.0
     max_step: float = 0.05
 
 
@@ -237,6 +250,8 @@ def params_array(calibration, config: Config, b_ref=(0.0, 0.0, 1.0), mode=MODE_I
     p[P_MAXSTEP] = config.max_step
     p[P_MODE] = mode
     p[P_WIND_IN_VR] = 1.0 if config.wind_noise_in_vr else 0.0
+    p[P_GATE_RECOVER] = config.gate_recover
+    p[P_GATE_START] = config.gate_start
     return p
 
 
@@ -909,6 +924,10 @@ def kernel(t, kind, index, gyro, thrust, pos, acc, mag, x0, P0, params):
     tc = t[0]
     im = 0
     y = np.empty(3)
+    # gate lock-out recovery: per kind, time of the first of the current run of rejections
+    rej_since = np.full(4, np.nan)
+    rej_count = np.zeros(4, np.int64)
+    recover = params[P_GATE_RECOVER]
     for e in range(n_ev):
         dt = t[e] - tc
         if cur >= 0 and dt > 0.0:
@@ -933,7 +952,17 @@ def kernel(t, kind, index, gyro, thrust, pos, acc, mag, x0, P0, params):
                 y[i] = src[r, 1 + i]
             fc = thrust[cur] if cur >= 0 else thrust[0]
             gate = params[P_GATE + k - 1]
+            if recover > 0.0 and rej_count[k] >= 3 and t[e] - rej_since[k] >= recover:
+                gate = math.inf
+            if t[e] - t[0] < params[P_GATE_START]:
+                gate = math.inf
             v, a, ok = _update(xs, P, k, y, fc, params, gate, innov[im], mode, ne, W3, U, wk)
+            if a == 1:
+                rej_count[k] = 0
+            else:
+                if rej_count[k] == 0:
+                    rej_since[k] = t[e]
+                rej_count[k] += 1
             nis[im], acc_[im] = v, a
             im += 1
         if not ok or not _finite(xs, P):

@@ -1,0 +1,282 @@
+"""Monte-Carlo campaign of paper 001 Section IV-E on simulated hovers: Tables VI-VIII shapes.
+
+    python benchmarks/quad_campaign.py [-n 50] [--duration 90] [--workers 2]
+
+For each of ``n`` seeded ``quad-hover`` flights (7 m/s from 250 deg, 1 m/s von Karman
+turbulence, the SK8-like simulator with quadratic drag), the EKF, the IEKF and the TEKF run
+with three model settings, each calibrated once by ``windcli.calibrate.calibrate`` on the
+bundled simulated calibration hover (``sample_logs/quad_calibration.bin`` + its TriSonica
+capture), as a user would:
+
+* Table VI: polynomial thrust (eq. 34), quadratic drag;
+* Table VII: projection thrust (eq. 33), quadratic drag;
+* Table VIII: polynomial thrust, linear drag (the truth is quadratic).
+
+Initial estimates are drawn per run as in Section IV-E, ``X0_hat ~ N(mu0, P0)`` with
+``mu0 = 0`` (and the identity quaternion) and ``P0 = diag(1^2, ..., 0.1^2)``. How the printed
+P0 (12 entries for 13 states) is read here: position, ``v_r`` and horizontal wind get std 1
+(m, m/s), the vertical wind 0.1 m/s; position is drawn about the first GPS fix (``mu0 = 0``
+is the hover point of the paper's flights); ``v_r`` and wind about 0, so the filters start
+~7 m/s off in wind and in air-relative velocity as in the paper; the attitude about the
+identity (``--attitude-init identity``, level and facing north, i.e. 30 deg off in heading
+and ~13 deg in tilt here) with ``attitude_std`` (default 0.6 rad) in P0, or about the logged
+attitude (``logged``). The TEKF draws position, ground velocity and wind the same way. The
+EKF and IEKF of one run start from the same draw. The filters' P0 is the draw's covariance.
+
+Printed, per table: ``RMSE_i(t) = sqrt(mean_j (X_ij(t) - X_hat_ij(t))^2)`` over the runs
+(the paper's definition) of the north and east wind, averaged over the whole run, over its
+first 10 s (the transient) and after; and for every filter the NEES of each wind component
+(``mean_j e_ij^2 / sigma_ij^2``, 1 dof per run, so ``chi2(n)/n`` distributed) averaged after
+10 s, with the fraction of time steps inside the two-sided 95 % band.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+TABLES = {
+    "VI": ("polynomial", "quadratic"),
+    "VII": ("projection", "quadratic"),
+    "VIII": ("polynomial", "linear"),
+}
+FILTERS = ("ekf", "iekf", "tekf")
+DT_GRID = 0.1  # s, the common time grid of the error series
+TRANSIENT = 10.0  # s
+
+
+def calibrations(tables=TABLES) -> dict:
+    """Table -> Calibration fitted on the bundled simulated calibration hover."""
+    from windcli.calibrate import calibrate
+
+    out = {}
+    for name, (thrust, drag) in tables.items():
+        out[name] = calibrate(
+            ROOT / "sample_logs" / "quad_calibration.bin",
+            ROOT / "sample_logs" / "quad_calibration_trisonica.txt",
+            7.91,
+            thrust=thrust,
+            drag=drag,
+            clock_offset=0.8,
+            name=f"sim-{thrust}-{drag}",
+        )
+    return out
+
+
+def _draw(rng, attitude_std):
+    """One Section IV-E draw: position offset, v_r (or v), wind, attitude rotation vector."""
+    return {
+        "pos": rng.normal(0.0, 1.0, 3),
+        "vel": rng.normal(0.0, 1.0, 3),
+        "wind": rng.normal(0.0, 1.0, 3) * np.array([1.0, 1.0, 0.1]),
+        "att": rng.normal(0.0, attitude_std, 3),
+    }
+
+
+def _start(mod, name, flight, cal, seg, draw, attitude_init, attitude_std, cfg=None):
+    """Prepare one filter and overwrite its initial state and P0 with the draw."""
+    from scipy.spatial.transform import Rotation
+
+    from windcli.filters import runner
+
+    cfg = cfg if cfg is not None else mod.Config()
+    prep = mod.prepare(flight, cal, cfg)
+    sched = runner.build_schedule(
+        prep.inputs["t"], {k: v[:, 0] for k, v in prep.measurements.items()},
+        mod.MEASUREMENTS, *seg,
+    )  # fmt: skip
+    t0 = float(sched.t[0])
+    x0 = mod.initial_state(prep, t0, cfg)  # sets params (mag reference) and P0
+    gps = prep.measurements["gps_pos"]
+    p_fix = np.array([np.interp(t0, gps[:, 0], gps[:, 1 + j]) for j in range(3)])
+    s_wind = np.array([1.0, 1.0, 0.1])
+    if name == "tekf":  # state p, v, d
+        x0[0:3] = p_fix + draw["pos"]
+        x0[3:6] = draw["vel"]
+        x0[6:9] = draw["wind"]
+        prep.P0 = np.diag(np.concatenate([np.ones(6), s_wind**2]))
+    else:  # x, v_r, q (scalar first), d, biases
+        q_ref = [1.0, 0.0, 0.0, 0.0] if attitude_init == "identity" else x0[6:10]
+        r = Rotation.from_rotvec(draw["att"]) * Rotation.from_quat(np.roll(q_ref, -1))
+        x0[0:3] = p_fix + draw["pos"]
+        x0[3:6] = draw["vel"]
+        x0[6:10] = np.roll(r.as_quat(), 1)
+        x0[10:13] = draw["wind"]
+        d = np.zeros(18)
+        d[0:6], d[6:9], d[9:12] = 1.0, attitude_std**2, s_wind**2
+        prep.P0 = np.diag(d)
+    prep.x0 = x0
+    return prep, sched
+
+
+def run_flight(flight, truth, cals, seed, attitude_init="identity", attitude_std=0.6, gate=None):
+    """Every filter x table on one flight: dict (table, filter) -> (n_grid, 4) array of the
+    north/east wind errors and stds on the grid ``t0 + k DT_GRID`` (NaN after divergence)."""
+    import importlib
+
+    from windcli.estimate import airborne_segment
+    from windcli.filters import FILTERS as REG
+    from windcli.filters import runner
+
+    seg = airborne_segment(flight)
+    n_grid = int((seg[1] - seg[0]) / DT_GRID)
+    rng = np.random.default_rng(10_000 + seed)
+    draw = _draw(rng, attitude_std)
+    out = {}
+    for table, cal in cals.items():
+        for name in FILTERS:
+            mod = importlib.import_module(REG[name])
+            cfg = mod.Config() if gate is None else mod.Config(gate_probability=gate)
+            prep, sched = _start(
+                mod, name, flight, cal, seg, draw, attitude_init, attitude_std, cfg
+            )
+            res = runner.execute(mod, prep, sched)
+            rows = np.unique(sched.index[sched.kind == 0])
+            t = prep.inputs["t"][rows]
+            X, S = res["X"][rows], res["std"][rows]
+            col = {s: j for j, s in enumerate(mod.STATES)}
+            tg = t[0] + DT_GRID * np.arange(n_grid)
+            a = np.full((n_grid, 4), np.nan)
+            if res["status"][0] != 0:  # diverged: keep what came before
+                ok = t < res["status"][2]
+                t, X, S = t[ok], X[ok], S[ok]
+            for k, c in enumerate("ne"):
+                j = col[f"wind_{c}"]
+                a[:, k] = np.interp(tg, t, X[:, j], right=np.nan) - np.interp(
+                    tg, truth.t, truth[f"wind_{c}"]
+                )
+                a[:, 2 + k] = np.interp(tg, t, S[:, j], right=np.nan)
+            out[(table, name)] = a
+    return out
+
+
+def _job(args):
+    seeds, duration, attitude_init, attitude_std, gate, cals = args
+    from windcli.sim.scenarios import run_many
+
+    flights = run_many("quad-hover", seeds, duration=duration)  # in the order of seeds
+    return [
+        run_flight(r.to_flight(), r.truth_stream(), cals, s, attitude_init, attitude_std, gate)
+        for s, r in zip(seeds, flights, strict=True)
+    ]
+
+
+def campaign(n=50, duration=90.0, workers=None, attitude_init="identity", attitude_std=0.6,
+             gate=None, progress=None):  # fmt: skip
+    """Run the campaign; dict (table, filter) -> (n, n_grid, 4) array (runs stacked)."""
+    workers = workers or os.cpu_count() or 1
+    cals = calibrations()
+    seeds = list(range(n))
+    batches = [seeds[i::workers] for i in range(workers) if seeds[i::workers]]
+    # small batches so progress moves and memory stays flat
+    jobs = []
+    for b in batches:
+        for i in range(0, len(b), 5):
+            jobs.append((b[i : i + 5], duration, attitude_init, attitude_std, gate, cals))
+    per_run = []
+    if workers == 1:
+        for j in jobs:
+            per_run.extend(_job(j))
+            if progress:
+                progress(len(per_run), n)
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as ex:
+            for r in ex.map(_job, jobs):
+                per_run.extend(r)
+                if progress:
+                    progress(len(per_run), n)
+    m = min(a.shape[0] for r in per_run for a in r.values())
+    return {k: np.stack([r[k][:m] for r in per_run]) for k in per_run[0]}
+
+
+def summarise(res) -> dict:
+    """Per (table, filter): RMSE (whole, first 10 s, after) of N and E, NEES after 10 s and the
+    fraction of time inside the 95 % band, and the number of runs that diverged."""
+    from scipy.stats import chi2
+
+    out = {}
+    for key, a in res.items():
+        n = a.shape[0]
+        k0 = int(TRANSIENT / DT_GRID)
+        e, s = a[..., 0:2], a[..., 2:4]
+        ok = np.all(np.isfinite(e), axis=(1, 2))
+        e, s = e[ok], s[ok]
+        rmse_t = np.sqrt(np.mean(e**2, axis=0))  # (n_grid, 2)
+        nees_t = np.mean((e / s) ** 2, axis=0)
+        lo, hi = chi2.ppf([0.025, 0.975], ok.sum()) / ok.sum()
+        out[key] = {
+            "rmse": rmse_t.mean(axis=0),
+            "rmse_transient": rmse_t[:k0].mean(axis=0),
+            "rmse_steady": rmse_t[k0:].mean(axis=0),
+            "nees": nees_t[k0:].mean(axis=0),
+            "nees_in_band": np.mean((nees_t[k0:] > lo) & (nees_t[k0:] < hi), axis=0),
+            "band": (float(lo), float(hi)),
+            "diverged": int(n - ok.sum()),
+            "runs": int(n),
+        }
+    return out
+
+
+def format_tables(summary) -> str:
+    lines = []
+    tables = sorted({k[0] for k in summary}, key=list(TABLES).index)
+    for table in tables:
+        thrust, drag = TABLES[table]
+        lines.append(f"Table {table} shape: wind RMSE (m/s), {thrust} thrust, {drag} drag")
+        lines.append(
+            f"{'estimator':9} {'wind':5} {'RMSE':>7} {'0-10 s':>7} {'>10 s':>7} "
+            f"{'NEES':>6} {'in 95%':>7}"
+        )
+        for name in FILTERS:
+            s = summary[(table, name)]
+            for k, c in enumerate(("v_wx", "v_wy")):
+                lines.append(
+                    f"{name.upper():9} {c:5} {s['rmse'][k]:7.4f} {s['rmse_transient'][k]:7.4f} "
+                    f"{s['rmse_steady'][k]:7.4f} {s['nees'][k]:6.2f} {s['nees_in_band'][k]:7.0%}"
+                )
+        s = summary[(table, FILTERS[0])]
+        lines.append(
+            f"  {s['runs']} runs; NEES per component after {TRANSIENT:g} s, 95% band "
+            f"{s['band'][0]:.2f}-{s['band'][1]:.2f}; diverged: "
+            + ", ".join(f"{f} {summary[(table, f)]['diverged']}" for f in FILTERS)
+        )
+        lines.append("")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("-n", type=int, default=50)
+    ap.add_argument("--duration", type=float, default=90.0)
+    ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--attitude-init", choices=("identity", "logged"), default="identity")
+    ap.add_argument("--attitude-std", type=float, default=0.6)
+    ap.add_argument(
+        "--gate", type=float, default=None,
+        help="gate false-alarm probability of every filter (0: no gate, as Algorithm 1; "
+        "default: the filters' own)",
+    )  # fmt: skip
+    a = ap.parse_args(argv)
+    t0 = time.perf_counter()
+
+    def progress(i, n):
+        print(f"\r  {i}/{n} flights", end="", file=sys.stderr, flush=True)
+
+    res = campaign(a.n, a.duration, a.workers, a.attitude_init, a.attitude_std, a.gate, progress)
+    print(file=sys.stderr)
+    print(format_tables(summarise(res)))
+    print(f"({a.n} flights of {a.duration:g} s, attitude init {a.attitude_init}, gate "
+          f"{'default' if a.gate is None else a.gate}, "
+          f"{time.perf_counter() - t0:.0f} s)")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
