@@ -1,4 +1,4 @@
-"""Filter speed: TEKF and IEKF (numba kernels) and static on a 1-hour simulated hover log.
+"""Filter speed: TEKF, IEKF and EKF (numba kernels) and static on a 1-hour simulated hover log.
 
     python benchmarks/filters.py [--hours 1] [--baseline-seconds 120]
 
@@ -6,10 +6,10 @@ The log: a 120 s ``quad-hover`` simulation whose 90 s hover segment (attitude, m
 battery 10 Hz, GPS 5 Hz, IMU 200 Hz, mag) is tiled end to end to the requested length (the
 timing does not depend on the wind). Prints, per filter, the wall time and "x real time"
 (log seconds per wall second; numba compilation excluded, it is cached on disk and timed
-separately), and for the TEKF the ratio against a plain-numpy implementation of the same
-propagate/update step (below, same equations) run in this process on the first
-``--baseline-seconds`` of the log, extrapolated per event; the two are checked to agree on
-that slice.
+separately), and for each kernel the ratio against a plain-numpy implementation of the same
+propagate/update steps (below, same equations, dense matrices) run in this process on the
+first ``--baseline-seconds`` of the log (a quarter of it for the IEKF/EKF), per event; the
+two are checked to agree on that slice.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 from windcli.calibrate import read_toml
-from windcli.filters import common, iekf, runner, tekf
+from windcli.filters import common, ekf, iekf, runner, tekf
 from windcli.flight import Flight, Stream
 from windcli.models.tilt import TiltMap
 
@@ -109,6 +109,139 @@ def numpy_kernel(t, kind, index, R, thrust, pos, x0, P0, p):
     return X
 
 
+def _skew(a):
+    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+
+
+def _qmul(a, b):
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array([
+        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+    ])  # fmt: skip
+
+
+def _qexp(th):
+    a = np.linalg.norm(th)
+    s = 0.5 if a < 1e-12 else np.sin(a / 2) / a
+    return np.concatenate([[np.cos(a / 2)], s * th])
+
+
+def _qrot(q):
+    w, x, y, z = q
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])  # fmt: skip
+
+
+def numpy_full_state(t, kind, index, gyro, thrust, pos, acc, mag, x0, P0, p):
+    """The iekf / ekf loop (frozen biases: 12 error states) in plain numpy, dense matrices:
+    the baseline of the numba kernel of windcli.filters.quadrotor (same equations)."""
+    q_ = __import__("windcli.filters.quadrotor", fromlist=["x"])
+    m, g, D1, D2, d0, A = _np_unpack(p)
+    inv = p[q_.P_MODE] == q_.MODE_INVARIANT
+    b = p[q_.P_B : q_.P_B + 3]
+    I3, e3 = np.eye(3), np.array([0.0, 0.0, 1.0])
+    xs, P = x0.copy(), P0[:12, :12].copy()
+    X = np.full((gyro.shape[0], 3), np.nan)
+    cur, tc = -1, t[0]
+    for e in range(len(t)):
+        dt = t[e] - tc
+        if cur >= 0 and dt > 0:
+            n = int(math.ceil(dt / p[q_.P_MAXSTEP]))
+            h = dt / n
+            for _ in range(n):
+                R = _qrot(xs[6:10])
+                vr, d = xs[3:6], xs[10:13]
+                w = gyro[cur] - xs[13:16]
+                nv = np.linalg.norm(vr)
+                fd = d0 - D1 @ vr - D2 @ (nv * vr)
+                J = -(D1 + D2 @ (nv * I3 + (np.outer(vr, vr) / nv if nv > 0 else 0.0)))
+                u = g * e3 - A @ d
+                F = np.zeros((12, 12))
+                if inv:
+                    Iv = R @ vr
+                    F[0:3, 3:6], F[0:3, 6:9], F[0:3, 9:12] = I3, -_skew(Iv), I3
+                    F[3:6, 3:6], F[3:6, 6:9], F[3:6, 9:12] = R @ J @ R.T / m, _skew(u), -A
+                    S = _skew(Iv)
+                    Nw = np.vstack([np.zeros((3, 3)), -S @ R, -R, np.zeros((3, 3))])
+                    Nd = np.vstack([np.zeros((3, 3)), -I3, np.zeros((3, 3)), I3])
+                else:
+                    F[0:3, 3:6], F[0:3, 6:9], F[0:3, 9:12] = R, -R @ _skew(vr), I3
+                    F[3:6, 3:6] = -_skew(w) + J / m
+                    F[3:6, 6:9], F[3:6, 9:12] = _skew(R.T @ u), -R.T @ A
+                    F[6:9, 6:9] = -_skew(w)
+                    Nw = np.vstack([np.zeros((3, 3)), -_skew(vr), -I3, np.zeros((3, 3))])
+                    Nd = np.vstack([np.zeros((3, 3)), -R.T, np.zeros((3, 3)), I3])
+                F[9:12, 9:12] = A
+                Q = np.zeros((12, 12))
+                Q[0:3, 0:3] = p[q_.P_QPOS] ** 2 * I3
+                Q[3:6, 3:6] = p[q_.P_QVEL] ** 2 * I3
+                Q += p[q_.P_QGYRO] ** 2 * Nw @ Nw.T
+                if p[q_.P_WIND_IN_VR]:
+                    Q += p[q_.P_QWIND] ** 2 * Nd @ Nd.T
+                else:
+                    Q[9:12, 9:12] += p[q_.P_QWIND] ** 2 * I3
+                Phi = np.eye(12) + F * h
+                xd = R @ vr + d
+                vd = np.cross(vr, w) + R.T @ u + (fd - thrust[cur] * e3) / m
+                xs[0:3] += xd * h
+                xs[3:6] += vd * h
+                xs[10:13] += A @ d * h
+                qn = _qmul(xs[6:10], _qexp(w * h))
+                xs[6:10] = qn / np.linalg.norm(qn)
+                P = Phi @ P @ Phi.T + Q * h
+                P = 0.5 * (P + P.T)
+        tc = t[e]
+        k = kind[e]
+        if k == 0:
+            cur = index[e]
+            X[cur] = xs[10:13]
+            continue
+        R = _qrot(xs[6:10])
+        H = np.zeros((3, 12))
+        if k == 1:
+            y, yh, H[:, 0:3] = pos[index[e], 1:4], xs[0:3], I3
+            Rm = np.diag(p[q_.P_RPOS : q_.P_RPOS + 3] ** 2)
+            T = I3
+        else:
+            vr = xs[3:6]
+            nv = np.linalg.norm(vr)
+            if k == 2:
+                y = acc[index[e], 1:4]
+                yh = (d0 - D1 @ vr - D2 @ (nv * vr) - thrust[cur] * e3) / m + xs[16:19]
+                J = -(D1 + D2 @ (nv * I3 + (np.outer(vr, vr) / nv if nv > 0 else 0.0)))
+                H[:, 3:6] = R @ J @ R.T / m if inv else J / m
+                r = p[q_.P_RACC : q_.P_RACC + 3]
+            else:
+                y, yh = mag[index[e], 1:4], R.T @ b
+                H[:, 6:9] = _skew(b) if inv else _skew(R.T @ b)
+                r = p[q_.P_RMAG : q_.P_RMAG + 3]
+            T = R if inv else I3
+            Rm = T @ np.diag(r**2) @ T.T
+        z = T @ (y - yh)
+        S = H @ P @ H.T + Rm
+        K = P @ H.T @ np.linalg.inv(S)
+        if z @ np.linalg.solve(S, z) <= p[q_.P_GATE + k - 1] or t[e] - t[0] < p[q_.P_GATE_START]:
+            xi = K @ z
+            xs[0:3] += xi[0:3]
+            xs[10:13] += xi[9:12]
+            if inv:  # v_r = v_r_hat + R^T dv, R = exp(th) R_hat
+                xs[3:6] += R.T @ xi[3:6]
+                qn = _qmul(_qexp(xi[6:9]), xs[6:10])
+            else:  # additive, R = R_hat exp(th)
+                xs[3:6] += xi[3:6]
+                qn = _qmul(xs[6:10], _qexp(xi[6:9]))
+            xs[6:10] = qn / np.linalg.norm(qn)
+            IKH = np.eye(12) - K @ H
+            P = IKH @ P @ IKH.T + K @ Rm @ K.T
+            P = 0.5 * (P + P.T)
+    return X
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--hours", type=float, default=1.0)
@@ -177,26 +310,47 @@ def main(argv=None) -> int:
         f"max |state difference| {diff:.2e}"
     )
 
-    # IEKF: gyro + thrust in at the IMU rate (200 Hz), accel updates at the IMU rate, GPS, mag
-    t0 = time.perf_counter()
-    runner.run("iekf", flight, cal, end=flight["imu"].t[0] + 2.0)
-    print(f"iekf: first call (numba compile or cache load) {time.perf_counter() - t0:.2f} s")
-    icfg = iekf.Config()
-    t0 = time.perf_counter()
-    iprep = iekf.prepare(flight, cal, icfg)
-    t_prep = time.perf_counter() - t0
-    isched = runner.build_schedule(
-        iprep.inputs["t"], {k: v[:, 0] for k, v in iprep.measurements.items()}, iekf.MEASUREMENTS
-    )
-    iprep.x0 = iekf.initial_state(iprep, float(isched.t[0]), icfg)
-    t0 = time.perf_counter()
-    iout = runner.execute(iekf, iprep, isched)
-    t_kernel = time.perf_counter() - t0
-    assert iout["status"][0] == 0
-    print(
-        f"iekf: {len(isched)} events ({len(iprep.inputs['t'])} IMU samples); prepare "
-        f"{t_prep:.3f} s, kernel {t_kernel:.3f} s ({dur / t_kernel:,.0f}x real time)"
-    )
+    # IEKF and EKF: gyro + thrust in at the IMU rate (200 Hz), accel updates at the IMU
+    # rate, GPS, mag; one compiled kernel (windcli.filters.quadrotor)
+    for mod in (iekf, ekf):
+        name = mod.NAME
+        t0 = time.perf_counter()
+        runner.run(name, flight, cal, end=flight["imu"].t[0] + 2.0)
+        print(f"{name}: first call (numba compile or cache load) {time.perf_counter() - t0:.2f} s")
+        icfg = mod.Config()
+        t0 = time.perf_counter()
+        iprep = mod.prepare(flight, cal, icfg)
+        t_prep = time.perf_counter() - t0
+        isched = runner.build_schedule(
+            iprep.inputs["t"], {k: v[:, 0] for k, v in iprep.measurements.items()},
+            mod.MEASUREMENTS,
+        )  # fmt: skip
+        iprep.x0 = mod.initial_state(iprep, float(isched.t[0]), icfg)
+        t0 = time.perf_counter()
+        iout = runner.execute(mod, iprep, isched)
+        t_kernel = time.perf_counter() - t0
+        assert iout["status"][0] == 0
+        print(
+            f"{name}: {len(isched)} events ({len(iprep.inputs['t'])} IMU samples); prepare "
+            f"{t_prep:.3f} s, kernel {t_kernel:.3f} s ({dur / t_kernel:,.0f}x real time)"
+        )
+        tb = isched.t[0] + a.baseline_seconds / 4  # numpy is slow here: a quarter of the slice
+        k = int(np.searchsorted(isched.t, tb, side="right"))
+        ms = [iprep.measurements[m] for m in mod.MEASUREMENTS]
+        t0 = time.perf_counter()
+        Wn = numpy_full_state(
+            isched.t[:k], isched.kind[:k], isched.index[:k], iprep.inputs["gyro"],
+            iprep.inputs["thrust"], *ms, iprep.x0, iprep.P0, iprep.params,
+        )  # fmt: skip
+        t_np = time.perf_counter() - t0
+        rows = np.unique(isched.index[:k][isched.kind[:k] == 0])
+        diff = np.nanmax(np.abs(Wn[rows] - iout["X"][rows][:, 9:12]))
+        per_np, per_nb = t_np / k, t_kernel / len(isched)
+        print(
+            f"  numpy baseline ({name}): {k} events in {t_np:.3f} s "
+            f"({a.baseline_seconds / 4 / t_np:,.1f}x real time); numba kernel is "
+            f"{per_np / per_nb:,.0f}x faster per event; max |wind difference| {diff:.2e} m/s"
+        )
 
     t0 = time.perf_counter()
     runner.run("static", flight, cal)

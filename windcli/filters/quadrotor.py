@@ -93,13 +93,15 @@ N_PARAMS = 58
 @dataclass
 class Config:
     """IEKF / EKF settings. P0 as paper 001 Section IV-E (1^2 on position, velocity, wind);
-    the noise levels are windcli's (the paper gives none): chosen on 8 simulated 60 s hovers
-    (seeds 0-7, 7 m/s with 1 m/s von Karman turbulence) for the lowest wind RMSE with a wind
-    NEES near its dimension (q_wind 2.0 / q_vel 0.05: RMSE N/E 0.27/0.36 m/s, NEES(2) 2.4;
-    the earlier 0.3/0.3 gave 0.58/0.52 m/s, NEES 6.7). The wind random walk stands in for
-    the turbulence, hence its size. ``accel_std`` is 3-4x the accelerometer's white residual
-    on truth (0.08 m/s^2): the model error (thrust from 10 Hz PWM) is coloured, and a
-    smaller value makes the filter overconfident (NEES 4.8 at 0.15).
+    the noise levels are windcli's (the paper gives none), chosen on simulated hovers (7 m/s
+    with 1 m/s von Karman turbulence): q_vel 0.05 and q_wind ~2 minimise the wind RMSE on 8
+    hovers (0.27/0.36 m/s north/east; the first guess 0.3/0.3 gave 0.58/0.52), and q_wind 1.5
+    puts the time-averaged NEES of both wind components inside the 95 % band of the 50-run
+    campaign (``benchmarks/quad_campaign.py``: 1.12 / 0.83 for band 0.65-1.43; 0.87 / 0.65 at
+    2.0) at the same RMSE. The wind random walk stands in for the turbulence, hence its size.
+    ``accel_std`` is 3-4x the accelerometer's white residual on truth (0.08 m/s^2): the model
+    error (thrust from 10 Hz PWM) is coloured, and a smaller value makes the filter
+    overconfident (NEES 4.8 at 0.15).
 
     Attributes
     ----------
@@ -160,7 +162,7 @@ class Config:
     q_pos: float = 0.02
     q_vel: float = 0.05
     q_gyro: float = 0.005
-    q_wind: float = 2.0
+    q_wind: float = 1.5
     wind_noise_in_vr: bool = True
     q_gyro_bias: float = 1e-4
     q_accel_bias: float = 1e-3
