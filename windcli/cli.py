@@ -337,9 +337,9 @@ def calibrate(
 @click.option(
     "--filter",
     "filters",
-    default="tekf,static",
-    show_default=True,
-    help="Comma-separated estimators (available: tekf, static, iekf).",
+    default=None,
+    help="Comma-separated estimators: iekf, ekf, tekf, static (multirotor). Default: every "
+    "one the log's streams and the calibration allow.",
 )
 @click.option("--start", type=float, help="Start time (s, log time).")
 @click.option("--end", type=float, help="End time (s, log time).")
@@ -367,8 +367,8 @@ def estimate(log, calibration_path, filters, start, end, out_dir, force):
     from windcli.estimate import format_summary
     from windcli.filters import FILTERS
 
-    names = [f.strip() for f in filters.split(",") if f.strip()]
-    unknown = [f for f in names if f not in FILTERS]
+    names = None if filters is None else [f.strip() for f in filters.split(",") if f.strip()]
+    unknown = [f for f in names or () if f not in FILTERS]
     if unknown:
         raise WindcliError(
             f"unknown filter(s) {', '.join(unknown)}; available: {', '.join(FILTERS)}"

@@ -92,7 +92,7 @@ def airborne_segment(flight: Flight, margin: float = 3.0) -> tuple[float, float]
 def estimate(
     log_or_flight: str | os.PathLike | Flight,
     calibration_path,
-    filters: Sequence[str] = ("tekf", "static"),
+    filters: Sequence[str] | None = None,
     start: float | None = None,
     end: float | None = None,
     out: str | os.PathLike | None = None,
@@ -108,7 +108,8 @@ def estimate(
     calibration_path
         ``calibration/NAME.toml`` (or a :class:`windcli.calibrate.Calibration`).
     filters
-        Names from :data:`windcli.filters.FILTERS`.
+        Names from :data:`windcli.filters.FILTERS`; None = every filter whose streams the
+        flight has and whose needs the calibration meets (``static`` only with a tilt map).
     start, end
         Time range, s (log clock). When neither is given the filters run over the airborne
         part of the flight (:func:`airborne_segment`).
@@ -126,6 +127,17 @@ def estimate(
 
         flight = load(log_or_flight)
     cal = _calibration(calibration_path)
+    if filters is None:
+        filters = [
+            f
+            for f in runner.working_filters(flight, cal)
+            if f != "static" or getattr(cal, "tilt_map", None) is not None
+        ]
+        if not filters:
+            have = ", ".join(flight.streams) or "none"
+            raise runner.FilterError(
+                f"no filter can run on this flight (it has: {have}); see windcli estimate --help"
+            )
     filters = list(filters)
     for name in filters:  # every check before any filter runs
         if name not in FILTERS:

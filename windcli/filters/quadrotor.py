@@ -321,9 +321,27 @@ def _interp_rows(a, t0):
     return np.array([np.interp(t0, a[:, 0], a[:, 1 + j]) for j in range(a.shape[1] - 1)])
 
 
+def _mag_reference(att, mag_dir) -> np.ndarray:
+    """The NED field direction: the mean over the log of the logged attitude applied to the
+    unit field samples. One sample would do in principle, but its noise is all heading: on the
+    sample hover a single sample was 2.5 deg off in declination, and the filter held that
+    heading (and the wind direction) 2.6 deg off for the whole flight."""
+    from windcli.geometry import euler_to_rotmat
+
+    t = mag_dir[:, 0]
+    ok = (t >= att[0, 0]) & (t <= att[-1, 0])
+    if not ok.any():
+        ok = np.ones(len(t), bool)
+    t = t[ok]
+    R = euler_to_rotmat(*(np.interp(t, att[:, 0], att[:, 1 + j]) for j in range(3)))
+    b = np.einsum("nij,nj->ni", R, mag_dir[ok, 1:]).mean(axis=0)
+    return b / np.linalg.norm(b)
+
+
 def initial_state(prep: Prepared, t0: float, config: Config) -> np.ndarray:
     """x0 at the first event (sets P0 and params too): GPS position and velocity, attitude from
-    the attitude stream (else accel + mag TRIAD), v_r = R^T (v - wind0), the mag reference.
+    the attitude stream (else accel + mag TRIAD), v_r = R^T (v - wind0), the mag reference
+    (:func:`_mag_reference` with an attitude stream, else the first sample rotated by x0).
 
     P0 is diagonal with ``p0_std`` in either error definition (the paper's P0 of Section IV-E
     is the same for both filters); with frozen biases their rows are zero."""
@@ -351,7 +369,12 @@ def initial_state(prep: Prepared, t0: float, config: Config) -> np.ndarray:
     x0[10:13] = config.wind0
     x0[13:16] = config.gyro_bias
     x0[16:19] = config.accel_bias
-    b = R @ mdir if config.mag_reference is None else np.asarray(config.mag_reference, float)
+    if config.mag_reference is not None:
+        b = np.asarray(config.mag_reference, float)
+    elif info["att"] is not None:
+        b = _mag_reference(info["att"], info["mag_dir"])
+    else:
+        b = R @ mdir
     prep.params = params_array(info["calibration"], config, b, info["mode"])
     s = np.repeat(np.asarray(config.p0_std, dtype=np.float64) ** 2, 3)
     if config.freeze_biases:
