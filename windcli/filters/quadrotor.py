@@ -97,8 +97,8 @@ class Config:
     with 1 m/s von Karman turbulence): q_vel 0.05 and q_wind ~2 minimise the wind RMSE on 8
     hovers (0.27/0.36 m/s north/east; the first guess 0.3/0.3 gave 0.58/0.52), and q_wind 1.5
     puts the time-averaged NEES of both wind components inside the 95 % band of the 50-run
-    campaign (``benchmarks/quad_campaign.py``: 1.12 / 0.83 for band 0.65-1.43; 0.87 / 0.65 at
-    2.0) at the same RMSE. The wind random walk stands in for the turbulence, hence its size.
+    campaign at the same RMSE (``benchmarks/quad_campaign.py``, Table VI: 0.76 / 0.76 for the
+    band 0.65-1.43). The wind random walk stands in for the turbulence, hence its size.
     ``accel_std`` is 3-4x the accelerometer's white residual on truth (0.08 m/s^2): the model
     error (thrust from 10 Hz PWM) is coloured, and a smaller value makes the filter
     overconfident (NEES 4.8 at 0.15).
