@@ -643,3 +643,41 @@ def simulate(
 
 if __name__ == "__main__":  # pragma: no cover
     main()
+
+
+@main.command()
+@click.option(
+    "--samples",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path("sample_logs"),
+    show_default=True,
+    help="Folder holding the bundled sample logs.",
+)
+@click.option(
+    "-o",
+    "--out",
+    "out_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=Path("demo"),
+    show_default=True,
+    help="Folder receiving the calibration, estimates, plots and report.txt.",
+)
+@click.option("--force", is_flag=True, help="Replace the outputs of an earlier demo.")
+@guarded
+def demo(samples, out_dir, force):
+    """Run the whole pipeline on the bundled sample logs.
+
+    Calibrates the simulated quadcopter on its calibration hover, estimates the test hover
+    with every multirotor filter (and the fixed-wing survey with every fixed-wing filter),
+    compares each with its truth and prints the tables; progress goes to stderr.
+
+    \b
+    Examples:
+      windcli demo
+      windcli demo --samples path/to/sample_logs -o /tmp/demo --force
+    """
+    from windcli.demo import demo as run_demo
+
+    text = run_demo(samples, out_dir, force=force, progress=lambda s: click.echo(s, err=True))
+    click.echo(text)
+    click.echo(f"wrote {out_dir}/report.txt")

@@ -6,10 +6,10 @@ kernel, or estimate for loop-free filters). Run one with :func:`windcli.filters.
 """
 
 FILTERS: dict[str, str] = {
-    "tekf": "windcli.filters.tekf",
-    "static": "windcli.filters.static",
     "iekf": "windcli.filters.iekf",
     "ekf": "windcli.filters.ekf",
+    "tekf": "windcli.filters.tekf",
+    "static": "windcli.filters.static",
 }
 
 __all__ = ["FILTERS"]

@@ -1,0 +1,49 @@
+"""``windcli demo``: the whole pipeline on the bundled sample logs, through the CLI."""
+
+from __future__ import annotations
+
+import pytest
+from click.testing import CliRunner
+
+from conftest import ROOT
+from windcli.cli import main
+
+
+@pytest.fixture(scope="module")
+def demo_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo") / "out"
+    r = CliRunner().invoke(main, ["demo", "--samples", str(ROOT / "sample_logs"), "-o", str(out)])
+    return r, out
+
+
+def test_demo_runs_the_pipeline(demo_run):
+    r, out = demo_run
+    assert r.exit_code == 0, r.output
+    for name in ("iekf", "ekf", "tekf", "static"):
+        assert (out / "quad_hover" / f"{name}.parquet").exists()
+    assert (out / "sk8_sim.toml").exists() and (out / "report.txt").exists()
+    for p in ("compare_timeseries.png", "compare_error_hist.png", "compare_scatter.png"):
+        assert (out / "plots" / "quad_hover" / p).stat().st_size > 10_000
+    assert "calibrate on" in r.output and "done" in r.output  # progress
+    assert "speed RMSE" in (out / "report.txt").read_text()
+
+
+def test_demo_rmse_bounds(demo_run):
+    from windcli.compare import compare
+
+    _, out = demo_run
+    comp = compare(out / "quad_hover", ROOT / "sample_logs" / "quad_hover_trisonica.txt",
+                   offset=0.8, skip_transient=10.0)  # fmt: skip
+    rmse = {row.filter: row.metrics["speed_rmse"] for row in comp.rows}
+    # measured 0.129 (iekf, ekf), 0.585 (tekf), 0.816 (static) m/s
+    assert rmse["iekf"] < 0.2 and rmse["ekf"] < 0.2
+    assert rmse["tekf"] < 0.9 and rmse["static"] < 1.2
+
+
+def test_demo_refuses_to_overwrite_and_bad_samples(demo_run, tmp_path):
+    _, out = demo_run
+    r = CliRunner().invoke(main, ["demo", "--samples", str(ROOT / "sample_logs"), "-o", str(out)])
+    assert r.exit_code == 2 and "--force" in r.output
+    r = CliRunner().invoke(main, ["demo", "--samples", str(tmp_path), "-o", str(tmp_path / "o")])
+    assert r.exit_code == 2 and "not the sample_logs folder" in r.output
+    assert "Traceback" not in r.output

@@ -1,0 +1,133 @@
+"""The library behind ``windcli demo``: the whole pipeline on the bundled ``sample_logs/``.
+
+Calibrate the simulated SK8-like quadcopter on its calibration hover (TriSonica on a mast),
+estimate the wind of the test hover with every multirotor filter, estimate the fixed-wing
+survey with every fixed-wing filter windcli has, compare each with its truth (the
+anemometer / the simulator's truth file, and the 10 Hz tower as 30 s means), print the tables
+and write the estimates, calibration and plots under one folder.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from windcli.errors import WindcliError
+
+#: sample files the demo reads (see sample_logs/README.md)
+QUAD_CALIBRATION = "quad_calibration.bin"
+QUAD_CALIBRATION_TRUTH = "quad_calibration_trisonica.txt"
+QUAD_HOVER = "quad_hover.bin"
+QUAD_HOVER_TRUTH = "quad_hover_trisonica.txt"
+SURVEY = "fixedwing_survey.data"
+SURVEY_TRUTH = "fixedwing_survey_truth.parquet"
+SURVEY_TOWER = "fixedwing_survey_tower.csv"
+TRISONICA_CLOCK_AHEAD = 0.8  # s, the sample captures' logger clock (sample_logs/README.md)
+MASS = 7.91  # kg, the simulated SK8
+
+
+def fixedwing_filters() -> list[str]:
+    """Registered filters for fixed-wing logs (their module says ``VEHICLE = 'fixedwing'``)."""
+    from windcli.filters import FILTERS
+
+    out = []
+    for name, path in FILTERS.items():
+        if getattr(importlib.import_module(path), "VEHICLE", "multirotor") == "fixedwing":
+            out.append(name)
+    return out
+
+
+def demo(
+    samples: str | os.PathLike = "sample_logs",
+    out: str | os.PathLike = "demo",
+    force: bool = False,
+    progress: Callable[[str], None] | None = None,
+) -> str:
+    """Run the pipeline; returns the report text (also written to ``OUT/report.txt``).
+
+    Parameters
+    ----------
+    samples
+        Folder holding the bundled sample logs.
+    out
+        Output folder: ``sk8_sim.toml``, ``quad_hover/`` and ``fixedwing_survey/`` (estimates),
+        ``plots/...`` and ``report.txt``. Existing outputs are replaced only with ``force``.
+    progress
+        Called with one line per step (default: silent).
+    """
+    from windcli.atomic import atomic_write
+    from windcli.calibrate import calibrate, write_toml
+    from windcli.compare import compare
+    from windcli.compare.plot import plot_comparison
+    from windcli.compare.report import format_table
+    from windcli.estimate import estimate, format_summary
+
+    say = progress or (lambda s: None)
+    S, O = Path(samples), Path(out)
+    missing = [
+        n
+        for n in (QUAD_CALIBRATION, QUAD_CALIBRATION_TRUTH, QUAD_HOVER, QUAD_HOVER_TRUTH)
+        if not (S / n).exists()
+    ]
+    if missing:
+        raise WindcliError(
+            f"{S}: not the sample_logs folder (missing {', '.join(missing)}); give --samples"
+        )
+    if O.exists() and any(O.iterdir()) and not force:
+        raise WindcliError(f"{O} exists and is not empty; use --force to replace its outputs")
+    O.mkdir(parents=True, exist_ok=True)
+    t_all = time.perf_counter()
+    report: list[str] = []
+
+    def step(msg):
+        say(f"[{time.perf_counter() - t_all:5.1f} s] {msg}")
+
+    step(f"calibrate on {S / QUAD_CALIBRATION} with {QUAD_CALIBRATION_TRUTH}")
+    cal = calibrate(
+        S / QUAD_CALIBRATION,
+        S / QUAD_CALIBRATION_TRUTH,
+        MASS,
+        clock_offset=TRISONICA_CLOCK_AHEAD,
+        name="sk8_sim",
+    )
+    cal_path = write_toml(cal, O / "sk8_sim.toml")
+    report += ["# Calibration (quad_calibration.bin)", cal.table(), f"wrote {cal_path}", ""]
+
+    step(f"estimate {QUAD_HOVER} with every multirotor filter")
+    est = estimate(S / QUAD_HOVER, cal, out=O / "quad_hover", force=True)
+    report += ["# Estimates (quad_hover.bin)", format_summary(est), ""]
+    step(f"compare with {QUAD_HOVER_TRUTH}")
+    comp = compare(
+        O / "quad_hover",
+        S / QUAD_HOVER_TRUTH,
+        offset=TRISONICA_CLOCK_AHEAD,
+        skip_transient=10.0,
+        window=10.0,
+    )
+    plots = plot_comparison(comp, O / "plots" / "quad_hover", force=True)
+    report += ["# Quad hover vs the TriSonica capture (first 10 s skipped)", format_table(comp)]
+    report += [f"wrote {p}" for p in plots] + [""]
+
+    fw = fixedwing_filters()
+    if fw and (S / SURVEY).exists():
+        step(f"estimate {SURVEY} with {', '.join(fw)}")
+        est = estimate(S / SURVEY, None, filters=fw, out=O / "fixedwing_survey", force=True)
+        report += ["# Estimates (fixedwing_survey)", format_summary(est), ""]
+        step(f"compare with {SURVEY_TRUTH} and the tower")
+        comp = compare(O / "fixedwing_survey", S / SURVEY_TRUTH, airborne=True)
+        plots = plot_comparison(comp, O / "plots" / "fixedwing_survey", force=True)
+        report += ["# Fixed-wing survey vs the simulated truth", format_table(comp)]
+        report += [f"wrote {p}" for p in plots] + [""]
+        if (S / SURVEY_TOWER).exists():
+            comp = compare(O / "fixedwing_survey", S / SURVEY_TOWER, airborne=True, window=30.0)
+            report += ["# Fixed-wing survey vs the 10 Hz tower (30 s means)", format_table(comp)]
+            report += [""]
+    else:
+        report += ["(no fixed-wing filter yet: the survey is not estimated)", ""]
+    step("done")
+    text = "\n".join(report)
+    atomic_write(O / "report.txt", text)
+    return text
