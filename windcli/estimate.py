@@ -135,8 +135,16 @@ def estimate(
         ]
         if not filters:
             have = ", ".join(flight.streams) or "none"
+            lacks = []
+            for name, path in FILTERS.items():
+                mod = importlib.import_module(path)
+                miss = [x for x in runner.needs(mod, cal) if x not in flight]
+                if miss:
+                    lacks.append(f"{name} needs {'+'.join(miss)}")
+                elif name == "static":
+                    lacks.append("static needs a tilt map in the calibration")
             raise runner.FilterError(
-                f"no filter can run on this flight (it has: {have}); see windcli estimate --help"
+                f"no filter can run on this flight (it has: {have}; {'; '.join(lacks)})"
             )
     filters = list(filters)
     for name in filters:  # every check before any filter runs
