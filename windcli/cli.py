@@ -330,16 +330,17 @@ def calibrate(
 @click.option(
     "--calibration",
     "calibration_path",
-    required=True,
+    default=None,
     type=click.Path(path_type=Path),
-    help="Calibration TOML of the vehicle (from windcli calibrate).",
+    help="Calibration TOML of the vehicle (from windcli calibrate); the multirotor filters "
+    "need it, the fixed-wing ones do not.",
 )
 @click.option(
     "--filter",
     "filters",
     default=None,
-    help="Comma-separated estimators: iekf, ekf, tekf, static (multirotor). Default: every "
-    "one the log's streams and the calibration allow.",
+    help="Comma-separated estimators: iekf, ekf, tekf, static (multirotor), mekf "
+    "(fixed-wing). Default: every one the log's vehicle type, streams and calibration allow.",
 )
 @click.option("--start", type=float, help="Start time (s, log time).")
 @click.option("--end", type=float, help="End time (s, log time).")
@@ -362,6 +363,7 @@ def estimate(log, calibration_path, filters, start, end, out_dir, force):
     Examples:
       windcli estimate sample_logs/quad_hover.bin --calibration calibration/sk8_paper.toml
       windcli estimate flights/hover --calibration calibration/sk8.toml --filter iekf,tekf -o est/
+      windcli estimate sample_logs/fixedwing_survey.data --filter mekf
     """
     from windcli.estimate import estimate as do_estimate
     from windcli.estimate import format_summary

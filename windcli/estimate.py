@@ -28,7 +28,7 @@ from windcli.geometry import direction_from
 def _calibration(cal):
     from windcli.calibrate import Calibration, read_toml
 
-    if isinstance(cal, Calibration):
+    if cal is None or isinstance(cal, Calibration):
         return cal
     p = Path(cal)
     if not p.exists():
@@ -106,10 +106,12 @@ def estimate(
     log_or_flight
         A log file, an ingested flight folder, or a Flight.
     calibration_path
-        ``calibration/NAME.toml`` (or a :class:`windcli.calibrate.Calibration`).
+        ``calibration/NAME.toml`` (or a :class:`windcli.calibrate.Calibration`); None for
+        the fixed-wing filters, which need none.
     filters
-        Names from :data:`windcli.filters.FILTERS`; None = every filter whose streams the
-        flight has and whose needs the calibration meets (``static`` only with a tilt map).
+        Names from :data:`windcli.filters.FILTERS`; None = every filter for the log's
+        vehicle type whose streams the flight has and whose needs the calibration meets
+        (``static`` only with a tilt map; the multirotor ones only with a calibration).
     start, end
         Time range, s (log clock). When neither is given the filters run over the airborne
         part of the flight (:func:`airborne_segment`).
@@ -127,11 +129,20 @@ def estimate(
 
         flight = load(log_or_flight)
     cal = _calibration(calibration_path)
+
+    def vehicle(name):
+        return getattr(importlib.import_module(FILTERS[name]), "VEHICLE", "multirotor")
+
     if filters is None:
+        kinds = {"multirotor": ("multirotor",), "fixedwing": ("fixedwing",)}.get(
+            flight.meta.vehicle_type, ("multirotor", "fixedwing")
+        )
+        if cal is None:
+            kinds = tuple(k for k in kinds if k != "multirotor")
         filters = [
             f
             for f in runner.working_filters(flight, cal)
-            if f != "static" or getattr(cal, "tilt_map", None) is not None
+            if vehicle(f) in kinds and (f != "static" or getattr(cal, "tilt_map", None) is not None)
         ]
         if not filters:
             have = ", ".join(flight.streams) or "none"
@@ -150,6 +161,11 @@ def estimate(
     for name in filters:  # every check before any filter runs
         if name not in FILTERS:
             raise runner.FilterError(f"unknown filter {name!r}; choose one of {', '.join(FILTERS)}")
+        if cal is None and vehicle(name) == "multirotor":
+            raise runner.FilterError(
+                f"filter {name!r} needs the vehicle's calibration (--calibration, made by "
+                f"windcli calibrate); the fixed-wing filters need none"
+            )
         runner.check_needs(importlib.import_module(FILTERS[name]), flight, cal)
     if "static" in filters and getattr(cal, "tilt_map", None) is None:
         raise runner.FilterError(

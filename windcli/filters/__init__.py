@@ -10,6 +10,7 @@ FILTERS: dict[str, str] = {
     "ekf": "windcli.filters.ekf",
     "tekf": "windcli.filters.tekf",
     "static": "windcli.filters.static",
+    "mekf": "windcli.filters.mekf",
 }
 
 __all__ = ["FILTERS"]

@@ -57,6 +57,7 @@ from windcli.filters.quadrotor import (  # noqa: F401 (the shared model, re-expo
 from windcli.filters.runner import Prepared
 
 NAME = "ekf"
+VEHICLE = "multirotor"
 DESCRIPTION = "EKF of paper 001 (multiplicative attitude error), same model and sensors as iekf"
 MODE = _q.MODE_MULTIPLICATIVE
 

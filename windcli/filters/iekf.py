@@ -71,6 +71,7 @@ from windcli.filters.quadrotor import (  # noqa: F401 (the shared model, re-expo
 from windcli.filters.runner import Prepared
 
 NAME = "iekf"
+VEHICLE = "multirotor"
 DESCRIPTION = "invariant EKF of paper 001 (Section III): gyro + thrust model in, GPS/accel/mag"
 MODE = _q.MODE_INVARIANT
 

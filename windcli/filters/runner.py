@@ -2,7 +2,8 @@
 
 A filter module (``windcli.filters.tekf`` ...) declares
 
-* ``NAME``, ``DESCRIPTION``, ``NEEDS`` (stream names), ``MEASUREMENTS`` (kind names, in the
+* ``NAME``, ``VEHICLE`` (``multirotor``: needs a calibration; ``fixedwing``: none),
+  ``DESCRIPTION``, ``NEEDS`` (stream names), ``MEASUREMENTS`` (kind names, in the
   order of the kind codes 1, 2, ...), ``STATES`` (state column names), a ``Config``
   dataclass;
 * ``prepare(flight, calibration, config) -> Prepared`` done vectorised over the log: the

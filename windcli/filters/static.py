@@ -16,6 +16,7 @@ import numpy as np
 from windcli.filters.runner import FilterError
 
 NAME = "static"
+VEHICLE = "multirotor"
 DESCRIPTION = "static tilt map of paper 001: wind speed from the tilt, direction from its azimuth"
 NEEDS = ("attitude",)
 MEASUREMENTS: tuple[str, ...] = ()

@@ -55,6 +55,7 @@ from windcli.models.drag import euler_to_rotmat
 from windcli.models.thrust import G, PolynomialThrust, ProjectionThrust  # noqa: F401 (G: the model's gravity)
 
 NAME = "tekf"
+VEHICLE = "multirotor"
 DESCRIPTION = "translational EKF of paper 001 eq. 37: logged attitude + thrust/drag models, GPS"
 NEEDS = ("attitude", "gps")
 INPUTS = ("R", "thrust")

@@ -1,0 +1,1640 @@
+"""``mekf``: the MEKF-Wind of paper 000 (Brossard, Condomines, Bonnabel 2018), Section III.
+
+Tightly coupled navigation and wind estimation for a fixed-wing UAV: a quaternion
+multiplicative EKF fed with the IMU (inputs) and GPS velocity / position, magnetometer,
+barometer, a 1-D pitot and angle-of-attack / sideslip vanes (measurements, asynchronous).
+
+State (eq. 21), internal layout of the 19-vector ``xs``::
+
+    xs = [q (4), v (3), x (3), w_b (3), a_b (3), w (3)]
+
+``q`` Hamilton, scalar first, body FRD -> NED (``R = R(q)``); ``v`` NED ground velocity;
+``x`` NED position about the flight origin; ``w_b``, ``a_b`` gyro and accelerometer biases
+(body); ``w`` wind, NED, blowing-to (m/s).
+
+Model (eqs. 1-6; ``omega``, ``a`` the gyro and accelerometer samples)::
+
+    q_dot = 1/2 q * (omega - w_b + n_omega)          v_dot = R (a - a_b + n_a) + g e3
+    x_dot = v                                        w_b_dot = -w_b / tau_omega + n_omega_b
+    a_b_dot = -a_b / tau_a + n_a_b                   w_dot = n_w
+
+Error state (18) and its convention
+-----------------------------------
+*Left* multiplicative attitude error, expressed in NED (eqs. 38-39 with the quaternion written
+out: the printed ``[0; eps]`` of eq. 38 is a slip for ``[1; eps / 2]``)::
+
+    q = exp(eps_q) * q_hat,  i.e.  R = exp(S(eps_q)) R_hat,   eps_q = log(R R_hat^T)
+
+and additive errors for the rest (eq. 40): ``e = [eps_q, dv, dx, dw_b, da_b, dw]``. The update
+applies ``q_hat+ = exp(K_q nu) * q_hat`` (Algorithm 1, line 5). Linearised error dynamics
+(derived here; every block checked by central differences in tests/test_mekf.py)::
+
+    eps_q_dot = -R_hat dw_b + R_hat n_omega                                  (41)
+    dv_dot    = -S(R_hat (a - a_b_hat)) eps_q - R_hat da_b + R_hat n_a          (42)
+    dx_dot = dv,  dw_b_dot = -dw_b / tau_omega + n_omega_b,  da_b_dot = -da_b / tau_a + n_a_b,
+    dw_dot = n_w                                                        (43-46)
+
+So ``A[q, w_b] = -R_hat``: eq. 47 prints ``+R_hat`` (the slip noted in papers/README.md; eq. 41
+has the sign). Eq. 42 prints ``+da_b - n_a``; the ``-R_hat`` of eq. 47 is the right sign for
+``da_b`` (the sign of a white noise does not matter). ``A_n`` (18 x 15, noise order of eq. 7)
+is eq. 48: ``R_hat`` for the gyro and accelerometer noises, ``I`` for the three others. With
+isotropic noise densities ``A_n Q A_n^T`` is diagonal (``R R^T = I``), which the kernel uses.
+
+Propagation (Algorithm 1, with the log's own dt between events)
+---------------------------------------------------------------
+Over each step (input sample to input sample, or to a measurement in between; gaps longer
+than ``max_step`` subdivided) the IMU samples are interpolated linearly at the step's midpoint
+(``Config.interpolate_inputs``; the next sample is at most one IMU period ahead of the row it
+produces) or held (zero-order hold, which lags the attitude by half a period in turns). The
+state is then integrated exactly for that sample held over the step (Algorithm 1's footnote
+b): ``q+ = q * exp(omega_hat dt)`` then renormalised, ``v+ = v + R J(omega_hat dt)
+(a - a_b) dt + g e3 dt`` with ``J`` the left Jacobian of SO(3) (the integral of the rotating
+specific force), ``x+ = x + v dt + (R f + g e3) dt^2 / 2``, biases multiplied by
+``exp(-dt / tau)``. The covariance uses ``Phi = I + A dt`` (bias blocks ``exp(-dt / tau)``):
+``P+ = Phi P Phi^T + A_n Q A_n^T dt``. Algorithm 1, line 2 prints ``P + (A P A^T + ...) dt``,
+a slip for ``P + (A P + P A^T + A_n Q A_n^T) dt`` (the first-order part of the product used
+here). ``Phi P Phi^T = P + G + G^T + F G^T`` with ``F = Phi - I``, ``G = F P`` is formed over
+the 33 structural non-zeros of ``F`` only (of 324).
+
+Measurements (kinds, in code order)
+-----------------------------------
+================ === ==========================================================================
+kind             dim model and Jacobian ``H`` (error order above)
+================ === ==========================================================================
+``gps_vel``       3  ``y = v`` (eq. 11); ``H = [0 I 0 0 0 0]``
+``gps_pos``       3  ``y = x`` (eq. 12); ``H = [0 0 I 0 0 0]``
+``mag``           3  ``y = R^T b`` (eq. 13, tesla); ``H_q = R_hat^T S(b)``
+``baro``          1  ``y = x_d`` (eq. 14: the barometric altitude turned into a down position,
+                     datum = median offset to the GPS height over the log); ``H = e_3^T`` on x
+``pitot``         1  ``y = e_1^T v_a``, ``v_a = R^T (v - w)`` (eq. 22)
+``alpha``         1  ``0 = C(y_alpha) v_a``, ``C = [sin y, 0, -cos y]`` (eqs. 23, 25, 27)
+``beta``          1  ``0 = v_a^T B(y_beta) v_a``, ``B = diag(sin^2 y, -cos^2 y, 0)`` (eqs. 24,
+                     26, 28); or, with ``Config.beta_form = "linear"``, ``0 = [sin y, -cos y, 0]
+                     v_a`` (windcli's, see below)
+================ === ==========================================================================
+
+For the airspeed kinds ``d v_a = R_hat^T S(v_hat - w_hat) eps_q + R_hat^T (dv - dw)``, so
+``H = g^T [S(v~), I, 0, 0, 0, -I]`` with ``g = R_hat c`` for the row ``c^T v_a`` (eq. 31: ``c =
+e_1`` for the pitot, ``C^T`` for alpha, ``2 B v_a`` for the quadratic beta). Alpha and beta are
+**separate scalar kinds**, so a log with an alpha vane and no beta vane (or the reverse, or
+neither) runs with what it has; a NaN in one column drops only that angle's row.
+
+Noise Jacobians of the transformed measurements (eqs. 32-34), from the implicit constraint
+``0 = c(z, y - n)``: ``d/dn = -[cos y, 0, sin y] v_a`` (alpha, eq. 33 as printed; the
+Appendix C version, eq. 64, differentiates the wrong vector) and ``d/dn = -sin(2 y) (u_a^2 +
+v_a^2)`` (quadratic beta; eqs. 34 and 80 print ``[-sin 2y, 0, sin 2y] diag(v_a) v_a``, which
+puts the second entry in the third place and flips its sign).
+
+Bias corrections (Appendix C), derived again: the printed ones have slips
+----------------------------------------------------------------------------
+With ``bias_correction`` on (the default) the predicted pseudo-measurement of an angle kind is
+``h(z_hat, y) + E_z[h(z, y)] - h(z_hat, y) - b_n`` and its noise variance the exact one:
+
+* the state term ``E_z[h] - h`` (second order in ``P``, ``z = z_hat (+) e``, ``e ~ N(0, P)``)
+  uses ``E[v_a] = v_a_hat + d``, ``d = R_hat^T (1/2 (P_qq - tr(P_qq) I) v~ - vee(P_qv~^T -
+  P_qv~))``, ``P_qv~ = P_qv - P_qw``, ``v~ = v_hat - w_hat``. Eqs. 58-61 keep only the
+  cross-covariance part, with the sign of its first component flipped in eq. 61 and ``+p~`` in
+  eq. 62 against ``-p~`` in eq. 59; the ``P_qq`` part (same order) is dropped there. For the
+  quadratic beta add ``tr(B J P J^T)`` (the velocity-error variance, also dropped in eq. 73).
+* ``b_n``, the mean of the transformed measurement at the true state over the vane noise: 0
+  for alpha and for the linear beta (``E sin(alpha + n) = e^{-s^2/2} sin(alpha)``), but
+  ``1/2 (u^2 + v^2) cos(2 beta) (1 - e^{-2 s^2})`` (about ``V^2 s^2``: 2.3 m^2/s^2 at 15 m/s,
+  0.1 rad) for the quadratic beta: eq. 74 sets it to zero, which ``E_n{B}`` of eq. 70 (also
+  missing a factor 1/2, and with ``e^{-s^2}`` where eqs. 54-55 should read ``e^{-2 s^2}``)
+  does not give.
+* the variance: ``(u^2 + w^2)(1 - e^{-2 s^2}) / 2`` for alpha (``u^2 + v^2`` for the linear
+  beta), ``(u^2 + v^2)^2 / 4 (1/2 (1 +
+  e^{-8 s^2} cos 4 beta) - e^{-4 s^2} cos^2 2 beta)`` for the quadratic beta. Near zero
+  sideslip the linearised noise of eq. 34 vanishes while this stays ``~ sqrt(2) V^2 s^2``: the
+  squared form is nearly blind there (its gradient ``2 B v_a`` vanishes with ``v_a``). Hence
+  the option ``beta_form = "linear"``: ``tan beta = v_a / u_a`` (the vane angle of eq. 10) is
+  ``sin(beta) u_a - cos(beta) v_a = 0``, linear in ``v_a`` like eq. 23 and unbiased.
+
+All are checked against Monte-Carlo averages in the tests. With ``bias_correction=False`` the
+filter uses ``h(z_hat, y)`` and the linearised noise ``(dc/dn sigma)^2`` (the paper's Section V
+choice, footnote f): with the quadratic beta the NEES then rises (24 instead of 18 on the
+simulated survey) because of the uncorrected ``b_n``.
+
+The simulator's sideslip is the aerodynamic ``asin(v_a / |v_a|)``; eqs. 10 and 24 use the vane
+angle ``asin(v_a / sqrt(u_a^2 + v_a^2))``; they differ by a factor ``cos(alpha)`` on ``sin``
+(0.25 % at 4 deg of alpha), far below the vane noise.
+
+Flight establishment (Section IV)
+---------------------------------
+The pitot, alpha and beta updates run only while the flight is established: the pitot
+reading, low-passed with time constant ``airspeed_filter_tau``, above ``airspeed_min``
+(without a pitot: the estimated airspeed ``|v_hat - w_hat|``). Before (and whenever not
+established) the wind process noise is zero, so the wind stays at its initial value (direct
+method, eq. 19, over the first second) without gaining correlations. Skipped updates are not
+recorded (neither used nor rejected in the runner's counts).
+
+Defaults (Table 2, how its units are read)
+------------------------------------------
+IMU white noises sigma_omega = 3e-3, sigma_a = 3e-2 are continuous densities (rad/s/sqrt(Hz),
+m/s^2/sqrt(Hz): Table 2's "rad/s^{3/2}" read as rad/s per sqrt(Hz)); the bias drives sigma_omega_b
+= 3e-4 rad/s/sqrt(s), sigma_a_b = 1e-2 m/s^2/sqrt(s) and the wind random walk sigma_w = 1e-2
+m/s/sqrt(s) are densities too; tau_omega = 800 s, tau_a = 1000 s are time constants (Table 2
+prints rate units: a slip). GPS (0.1 m/s, 1 m), magnetometer (1e-5 T), baro (1 m), pitot
+(0.3 m/s) and vanes (0.1 rad) are per-sample standard deviations. This is also how
+:mod:`windcli.sim.fixedwing` simulates them. The initial bias stds are the stationary stds
+``sigma sqrt(tau / 2)`` of eqs. 4-5.
+
+Magnetic field ``b``: ``Config.mag_field`` (NED, tesla) when given; else, when the log has the
+autopilot's ``attitude`` stream, the flight average of ``R_att(t) m(t)`` (the field in the
+autopilot's own heading reference); else the first second's mean sample rotated by the
+initial TRIAD attitude (magnetic north, declination ``Config.mag_declination``). The mag
+stream is converted to tesla from its unit (gauss, mgauss, T, uT, nT; a normalised field,
+unit "1", is scaled by a typical 46 uT so that ``mag_std`` keeps its meaning).
+
+Initial state: attitude from the ``attitude`` stream at t0 when present, else TRIAD on the
+first second's mean specific force (compensated by the GPS acceleration) and magnetometer;
+GPS velocity and position at t0; zero biases; wind from ``Config.wind0`` or the direct method.
+
+Output columns: roll, pitch, yaw (ZYX Euler, rad) with the std of the Euler angles (the error
+angles' covariance mapped by ``d euler / d eps_q``), then v, x, biases, wind (std from
+``diag P``). Update: chi-square gate on the NIS (false-alarm ``gate_probability``), Joseph
+form (expanded; valid for any gain), covariance symmetrised. No MEKF reset Jacobian (the
+usual first-order choice). The kernel stops at the first non-finite state or covariance.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from windcli.filters.common import gate_threshold, gps_ned
+from windcli.filters.runner import KERNEL_OUTPUTS, FilterError, Prepared
+
+NAME = "mekf"
+VEHICLE = "fixedwing"
+DESCRIPTION = (
+    "MEKF-Wind of paper 000: quaternion multiplicative EKF, IMU in; GPS, mag, baro, pitot, "
+    "AoA/sideslip pseudo-measurements"
+)
+NEEDS = ("imu", "gps")
+INPUTS = ("gyro", "accel")
+MEASUREMENTS = ("gps_vel", "gps_pos", "mag", "baro", "pitot", "alpha", "beta")
+MEAS_DIMS = (3, 3, 3, 1, 1, 1, 1)
+STATES = (
+    ("roll", "pitch", "yaw", "vel_n", "vel_e", "vel_d", "pos_n", "pos_e", "pos_d")
+    + ("gyro_bias_x", "gyro_bias_y", "gyro_bias_z", "accel_bias_x", "accel_bias_y")
+    + ("accel_bias_z", "wind_n", "wind_e", "wind_d")
+)
+STATE_UNITS = (
+    ("rad",) * 3 + ("m/s",) * 3 + ("m",) * 3 + ("rad/s",) * 3 + ("m/s^2",) * 3 + ("m/s",) * 3
+)
+NX = 19  # internal state: q (4), v, x, w_b, a_b, w
+NE = 18  # error state: eps_q, dv, dx, dw_b, da_b, dw
+G = 9.80665  # m/s^2, as the simulator
+#: a typical total field (T) used to scale a normalised (unit "1") magnetometer stream
+TYPICAL_FIELD = 4.6e-5
+
+# parameter array layout
+P_SG, P_SA, P_SBG, P_SBA, P_SW, P_TAUG, P_TAUA, P_GRAV = 0, 1, 2, 3, 4, 5, 6, 7
+P_RV, P_RX, P_RM, P_RB, P_RP, P_RAL, P_RBE = 8, 11, 14, 15, 16, 17, 18
+P_B, P_VMIN, P_LPTAU, P_HASPITOT = 19, 22, 23, 24
+P_GATE, P_MAXSTEP, P_BIASCORR, P_BFORM, P_COVEVERY, P_INTERP = 25, 32, 33, 34, 35, 36
+N_PARAMS = 37
+
+_MAG_SCALE = {
+    "gauss": 1e-4,
+    "g": 1e-4,
+    "mgauss": 1e-7,
+    "milligauss": 1e-7,
+    "mg": 1e-7,
+    "t": 1.0,
+    "tesla": 1.0,
+    "mt": 1e-3,
+    "ut": 1e-6,
+    "µt": 1e-6,
+    "nt": 1e-9,
+    "1": TYPICAL_FIELD,
+    "": TYPICAL_FIELD,
+}
+
+
+@dataclass
+class Config:
+    """MEKF-Wind settings; defaults from paper 000 Table 2 (module docstring: how its units are
+    read).
+
+    Attributes
+    ----------
+    sigma_gyro : float
+        Gyro white-noise density (eq. 1), rad/s/sqrt(Hz).
+    sigma_accel : float
+        Accelerometer white-noise density (eq. 2), m/s^2/sqrt(Hz).
+    sigma_gyro_bias, sigma_accel_bias : float
+        Driving-noise densities of the Gauss-Markov biases (eqs. 4-5), rad/s/sqrt(s) and
+        m/s^2/sqrt(s).
+    sigma_wind : float
+        Wind random-walk density (eq. 6) once the flight is established, m/s/sqrt(s).
+    tau_gyro, tau_accel : float
+        Bias time constants (eqs. 4-5), s.
+    gps_vel_std : tuple
+        GPS velocity noise N, E, D (eq. 11), m/s.
+    gps_pos_std : tuple
+        GPS position noise N, E, D (eq. 12), m.
+    mag_std : float
+        Magnetometer noise per body axis (eq. 13), T.
+    baro_std : float
+        Barometric altitude noise (eq. 14), m.
+    pitot_std : float
+        Pitot (body-x airspeed) noise (eq. 22), m/s.
+    alpha_std, beta_std : float
+        Vane noises (eqs. 16-17), rad.
+    airspeed_min : float
+        Flight-established threshold on the (low-passed) pitot airspeed, m/s (Section IV).
+    airspeed_filter_tau : float
+        Time constant of that low-pass, s.
+    beta_form : str
+        ``"quadratic"`` (eq. 24, the paper's) or ``"linear"`` (``[sin y, -cos y, 0] v_a = 0``).
+    bias_correction : bool
+        Appendix C bias corrections and exact noise variances of the angle pseudo-measurements
+        (module docstring); False: plain transformed measurements (paper Section V).
+    mag_field : tuple or None
+        Earth field, NED, T; None: from the log (module docstring).
+    mag_declination : float
+        Declination (rad, east positive) applied to the TRIAD-derived field (no attitude
+        stream, no ``mag_field``).
+    use_mag, use_baro, use_pitot, use_alpha, use_beta : bool
+        Use these measurements when the log has them.
+    p0_std : tuple
+        Initial std of attitude (rad, per NED axis), velocity (m/s), position (m), gyro bias
+        (rad/s), accel bias (m/s^2), wind (m/s). The bias entries are the stationary stds
+        ``sigma sqrt(tau / 2)``.
+    wind0 : tuple or None
+        Initial wind, NED m/s; None: direct method (GPS velocity minus the rotated air
+        velocity, eq. 19) over the first ``init_window`` s when a pitot reads above
+        ``airspeed_min``, else zero.
+    init_window : float
+        Window of the initial attitude (TRIAD) and wind (direct method) averages, s.
+    gate_probability : float
+        Reject an update whose NIS exceeds the chi-square(dim) quantile of ``1 - p`` (0: none).
+    max_step : float
+        Longest propagation step, s (longer gaps between events are subdivided).
+    interpolate_inputs : bool
+        Over each step use the IMU samples interpolated linearly at the step's midpoint (the
+        next sample is at most one IMU period ahead); False: hold each sample until the next
+        (zero-order hold, which lags the attitude by half a sample period in turns).
+    """
+
+    sigma_gyro: float = 3e-3
+    sigma_accel: float = 3e-2
+    sigma_gyro_bias: float = 3e-4
+    sigma_accel_bias: float = 1e-2
+    sigma_wind: float = 1e-2
+    tau_gyro: float = 800.0
+    tau_accel: float = 1000.0
+    gps_vel_std: tuple[float, float, float] = (0.1, 0.1, 0.1)
+    gps_pos_std: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    mag_std: float = 1e-5
+    baro_std: float = 1.0
+    pitot_std: float = 0.3
+    alpha_std: float = 0.1
+    beta_std: float = 0.1
+    airspeed_min: float = 10.0
+    airspeed_filter_tau: float = 1.0
+    beta_form: str = "quadratic"
+    bias_correction: bool = True
+    mag_field: tuple[float, float, float] | None = None
+    mag_declination: float = 0.0
+    use_mag: bool = True
+    use_baro: bool = True
+    use_pitot: bool = True
+    use_alpha: bool = True
+    use_beta: bool = True
+    p0_std: tuple[float, ...] = (0.05, 0.2, 1.0, 6e-3, 0.22, 2.0)
+    wind0: tuple[float, float, float] | None = None
+    init_window: float = 1.0
+    gate_probability: float = 1e-4
+    max_step: float = 0.05
+    interpolate_inputs: bool = True
+
+
+def needs(calibration) -> tuple[str, ...]:
+    """imu and gps; the fixed-wing MEKF takes no calibration."""
+    return NEEDS
+
+
+# ----------------------------------------------------------------------------- numpy helpers
+def skew(a) -> np.ndarray:
+    """S(a), the cross-product matrix: S(a) b = a x b."""
+    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+
+
+def rotvec_to_rotmat(th) -> np.ndarray:
+    """exp(S(th)) (Rodrigues)."""
+    th = np.asarray(th, dtype=np.float64)
+    a = float(np.linalg.norm(th))
+    K = skew(th)
+    if a < 1e-12:
+        return np.eye(3) + K
+    return np.eye(3) + math.sin(a) / a * K + (1 - math.cos(a)) / a**2 * K @ K
+
+
+def rotmat_to_rotvec(R) -> np.ndarray:
+    """log(R) as a rotation vector."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(R).as_rotvec()
+
+
+def _rot_to_quat(R) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    x, y, z, w = Rotation.from_matrix(R).as_quat()
+    return np.array([w, x, y, z])
+
+
+def _triad(f_body, m_body, f_ned, m_ned) -> np.ndarray:
+    """Body -> NED rotation from two vector pairs (the specific force first: trusted most)."""
+
+    def frame(a, b):
+        u1 = np.asarray(a, dtype=np.float64) / np.linalg.norm(a)
+        u2 = np.cross(u1, b)
+        u2 /= np.linalg.norm(u2)
+        return np.column_stack([u1, u2, np.cross(u1, u2)])
+
+    return frame(f_ned, m_ned) @ frame(f_body, m_body).T
+
+
+# ----------------------------------------------------------------------------- prepare
+def params_array(config: Config, b_ref=(2.4e-5, 0.0, 4.0e-5), has_pitot=True) -> np.ndarray:
+    """The flat float64 parameter array of the kernel (layout: the ``P_*`` offsets)."""
+    if config.beta_form not in ("quadratic", "linear"):
+        raise FilterError(f"beta_form must be 'quadratic' or 'linear', not {config.beta_form!r}")
+    for name in ("tau_gyro", "tau_accel"):
+        if not getattr(config, name) > 0:
+            raise FilterError(f"Config.{name} must be > 0 s")
+    p = np.zeros(N_PARAMS)
+    p[P_SG], p[P_SA] = config.sigma_gyro, config.sigma_accel
+    p[P_SBG], p[P_SBA], p[P_SW] = config.sigma_gyro_bias, config.sigma_accel_bias, config.sigma_wind
+    p[P_TAUG], p[P_TAUA], p[P_GRAV] = config.tau_gyro, config.tau_accel, G
+    p[P_RV : P_RV + 3] = config.gps_vel_std
+    p[P_RX : P_RX + 3] = config.gps_pos_std
+    p[P_RM], p[P_RB], p[P_RP] = config.mag_std, config.baro_std, config.pitot_std
+    p[P_RAL], p[P_RBE] = config.alpha_std, config.beta_std
+    p[P_B : P_B + 3] = np.asarray(b_ref, dtype=np.float64)
+    p[P_VMIN], p[P_LPTAU] = config.airspeed_min, config.airspeed_filter_tau
+    p[P_HASPITOT] = 1.0 if has_pitot else 0.0
+    for k, d in enumerate(MEAS_DIMS):
+        p[P_GATE + k] = gate_threshold(config.gate_probability, d)
+    p[P_MAXSTEP] = config.max_step
+    p[P_BIASCORR] = 1.0 if config.bias_correction else 0.0
+    p[P_BFORM] = 0.0 if config.beta_form == "quadratic" else 1.0
+    p[P_INTERP] = 1.0 if config.interpolate_inputs else 0.0
+    return p
+
+
+def _rows(name, cols, dropped, ok_extra=None):
+    """[t, cols...] rows, the non-finite ones dropped and counted under ``name``."""
+    a = np.column_stack([np.asarray(c, dtype=np.float64) for c in cols])
+    ok = np.all(np.isfinite(a), axis=1)
+    if ok_extra is not None:
+        ok &= ok_extra
+    dropped[name] = int(np.count_nonzero(~ok))
+    return a[ok]
+
+
+def _dead(values) -> str | None:
+    """Why a sensor column looks dead (all equal: zeros or stuck), or None."""
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return "no finite sample"
+    if np.ptp(v) == 0.0:
+        return f"constant {v[0]:g} over all {v.size} samples (dead or disconnected sensor)"
+    return None
+
+
+def prepare(flight, calibration, config: Config) -> Prepared:
+    """Vectorised preparation of one log for the kernel.
+
+    Parameters
+    ----------
+    flight : Flight
+        Needs ``imu`` (gyro rad/s, specific force m/s^2) and ``gps``; uses ``mag``, ``baro``
+        (``alt``, m), ``airspeed`` (m/s), ``air_angles`` (``alpha``, ``beta``, rad, either may
+        be absent) and ``attitude`` (initialisation only) when present.
+    calibration
+        Ignored (the fixed-wing filter has none); may be None.
+    config : Config or None
+        Settings (None: the defaults).
+
+    Returns
+    -------
+    Prepared
+        ``inputs`` t, gyro, accel (rows with a non-finite value dropped); ``measurements``
+        rows ``[t, values...]`` per kind: gps_vel (m/s), gps_pos (m NED), mag (T, body),
+        baro (down position, m), pitot (m/s), alpha, beta (rad); ``x0``, ``P0``, ``params``
+        from :func:`initial_state`. ``info["dropped"]`` counts the rows dropped per kind
+        (non-finite, or GPS without a 3-D fix); ``info["warnings"]`` names the streams dropped
+        as dead (all samples equal, e.g. an unplugged pitot reading 0, or never above 1 m/s)
+        and other degradations.
+    """
+    config = config if config is not None else Config()
+    imu = flight["imu"]
+    warnings: list[str] = []
+    dropped: dict[str, int] = {}
+    cols = [imu.t] + [imu[f"gyro_{a}"] for a in "xyz"] + [imu[f"accel_{a}"] for a in "xyz"]
+    a = _rows("input", cols, dropped)
+    if len(a) < 2:
+        raise FilterError("the imu stream has fewer than 2 finite samples")
+    t, gyro, acc = a[:, 0].copy(), a[:, 1:4].copy(), a[:, 4:7].copy()
+    meas: dict[str, np.ndarray] = {}
+
+    gps = flight["gps"]
+    tg, pos = gps_ned(flight)
+    fix_ok = None
+    if "fix" in gps:
+        fix = np.asarray(gps["fix"], dtype=np.float64)
+        fix_ok = ~(fix < 3)  # 0-1 no fix, 2 a 2-D fix (no height); NaN = unknown: kept
+    meas["gps_pos"] = _rows("gps_pos", [tg, pos[:, 0], pos[:, 1], pos[:, 2]], dropped, fix_ok)
+    if all(f"vel_{c}" in gps for c in "ned"):
+        vcols = [gps.t] + [gps[f"vel_{c}"] for c in "ned"]
+        meas["gps_vel"] = _rows("gps_vel", vcols, dropped, fix_ok)
+    else:
+        warnings.append("gps has no vel_n/e/d: no GPS velocity updates")
+    if len(meas["gps_pos"]) == 0:
+        raise FilterError("the gps stream has no finite position with a 3-D fix")
+
+    mag_rows = None
+    if "mag" in flight:
+        mg = flight["mag"]
+        unit = str(mg.units.get("mag_x", "gauss")).strip().lower()
+        if unit not in _MAG_SCALE:
+            raise FilterError(f"mag stream unit {unit!r} unknown (expected gauss, T, uT ...)")
+        mcols = [mg.t] + [np.asarray(mg[f"mag_{c}"], float) * _MAG_SCALE[unit] for c in "xyz"]
+        mm = _rows("mag", mcols, dropped)
+        nz = np.linalg.norm(mm[:, 1:], axis=1) > 0  # an all-zero sample is an error sentinel
+        dropped["mag"] += int(np.count_nonzero(~nz))
+        mm = mm[nz]
+        why = _dead(np.linalg.norm(mm[:, 1:], axis=1)) if len(mm) else "no finite sample"
+        if why:
+            warnings.append(f"mag dropped: {why}")
+        else:
+            mag_rows = mm
+            if config.use_mag:
+                meas["mag"] = mm
+            if unit in ("1", ""):
+                warnings.append(f"mag is normalised: scaled by {TYPICAL_FIELD} T")
+
+    info_baro_offset = None
+    if "baro" in flight and config.use_baro:
+        br = flight["baro"]
+        if "alt" in br:
+            bb = _rows("baro", [br.t, br["alt"]], dropped)
+            why = _dead(bb[:, 1]) if len(bb) else "no finite sample"
+            if why:
+                warnings.append(f"baro dropped: {why}")
+            else:
+                # eq. 14 as a down position: the barometric altitude minus its datum, the
+                # median offset to the GPS height over the whole log (an offset error is a
+                # bias the state does not model: a short window would leave ~0.2 m of it)
+                gp = meas["gps_pos"]
+                inside = (gp[:, 0] >= bb[0, 0]) & (gp[:, 0] <= bb[-1, 0])
+                if not inside.any():
+                    inside = np.ones(len(gp), bool)
+                hb = np.interp(gp[inside, 0], bb[:, 0], bb[:, 1])
+                off = float(np.median(hb + gp[inside, 3]))
+                info_baro_offset = off
+                meas["baro"] = np.column_stack([bb[:, 0], off - bb[:, 1]])
+
+    if "airspeed" in flight and config.use_pitot:
+        ar = flight["airspeed"]
+        col = "airspeed" if "airspeed" in ar else None
+        if col is None:
+            warnings.append("airspeed stream has no 'airspeed' column: no pitot updates")
+        else:
+            pr = _rows("pitot", [ar.t, ar[col]], dropped)
+            why = _dead(pr[:, 1]) if len(pr) else "no finite sample"
+            if why is None and np.nanmax(np.abs(pr[:, 1])) < 1.0:
+                why = "never above 1 m/s"
+            if why:
+                warnings.append(f"airspeed (pitot) dropped: {why}")
+            else:
+                meas["pitot"] = pr
+
+    if "air_angles" in flight:
+        aa = flight["air_angles"]
+        for kind, use in (("alpha", config.use_alpha), ("beta", config.use_beta)):
+            if kind not in aa or not use:
+                continue
+            rr = _rows(kind, [aa.t, aa[kind]], dropped)
+            why = _dead(rr[:, 1]) if len(rr) else "no finite sample"
+            if why:
+                warnings.append(f"air_angles.{kind} dropped: {why}")
+            else:
+                meas[kind] = rr
+
+    att = None
+    if "attitude" in flight and all(c in flight["attitude"] for c in ("roll", "pitch", "yaw")):
+        at = flight["attitude"]
+        ar_ = np.column_stack([at.t, at["roll"], at["pitch"], at["yaw"]]).astype(np.float64)
+        ar_ = ar_[np.all(np.isfinite(ar_), axis=1)]
+        ar_[:, 3] = np.unwrap(ar_[:, 3])  # interpolated below: no 2 pi jumps
+        att = ar_ if len(ar_) else None
+
+    info = {
+        "dropped": dropped,
+        "warnings": warnings,
+        "imu": np.column_stack([t, acc]),
+        "mag": mag_rows,
+        "att": att,
+        "baro_offset": info_baro_offset,
+        "config": config,
+    }
+    inputs = {"t": t, "gyro": gyro, "accel": acc}
+    prep = Prepared(inputs, meas, np.zeros(NX), np.eye(NE), np.zeros(N_PARAMS))
+    prep.info = info
+    prep.x0 = initial_state(prep, float(t[0]), config)
+    return prep
+
+
+def _at(a, t0):
+    """Row values of [t, ...] array ``a`` interpolated at t0 (held at the ends)."""
+    return np.array([np.interp(t0, a[:, 0], a[:, 1 + j]) for j in range(a.shape[1] - 1)])
+
+
+def _window_mean(a, t0, width):
+    w = (a[:, 0] >= t0) & (a[:, 0] <= t0 + width)
+    return a[w, 1:].mean(axis=0) if w.any() else _at(a, t0)
+
+
+def _euler_rot(roll, pitch, yaw):
+    from windcli.geometry import euler_to_rotmat
+
+    return np.asarray(euler_to_rotmat(roll, pitch, yaw), dtype=np.float64)
+
+
+def initial_state(prep: Prepared, t0: float, config: Config) -> np.ndarray:
+    """The initial state at the first event; sets ``prep.P0`` and ``prep.params`` too.
+
+    Parameters
+    ----------
+    prep : Prepared
+        From :func:`prepare` (its ``info`` holds the IMU, mag and attitude rows used here).
+    t0 : float
+        Time of the first event, s (log clock).
+    config : Config
+        Settings (``p0_std``, ``wind0``, ``mag_field``, ``init_window`` ...).
+
+    Returns
+    -------
+    ndarray (19,)
+        ``[q, v, x, w_b, a_b, w]``: attitude from the attitude stream (else TRIAD of the
+        GPS-compensated specific force and the magnetometer, else level with the GPS course),
+        GPS velocity and position at t0, zero biases, wind from ``wind0`` or the direct
+        method (eq. 19) over ``init_window`` s.
+    """
+    config = config if config is not None else Config()
+    info, meas = prep.info, prep.measurements
+    W = max(float(config.init_window), 1e-3)
+    gp = meas["gps_pos"]
+    gv = meas.get("gps_vel")
+    v0 = _at(gv, t0) if gv is not None and len(gv) else np.zeros(3)
+    # NED acceleration over the window from the GPS velocity (compensates the TRIAD's
+    # specific force when the aircraft is already manoeuvring)
+    a_ned = np.zeros(3)
+    if gv is not None and len(gv) >= 2:
+        v1 = _at(gv, t0 + W)
+        a_ned = (v1 - v0) / W
+    f_ned = a_ned - np.array([0.0, 0.0, G])
+    f_body = _window_mean(info["imu"], t0, W)
+    mag = info["mag"]
+    p0 = np.asarray(config.p0_std, dtype=np.float64)
+    att_var = np.full(3, p0[0] ** 2)
+    if info["att"] is not None:
+        r, p_, y = _at(info["att"], t0)
+        R0 = _euler_rot(r, p_, y)[0]
+    elif mag is not None:
+        m_ned = (
+            np.asarray(config.mag_field, dtype=np.float64)
+            if config.mag_field is not None
+            else np.array([math.cos(config.mag_declination), math.sin(config.mag_declination), 0.0])
+        )
+        R0 = _triad(-f_body, _window_mean(mag, t0, W), -f_ned, m_ned)
+    else:
+        # no heading reference: level attitude from the specific force, yaw along the GPS
+        # course (the crab angle unknown: a wide yaw uncertainty)
+        yaw = math.atan2(v0[1], v0[0]) if np.hypot(v0[0], v0[1]) > 3.0 else 0.0
+        m_ned = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+        Ry = _euler_rot(0.0, 0.0, yaw)[0]
+        R0 = _triad(-f_body, Ry.T @ m_ned, -f_ned, m_ned)
+        att_var[2] = 0.5**2
+    q0 = _rot_to_quat(R0)
+    q0 /= np.linalg.norm(q0)
+    # magnetic field reference (T, NED)
+    if config.mag_field is not None:
+        b = np.asarray(config.mag_field, dtype=np.float64)
+    elif mag is not None and info["att"] is not None:
+        at = info["att"]
+        tm = mag[:, 0]
+        sel = (tm >= at[0, 0]) & (tm <= at[-1, 0])
+        if not sel.any():
+            sel = np.ones(len(tm), bool)
+        Rm = _euler_rot(*(np.interp(tm[sel], at[:, 0], at[:, j]) for j in (1, 2, 3)))
+        b = np.einsum("nij,nj->i", Rm, mag[sel, 1:]) / np.count_nonzero(sel)
+    elif mag is not None:
+        # the first second's mean sample in NED (its strength and inclination), its
+        # horizontal part turned to the declination (the TRIAD's own heading reference)
+        b = R0 @ _window_mean(mag, t0, W)
+        h = math.hypot(b[0], b[1])
+        b = np.array(
+            [h * math.cos(config.mag_declination), h * math.sin(config.mag_declination), b[2]]
+        )
+    else:
+        b = np.array([2.4e-5, 0.0, 4.0e-5])  # unused: no magnetometer updates
+    # initial wind
+    if config.wind0 is not None:
+        w0 = np.asarray(config.wind0, dtype=np.float64)
+    else:
+        w0 = np.zeros(3)
+        pt = meas.get("pitot")
+        if pt is not None and gv is not None and len(gv):
+            sel = (pt[:, 0] >= t0) & (pt[:, 0] <= t0 + W)
+            if sel.any() and np.median(pt[sel, 1]) > config.airspeed_min:
+                ts = pt[sel, 0]
+                u = pt[sel, 1]
+                al = meas.get("alpha")
+                be = meas.get("beta")
+                ta = np.interp(ts, al[:, 0], al[:, 1]) if al is not None and len(al) else 0.0 * u
+                tb = np.interp(ts, be[:, 0], be[:, 1]) if be is not None and len(be) else 0.0 * u
+                va = np.stack([u, u * np.tan(tb), u * np.tan(ta)], -1)
+                vg = np.stack([np.interp(ts, gv[:, 0], gv[:, 1 + j]) for j in range(3)], -1)
+                w0 = (vg - va @ R0.T).mean(axis=0)
+    x0 = np.zeros(NX)
+    x0[0:4] = q0
+    x0[4:7] = v0
+    x0[7:10] = _at(gp, t0)
+    x0[16:19] = w0
+    prep.params = params_array(config, b, has_pitot="pitot" in meas)
+    s = np.concatenate([att_var, np.repeat(p0[1:] ** 2, 3)])
+    prep.P0 = np.diag(s)
+    return x0
+
+
+# ----------------------------------------------------------------------------- numba model
+@njit(cache=True, error_model="numpy")
+def _rot_into(R, q):
+    """R(q) body -> NED written into the 3 x 3 work array R."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    R[0, 0] = 1 - 2 * (y * y + z * z)
+    R[0, 1] = 2 * (x * y - w * z)
+    R[0, 2] = 2 * (x * z + w * y)
+    R[1, 0] = 2 * (x * y + w * z)
+    R[1, 1] = 1 - 2 * (x * x + z * z)
+    R[1, 2] = 2 * (y * z - w * x)
+    R[2, 0] = 2 * (x * z - w * y)
+    R[2, 1] = 2 * (y * z + w * x)
+    R[2, 2] = 1 - 2 * (x * x + y * y)
+
+
+@njit(cache=True, error_model="numpy")
+def quat_mul(a, b):
+    """Hamilton product a * b (scalar first)."""
+    out = np.empty(4)
+    out[0] = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3]
+    out[1] = a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2]
+    out[2] = a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1]
+    out[3] = a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0]
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def quat_exp(th):
+    """Unit quaternion of the rotation vector th (rad)."""
+    a = math.sqrt(th[0] ** 2 + th[1] ** 2 + th[2] ** 2)
+    q = np.empty(4)
+    q[0] = math.cos(0.5 * a)
+    s = 0.5 - a * a / 48.0 if a < 1e-6 else math.sin(0.5 * a) / a
+    for i in range(3):
+        q[1 + i] = s * th[i]
+    return q
+
+
+@njit(cache=True, error_model="numpy")
+def quat_rot(q):
+    """R(q) (3 x 3), body -> NED."""
+    R = np.empty((3, 3))
+    _rot_into(R, q)
+    return R
+
+
+@njit(cache=True, error_model="numpy")
+def model_rates(xs, gyro, accel, noise, p):
+    """Rates of the nonlinear model (eqs. 1-6) at ``xs`` with the 15 noises of eq. 7.
+
+    Returns 18 values: the body angular rate (q_dot = 1/2 q * omega), v_dot, x_dot,
+    w_b_dot, a_b_dot, w_dot."""
+    R = quat_rot(xs[0:4])
+    out = np.empty(18)
+    f = np.empty(3)
+    for i in range(3):
+        out[i] = gyro[i] - xs[10 + i] + noise[i]
+        f[i] = accel[i] - xs[13 + i] + noise[3 + i]
+    for i in range(3):
+        out[3 + i] = R[i, 0] * f[0] + R[i, 1] * f[1] + R[i, 2] * f[2]
+        out[6 + i] = xs[4 + i]
+        out[9 + i] = -xs[10 + i] / p[P_TAUG] + noise[6 + i]
+        out[12 + i] = -xs[13 + i] / p[P_TAUA] + noise[9 + i]
+        out[15 + i] = noise[12 + i]
+    out[5] += p[P_GRAV]
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def _skew_into(F, r0, c0, u0, u1, u2, s):
+    """F[r0:r0+3, c0:c0+3] = s S(u)."""
+    F[r0, c0], F[r0 + 1, c0 + 1], F[r0 + 2, c0 + 2] = 0.0, 0.0, 0.0
+    F[r0, c0 + 1], F[r0, c0 + 2] = -u2 * s, u1 * s
+    F[r0 + 1, c0], F[r0 + 1, c0 + 2] = u2 * s, -u0 * s
+    F[r0 + 2, c0], F[r0 + 2, c0 + 1] = -u1 * s, u0 * s
+
+
+@njit(cache=True, error_model="numpy")
+def _jacobian_into(F, R, xs, accel, p, dt, discrete):
+    """Write ``A dt`` (the error dynamics, module docstring) on its structural pattern into F;
+    with ``discrete`` the bias diagonals get ``exp(-dt / tau) - 1`` (exact on those blocks),
+    else ``-dt / tau``. Other entries are left untouched (the caller zeroes F once)."""
+    f0, f1, f2 = accel[0] - xs[13], accel[1] - xs[14], accel[2] - xs[15]
+    n0 = R[0, 0] * f0 + R[0, 1] * f1 + R[0, 2] * f2
+    n1 = R[1, 0] * f0 + R[1, 1] * f1 + R[1, 2] * f2
+    n2 = R[2, 0] * f0 + R[2, 1] * f1 + R[2, 2] * f2
+    _skew_into(F, 3, 0, n0, n1, n2, -dt)  # dv / eps_q = -S(R f)
+    if discrete:
+        eg, ea = math.expm1(-dt / p[P_TAUG]), math.expm1(-dt / p[P_TAUA])
+    else:
+        eg, ea = -dt / p[P_TAUG], -dt / p[P_TAUA]
+    for i in range(3):
+        for j in range(3):
+            F[i, 9 + j] = -R[i, j] * dt  # eps_q / dw_b = -R   (eq. 41; eq. 47 prints +R)
+            F[3 + i, 12 + j] = -R[i, j] * dt  # dv / da_b = -R
+        F[6 + i, 3 + i] = dt  # dx / dv = I
+        F[9 + i, 9 + i] = eg
+        F[12 + i, 12 + i] = ea
+
+
+@njit(cache=True, error_model="numpy")
+def error_jacobian(xs, gyro, accel, p):
+    """A (18 x 18) of the linearised error dynamics (module docstring, eqs. 41-47)."""
+    F = np.zeros((NE, NE))
+    _jacobian_into(F, quat_rot(xs[0:4]), xs, accel, p, 1.0, False)
+    return F
+
+
+@njit(cache=True, error_model="numpy")
+def noise_jacobian(xs):
+    """A_n (18 x 15) of eq. 48 (noise order of eq. 7)."""
+    R = quat_rot(xs[0:4])
+    An = np.zeros((NE, 15))
+    for i in range(3):
+        for j in range(3):
+            An[i, j] = R[i, j]
+            An[3 + i, 3 + j] = R[i, j]
+        An[9 + i, 6 + i] = 1.0
+        An[12 + i, 9 + i] = 1.0
+        An[15 + i, 12 + i] = 1.0
+    return An
+
+
+@njit(cache=True, error_model="numpy")
+def _propagate_state(xs, R, gyro, accel, p, dt, eg, ea):
+    """Exact integration of eqs. 1-6 (zero noise) over dt with the sample held constant;
+    ``eg, ea = exp(-dt / tau)`` of the two biases."""
+    w0, w1, w2 = (gyro[0] - xs[10]) * dt, (gyro[1] - xs[11]) * dt, (gyro[2] - xs[12]) * dt
+    f0, f1, f2 = accel[0] - xs[13], accel[1] - xs[14], accel[2] - xs[15]
+    th2 = w0 * w0 + w1 * w1 + w2 * w2
+    if th2 < 1e-8:  # series of the left-Jacobian coefficients
+        c1 = 0.5 - th2 / 24.0
+        c2 = 1.0 / 6.0 - th2 / 120.0
+    else:
+        th = math.sqrt(th2)
+        c1 = (1.0 - math.cos(th)) / th2
+        c2 = (th - math.sin(th)) / (th2 * th)
+    # J(phi) f = f + c1 phi x f + c2 phi x (phi x f)
+    a0 = w1 * f2 - w2 * f1
+    a1 = w2 * f0 - w0 * f2
+    a2 = w0 * f1 - w1 * f0
+    b0 = w1 * a2 - w2 * a1
+    b1 = w2 * a0 - w0 * a2
+    b2 = w0 * a1 - w1 * a0
+    j0 = f0 + c1 * a0 + c2 * b0
+    j1 = f1 + c1 * a1 + c2 * b1
+    j2 = f2 + c1 * a2 + c2 * b2
+    g = p[P_GRAV]
+    for i in range(3):
+        dvi = (R[i, 0] * j0 + R[i, 1] * j1 + R[i, 2] * j2) * dt
+        ai = R[i, 0] * f0 + R[i, 1] * f1 + R[i, 2] * f2 + (g if i == 2 else 0.0)
+        xs[7 + i] += xs[4 + i] * dt + 0.5 * ai * dt * dt
+        xs[4 + i] += dvi
+    xs[6] += g * dt
+    for i in range(3):
+        xs[10 + i] *= eg
+        xs[13 + i] *= ea
+    # q <- q * exp(phi), written out (no temporaries in the hot loop)
+    th = math.sqrt(th2)
+    c = math.cos(0.5 * th)
+    sn = 0.5 - th2 / 48.0 if th < 1e-6 else math.sin(0.5 * th) / th
+    e1, e2, e3 = sn * w0, sn * w1, sn * w2
+    a0, a1, a2, a3 = xs[0], xs[1], xs[2], xs[3]
+    q0 = a0 * c - a1 * e1 - a2 * e2 - a3 * e3
+    q1 = a0 * e1 + a1 * c + a2 * e3 - a3 * e2
+    q2 = a0 * e2 - a1 * e3 + a2 * c + a3 * e1
+    q3 = a0 * e3 + a1 * e2 - a2 * e1 + a3 * c
+    n = 1.0 / math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+    xs[0], xs[1], xs[2], xs[3] = q0 * n, q1 * n, q2 * n, q3 * n
+
+
+@njit(cache=True, error_model="numpy")
+def _f_times(G, In, Rdt, B, dt, eg, ea):
+    """G = F In with F = A dt on its structure (module docstring): ``Rdt = R dt`` (the -R
+    blocks of eps_q / dw_b and dv / da_b), ``B = -S(R f) dt`` (dv / eps_q), ``dt`` (dx / dv),
+    ``eg, ea = exp(-dt / tau) - 1`` on the bias diagonals; the wind rows are zero. 33
+    structural non-zeros instead of 324."""
+    for k in range(NE):
+        for i in range(3):
+            G[i, k] = -(Rdt[i, 0] * In[9, k] + Rdt[i, 1] * In[10, k] + Rdt[i, 2] * In[11, k])
+            G[3 + i, k] = (
+                B[i, 0] * In[0, k]
+                + B[i, 1] * In[1, k]
+                + B[i, 2] * In[2, k]
+                - (Rdt[i, 0] * In[12, k] + Rdt[i, 1] * In[13, k] + Rdt[i, 2] * In[14, k])
+            )
+            G[6 + i, k] = dt * In[3 + i, k]
+            G[9 + i, k] = eg * In[9 + i, k]
+            G[12 + i, k] = ea * In[12 + i, k]
+            G[15 + i, k] = 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _propagate(xs, P, gyro, accel, p, dt, wind_on, R, Rdt, B, G, M):
+    """One step: state (exact, :func:`_propagate_state`) and P <- Phi P Phi^T + Q dt.
+
+    R, Rdt, B (3 x 3), G, M (18 x 18) are work arrays. With Phi = I + F (F = A dt, 33
+    non-zeros), ``Phi P Phi^T = P + G + G^T + F G^T`` with ``G = F P`` (:func:`_f_times`
+    twice: ``F G^T = (F (F P)^T)`` is symmetric), upper triangle formed, then mirrored."""
+    _rot_into(R, xs[0:4])
+    f0, f1, f2 = accel[0] - xs[13], accel[1] - xs[14], accel[2] - xs[15]
+    n0 = R[0, 0] * f0 + R[0, 1] * f1 + R[0, 2] * f2
+    n1 = R[1, 0] * f0 + R[1, 1] * f1 + R[1, 2] * f2
+    n2 = R[2, 0] * f0 + R[2, 1] * f1 + R[2, 2] * f2
+    for i in range(3):
+        for j in range(3):
+            Rdt[i, j] = R[i, j] * dt
+    _skew_into(B, 0, 0, n0, n1, n2, -dt)  # dv / eps_q = -S(R f) dt
+    eg1, ea1 = math.exp(-dt / p[P_TAUG]), math.exp(-dt / p[P_TAUA])
+    eg, ea = eg1 - 1.0, ea1 - 1.0
+    _f_times(G, P, Rdt, B, dt, eg, ea)  # G = F P
+    # M = F G^T: M[i, k] = sum_j F[i, j] G[k, j] (symmetric: F P F^T)
+    for k in range(NE):
+        for i in range(3):
+            M[i, k] = -(Rdt[i, 0] * G[k, 9] + Rdt[i, 1] * G[k, 10] + Rdt[i, 2] * G[k, 11])
+            M[3 + i, k] = (
+                B[i, 0] * G[k, 0]
+                + B[i, 1] * G[k, 1]
+                + B[i, 2] * G[k, 2]
+                - (Rdt[i, 0] * G[k, 12] + Rdt[i, 1] * G[k, 13] + Rdt[i, 2] * G[k, 14])
+            )
+            M[6 + i, k] = dt * G[k, 3 + i]
+            M[9 + i, k] = eg * G[k, 9 + i]
+            M[12 + i, k] = ea * G[k, 12 + i]
+            M[15 + i, k] = 0.0
+    for i in range(NE):
+        for k in range(i, NE):
+            s = P[i, k] + G[i, k] + G[k, i] + 0.5 * (M[i, k] + M[k, i])
+            P[i, k] = s
+            P[k, i] = s
+    # A_n Q A_n^T dt: diagonal for isotropic densities (R R^T = I, module docstring)
+    qg, qa = p[P_SG] ** 2 * dt, p[P_SA] ** 2 * dt
+    qbg, qba = p[P_SBG] ** 2 * dt, p[P_SBA] ** 2 * dt
+    qw = p[P_SW] ** 2 * dt if wind_on else 0.0
+    for i in range(3):
+        P[i, i] += qg
+        P[3 + i, 3 + i] += qa
+        P[9 + i, 9 + i] += qbg
+        P[12 + i, 12 + i] += qba
+        P[15 + i, 15 + i] += qw
+    _propagate_state(xs, R, gyro, accel, p, dt, eg1, ea1)
+
+
+# ----------------------------------------------------------------------------- measurements
+# Work vector W (length 12) of the airspeed kinds: W[0:3] = v~ = v - w (NED), W[3:6] = v_a =
+# R^T v~ (body), W[6:9] the body row c of H (c^T d v_a), W[9:12] E[v_a] (bias corrections).
+
+
+@njit(cache=True, error_model="numpy")
+def _air_into(W, xs, R):
+    """W[0:3] = v~ = v - w (NED), W[3:6] = v_a = R^T v~ (body, eqs. 19 and 22)."""
+    for i in range(3):
+        W[i] = xs[4 + i] - xs[16 + i]
+    for i in range(3):
+        W[3 + i] = R[0, i] * W[0] + R[1, i] * W[1] + R[2, i] * W[2]
+
+
+@njit(cache=True, error_model="numpy")
+def _row_into(W, k, y, p):
+    """The airspeed kind k at v_a = W[3:6]: writes the body row of H into W[6:9] (``e_1`` for
+    the pitot, ``C^T`` for alpha and the linear beta, ``2 B v_a`` for the quadratic beta) and
+    returns h (``u_a``, ``C v_a`` or ``v_a^T B v_a``; eqs. 22-26)."""
+    u, v, w = W[3], W[4], W[5]
+    W[6], W[7], W[8] = 0.0, 0.0, 0.0
+    if k == 5:
+        W[6] = 1.0
+        return u
+    s, co = math.sin(y), math.cos(y)
+    if k == 6:
+        W[6], W[8] = s, -co
+        return s * u - co * w
+    if p[P_BFORM] != 0.0:  # linear beta
+        W[6], W[7] = s, -co
+        return s * u - co * v
+    b0, b1 = s * s, -co * co
+    W[6], W[7] = 2.0 * b0 * u, 2.0 * b1 * v
+    return b0 * u * u + b1 * v * v
+
+
+@njit(cache=True, error_model="numpy")
+def _jacobian_rows(k, xs, R, y_angle, p, H, W):
+    """Write H (kind k) into the first rows of the (3 x 18) work array H (zeroed here);
+    returns the measurement dimension. For the airspeed kinds W is filled (see above)."""
+    for i in range(3):
+        for j in range(NE):
+            H[i, j] = 0.0
+    if k == 1 or k == 2:
+        o = 3 if k == 1 else 6
+        for i in range(3):
+            H[i, o + i] = 1.0
+        return 3
+    if k == 3:
+        b0, b1, b2 = p[P_B], p[P_B + 1], p[P_B + 2]
+        for i in range(3):
+            # row i of R^T S(b) is r^T S(b) = (r x b)^T with r = R[:, i]
+            r0, r1, r2 = R[0, i], R[1, i], R[2, i]
+            H[i, 0] = r1 * b2 - r2 * b1
+            H[i, 1] = r2 * b0 - r0 * b2
+            H[i, 2] = r0 * b1 - r1 * b0
+        return 3
+    if k == 4:
+        H[0, 8] = 1.0
+        return 1
+    _air_into(W, xs, R)
+    _row_into(W, k, y_angle, p)
+    # g = R c; d(c^T v_a) = g^T (S(v~) eps_q + dv - dw), g^T S(v~) = (g x v~)^T
+    g0 = R[0, 0] * W[6] + R[0, 1] * W[7] + R[0, 2] * W[8]
+    g1 = R[1, 0] * W[6] + R[1, 1] * W[7] + R[1, 2] * W[8]
+    g2 = R[2, 0] * W[6] + R[2, 1] * W[7] + R[2, 2] * W[8]
+    H[0, 0] = g1 * W[2] - g2 * W[1]
+    H[0, 1] = g2 * W[0] - g0 * W[2]
+    H[0, 2] = g0 * W[1] - g1 * W[0]
+    H[0, 3], H[0, 4], H[0, 5] = g0, g1, g2
+    H[0, 15], H[0, 16], H[0, 17] = -g0, -g1, -g2
+    return 1
+
+
+@njit(cache=True, error_model="numpy")
+def meas_model(k, xs, y_angle, p):
+    """h(z) of kind k (1..7, MEASUREMENTS order) as 3 values (scalar kinds in [0]); for alpha
+    and beta the transformed measurement c(z, y_angle) of eqs. 23-24 (its target is 0)."""
+    R = quat_rot(xs[0:4])
+    h = np.zeros(3)
+    if k == 1:
+        for i in range(3):
+            h[i] = xs[4 + i]
+    elif k == 2:
+        for i in range(3):
+            h[i] = xs[7 + i]
+    elif k == 3:
+        for i in range(3):
+            h[i] = R[0, i] * p[P_B] + R[1, i] * p[P_B + 1] + R[2, i] * p[P_B + 2]
+    elif k == 4:
+        h[0] = xs[9]
+    else:
+        W = np.zeros(12)
+        _air_into(W, xs, R)
+        h[0] = _row_into(W, k, y_angle, p)
+    return h
+
+
+@njit(cache=True, error_model="numpy")
+def meas_jacobian(k, xs, y_angle, p):
+    """H (3 x 18; scalar kinds in row 0) of kind k in the error coordinates (eq. 31)."""
+    H = np.zeros((3, NE))
+    _jacobian_rows(k, xs, quat_rot(xs[0:4]), y_angle, p, H, np.zeros(12))
+    return H
+
+
+@njit(cache=True, error_model="numpy")
+def angle_noise_jacobian(k, xs, y, p):
+    """d c(z, y - n) / d n at n = 0 for alpha (6) and beta (7): eqs. 33-34, corrected."""
+    W = np.zeros(12)
+    _air_into(W, xs, quat_rot(xs[0:4]))
+    return _noise_jacobian_w(W, k, y, p)
+
+
+@njit(cache=True, error_model="numpy")
+def _noise_jacobian_w(W, k, y, p):
+    u, v, w = W[3], W[4], W[5]
+    s, co = math.sin(y), math.cos(y)
+    if k == 6:
+        return -(co * u + s * w)
+    if p[P_BFORM] != 0.0:
+        return -(co * u + s * v)
+    return -math.sin(2.0 * y) * (u * u + v * v)
+
+
+@njit(cache=True, error_model="numpy")
+def _mean_air_into(W, P, R):
+    """W[9:12] = E[v_a] to second order in P for z = z_hat (+) e, e ~ N(0, P) (Appendix C,
+    eqs. 58-61 completed): v_a_hat + R^T (1/2 (P_qq - tr(P_qq) I) v~ - vee(C^T - C)),
+    C = P_q,v~ = P_qv - P_qw, E[eps_q x e_v~] = vee(C^T - C). Needs W[0:6] (``_air_into``)."""
+    tr = P[0, 0] + P[1, 1] + P[2, 2]
+    cr0 = (P[1, 5] - P[1, 17]) - (P[2, 4] - P[2, 16])
+    cr1 = (P[2, 3] - P[2, 15]) - (P[0, 5] - P[0, 17])
+    cr2 = (P[0, 4] - P[0, 16]) - (P[1, 3] - P[1, 15])
+    d0 = 0.5 * (P[0, 0] * W[0] + P[0, 1] * W[1] + P[0, 2] * W[2] - tr * W[0]) - cr0
+    d1 = 0.5 * (P[1, 0] * W[0] + P[1, 1] * W[1] + P[1, 2] * W[2] - tr * W[1]) - cr1
+    d2 = 0.5 * (P[2, 0] * W[0] + P[2, 1] * W[1] + P[2, 2] * W[2] - tr * W[2]) - cr2
+    for i in range(3):
+        W[9 + i] = W[3 + i] + R[0, i] * d0 + R[1, i] * d1 + R[2, i] * d2
+
+
+@njit(cache=True, error_model="numpy")
+def mean_air_velocity(xs, P):
+    """E[v_a] (3,) to second order in P (:func:`_mean_air_into`)."""
+    R = quat_rot(xs[0:4])
+    W = np.zeros(12)
+    _air_into(W, xs, R)
+    _mean_air_into(W, P, R)
+    return W[9:12].copy()
+
+
+@njit(cache=True, error_model="numpy")
+def _angle_corrections_w(W, k, P, y, p, R):
+    """(state_term, noise_bias, noise_var) of angle kind k (:func:`angle_corrections`) with W
+    holding v~, v_a (``_air_into``); no allocation."""
+    _mean_air_into(W, P, R)
+    sig = p[P_RAL] if k == 6 else p[P_RBE]
+    s2 = sig * sig
+    s, co = math.sin(y), math.cos(y)
+    u, v, w = W[3], W[4], W[5]
+    du, dv, dw = W[9] - u, W[10] - v, W[11] - w
+    if k == 6:
+        var = (u * u + w * w) * 0.5 * (-math.expm1(-2.0 * s2))
+        return s * du - co * dw, 0.0, var
+    if p[P_BFORM] != 0.0:
+        var = (u * u + v * v) * 0.5 * (-math.expm1(-2.0 * s2))
+        return s * du - co * dv, 0.0, var
+    # quadratic beta: E[v_a^T B v_a] = E[v_a]^T B E[v_a] + tr(B Cov(v_a)), Cov = J P J^T with
+    # rows i = 0, 1 of J = R^T [S(v~), I, 0, 0, 0, -I]: j_i = (r_i x v~, r_i, -r_i), r_i = R[:, i]
+    b0, b1 = s * s, -co * co
+    state = 2.0 * (b0 * u * du + b1 * v * dv)
+    for i in range(2):
+        r0, r1, r2 = R[0, i], R[1, i], R[2, i]
+        j0 = r1 * W[2] - r2 * W[1]
+        j1 = r2 * W[0] - r0 * W[2]
+        j2 = r0 * W[1] - r1 * W[0]
+        # j^T P j over the blocks eps_q (0:3), v (3:6), w (15:18); jv = (r, -r)
+        acc = 0.0
+        for a in range(3):
+            ja = j0 if a == 0 else (j1 if a == 1 else j2)
+            ra = r0 if a == 0 else (r1 if a == 1 else r2)
+            for b in range(3):
+                jb = j0 if b == 0 else (j1 if b == 1 else j2)
+                rb = r0 if b == 0 else (r1 if b == 1 else r2)
+                acc += ja * jb * P[a, b]
+                acc += 2.0 * ja * rb * (P[a, 3 + b] - P[a, 15 + b])
+                acc += ra * rb * (P[3 + a, 3 + b] - 2.0 * P[3 + a, 15 + b] + P[15 + a, 15 + b])
+        state += (b0 if i == 0 else b1) * acc
+    ss = u * u + v * v
+    be = math.atan2(v, u)
+    bias = 0.5 * ss * math.cos(2.0 * be) * (-math.expm1(-2.0 * s2))
+    c2 = math.cos(2.0 * be)
+    var = (
+        ss
+        * ss
+        / 4.0
+        * (0.5 * (1.0 + math.exp(-8.0 * s2) * math.cos(4.0 * be)) - math.exp(-4.0 * s2) * c2 * c2)
+    )
+    return state, bias, max(var, 0.0)
+
+
+@njit(cache=True, error_model="numpy")
+def angle_corrections(k, xs, P, y, p):
+    """Appendix C quantities of an angle kind (6 alpha, 7 beta), module docstring.
+
+    Returns (state_term, noise_bias, noise_var): ``E_z[c(z, y)] - c(z_hat, y)`` (second
+    order in P), the mean ``b_n`` of ``c(z, angle(z) + n)`` over the vane noise at z_hat, and
+    its variance."""
+    R = quat_rot(xs[0:4])
+    W = np.zeros(12)
+    _air_into(W, xs, R)
+    return _angle_corrections_w(W, k, P, y, p, R)
+
+
+# ----------------------------------------------------------------------------- update
+@njit(cache=True, error_model="numpy")
+def _inject(xs, dx):
+    """z_hat (+) dx: q <- exp(dx_q) * q (left, eq. 38; Algorithm 1 line 5), the rest added."""
+    th2 = dx[0] ** 2 + dx[1] ** 2 + dx[2] ** 2
+    th = math.sqrt(th2)
+    c = math.cos(0.5 * th)
+    sn = 0.5 - th2 / 48.0 if th < 1e-6 else math.sin(0.5 * th) / th
+    e1, e2, e3 = sn * dx[0], sn * dx[1], sn * dx[2]
+    a0, a1, a2, a3 = xs[0], xs[1], xs[2], xs[3]
+    q0 = c * a0 - e1 * a1 - e2 * a2 - e3 * a3
+    q1 = c * a1 + e1 * a0 + e2 * a3 - e3 * a2
+    q2 = c * a2 - e1 * a3 + e2 * a0 + e3 * a1
+    q3 = c * a3 + e1 * a2 - e2 * a1 + e3 * a0
+    n = 1.0 / math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+    xs[0], xs[1], xs[2], xs[3] = q0 * n, q1 * n, q2 * n, q3 * n
+    for i in range(15):
+        xs[4 + i] += dx[3 + i]
+
+
+@njit(cache=True, error_model="numpy")
+def retract(xs, dx):
+    """z_hat (+) dx as a new array (the inverse of the error, used by the tests)."""
+    out = xs.copy()
+    _inject(out, dx)
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def _update(xs, P, m, H, z, Rm, gate, innov_out, HP, Kt, D, S, Si, hc, hn, dx):
+    """EKF update with the m (<= 3) rows of H, innovation z and noise Rm; Joseph form.
+
+    Returns (nis, accepted, ok). Work arrays: HP, Kt (3 x 18: H P and K^T), D (18 x 3), S, Si
+    (3 x 3), hc (3 x 18 int), hn (3 int), dx (18). The Joseph form (I - K H) P (I - K H)^T +
+    K Rm K^T is expanded as P - K HP + (K S - (HP)^T) K^T (S = HP H^T + Rm), identical to it
+    for any gain K (its second term vanishes only in exact arithmetic at the optimal gain),
+    formed with contiguous inner loops and symmetrised."""
+    for i in range(m):
+        innov_out[i] = z[i]
+        hn[i] = 0
+        for j in range(NE):
+            if H[i, j] != 0.0:
+                hc[i, hn[i]] = j
+                hn[i] += 1
+    for i in range(m):
+        for k in range(NE):
+            HP[i, k] = 0.0
+        for c in range(hn[i]):
+            j = hc[i, c]
+            a = H[i, j]
+            for k in range(NE):
+                HP[i, k] += a * P[j, k]
+    for i in range(m):
+        for j in range(m):
+            s = Rm[i, j]
+            for c in range(hn[j]):
+                l = hc[j, c]
+                s += HP[i, l] * H[j, l]
+            S[i, j] = s
+    if m == 1:
+        if not (S[0, 0] > 0.0) or not np.isfinite(S[0, 0]):
+            return math.nan, 0, False
+        Si[0, 0] = 1.0 / S[0, 0]
+    else:
+        # 3 x 3 inverse by cofactors (S symmetric positive definite)
+        c00 = S[1, 1] * S[2, 2] - S[1, 2] * S[2, 1]
+        c01 = S[1, 2] * S[2, 0] - S[1, 0] * S[2, 2]
+        c02 = S[1, 0] * S[2, 1] - S[1, 1] * S[2, 0]
+        det = S[0, 0] * c00 + S[0, 1] * c01 + S[0, 2] * c02
+        if not (det > 0.0) or not np.isfinite(det):
+            return math.nan, 0, False
+        Si[0, 0], Si[0, 1], Si[0, 2] = c00 / det, c01 / det, c02 / det
+        Si[1, 1] = (S[0, 0] * S[2, 2] - S[0, 2] * S[2, 0]) / det
+        Si[1, 2] = (S[0, 2] * S[1, 0] - S[0, 0] * S[1, 2]) / det
+        Si[2, 2] = (S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0]) / det
+        Si[1, 0], Si[2, 0], Si[2, 1] = Si[0, 1], Si[0, 2], Si[1, 2]
+    nis = 0.0
+    for i in range(m):
+        for j in range(m):
+            nis += z[i] * Si[i, j] * z[j]
+    if not (nis <= gate):
+        return nis, 0, np.isfinite(nis)
+    # K^T = Si HP (Si symmetric), D = K S - (HP)^T
+    for j in range(m):
+        for k in range(NE):
+            s = 0.0
+            for l in range(m):
+                s += Si[j, l] * HP[l, k]
+            Kt[j, k] = s
+    for i in range(NE):
+        for j in range(m):
+            s = -HP[j, i]
+            for l in range(m):
+                s += Kt[l, i] * S[l, j]
+            D[i, j] = s
+        s = 0.0
+        for j in range(m):
+            s += Kt[j, i] * z[j]
+        dx[i] = s
+    _inject(xs, dx)
+    if m == 1:
+        # scalar: P - (K HP^T + HP K^T) + S K K^T, each term symmetric in (i, k) as written,
+        # so the full matrix comes out exactly symmetric without a mirror pass
+        s0 = S[0, 0]
+        for i in range(NE):
+            a, h = Kt[0, i], HP[0, i]
+            for k in range(NE):
+                P[i, k] += s0 * (a * Kt[0, k]) - (a * HP[0, k] + h * Kt[0, k])
+        return nis, 1, True
+    for i in range(NE):
+        for j in range(m):
+            a, d = Kt[j, i], D[i, j]
+            for k in range(NE):
+                P[i, k] += d * Kt[j, k] - a * HP[j, k]
+    for i in range(NE):
+        for k in range(i + 1, NE):
+            s = 0.5 * (P[i, k] + P[k, i])
+            P[i, k] = s
+            P[k, i] = s
+    return nis, 1, True
+
+
+@njit(cache=True, error_model="numpy")
+def _measure(k, xs, P, y, p, R, H, z, Rm, W):
+    """Fill H, innovation z and noise Rm for kind k with measurement row values y; returns m."""
+    _rot_into(R, xs[0:4])
+    m = _jacobian_rows(k, xs, R, y[0], p, H, W)
+    for i in range(3):
+        for j in range(3):
+            Rm[i, j] = 0.0
+    if k == 1 or k == 2:
+        o, r = (4, P_RV) if k == 1 else (7, P_RX)
+        for i in range(3):
+            z[i] = y[i] - xs[o + i]
+            Rm[i, i] = p[r + i] ** 2
+    elif k == 3:
+        for i in range(3):
+            hb = R[0, i] * p[P_B] + R[1, i] * p[P_B + 1] + R[2, i] * p[P_B + 2]
+            z[i] = y[i] - hb
+            Rm[i, i] = p[P_RM] ** 2
+    elif k == 4:
+        z[0] = y[0] - xs[9]
+        Rm[0, 0] = p[P_RB] ** 2
+    elif k == 5:
+        z[0] = y[0] - W[3]
+        Rm[0, 0] = p[P_RP] ** 2
+    else:
+        hv = _row_into(W, k, y[0], p)
+        if p[P_BIASCORR] != 0.0:
+            st, bn, var = _angle_corrections_w(W, k, P, y[0], p, R)
+            z[0] = -(hv + st - bn)  # the pseudo-measurement is 0 (eqs. 27-29)
+            Rm[0, 0] = var
+        else:
+            z[0] = -hv
+            sig = p[P_RAL] if k == 6 else p[P_RBE]
+            Rm[0, 0] = (_noise_jacobian_w(W, k, y[0], p) * sig) ** 2
+    return m
+
+
+# ----------------------------------------------------------------------------- recording
+@njit(cache=True, error_model="numpy")
+def euler_jacobian(q):
+    """d(roll, pitch, yaw) / d eps_q (3 x 3) for the left NED error: W(roll, pitch)^-1 R^T."""
+    R = quat_rot(q)
+    roll = math.atan2(R[2, 1], R[2, 2])
+    pitch = math.asin(max(-1.0, min(1.0, -R[2, 0])))
+    sr, cr = math.sin(roll), math.cos(roll)
+    cp = math.cos(pitch)
+    tp = math.tan(pitch)
+    Wi = np.empty((3, 3))
+    Wi[0, 0], Wi[0, 1], Wi[0, 2] = 1.0, sr * tp, cr * tp
+    Wi[1, 0], Wi[1, 1], Wi[1, 2] = 0.0, cr, -sr
+    Wi[2, 0], Wi[2, 1], Wi[2, 2] = 0.0, sr / cp, cr / cp
+    M = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            M[i, j] = Wi[i, 0] * R[j, 0] + Wi[i, 1] * R[j, 1] + Wi[i, 2] * R[j, 2]
+    return M
+
+
+@njit(cache=True, error_model="numpy")
+def _record(xs, P, Xo, So, R):
+    """One output row: Euler angles (ZYX) and the other states; std of the Euler angles from
+    the error-angle covariance mapped by :func:`euler_jacobian` (R: a 3 x 3 work array)."""
+    _rot_into(R, xs[0:4])
+    roll = math.atan2(R[2, 1], R[2, 2])
+    pitch = math.asin(max(-1.0, min(1.0, -R[2, 0])))
+    Xo[0], Xo[1], Xo[2] = roll, pitch, math.atan2(R[1, 0], R[0, 0])
+    for i in range(15):
+        Xo[3 + i] = xs[4 + i]
+    for i in range(3, NE):
+        So[i] = math.sqrt(P[i, i]) if P[i, i] >= 0.0 else math.nan
+    sr, cr = math.sin(roll), math.cos(roll)
+    cp = math.cos(pitch)
+    tp = sr * math.tan(pitch), cr * math.tan(pitch)
+    for i in range(3):
+        # row i of W^-1 R^T: W^-1 rows (1, sr tp, cr tp), (0, cr, -sr), (0, sr / cp, cr / cp)
+        if i == 0:
+            w0, w1, w2 = 1.0, tp[0], tp[1]
+        elif i == 1:
+            w0, w1, w2 = 0.0, cr, -sr
+        else:
+            w0, w1, w2 = 0.0, sr / cp, cr / cp
+        m0 = w0 * R[0, 0] + w1 * R[0, 1] + w2 * R[0, 2]
+        m1 = w0 * R[1, 0] + w1 * R[1, 1] + w2 * R[1, 2]
+        m2 = w0 * R[2, 0] + w1 * R[2, 1] + w2 * R[2, 2]
+        s = (
+            m0 * (P[0, 0] * m0 + P[0, 1] * m1 + P[0, 2] * m2)
+            + m1 * (P[1, 0] * m0 + P[1, 1] * m1 + P[1, 2] * m2)
+            + m2 * (P[2, 0] * m0 + P[2, 1] * m1 + P[2, 2] * m2)
+        )
+        So[i] = math.sqrt(s) if s >= 0.0 else math.nan
+
+
+@njit(cache=True, error_model="numpy")
+def _finite(xs, P):
+    for i in range(NX):
+        if not np.isfinite(xs[i]):
+            return False
+    for i in range(NE):
+        if not np.isfinite(P[i, i]) or P[i, i] < 0.0:
+            return False
+    return True
+
+
+# ----------------------------------------------------------------------------- kernel
+@njit(cache=True, error_model="numpy")
+def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta, x0, P0, p):
+    """The MEKF-Wind loop (Algorithm 1) over the schedule; runner.KERNEL_OUTPUTS plus the full
+    covariance at every ``p[P_COVEVERY]``-th input row (an empty array when it is 0; a
+    parameter rather than an argument, so that one compiled loop serves both callers)."""
+    every = int(p[P_COVEVERY])
+    n_in = gyro.shape[0]
+    n_ev = t.shape[0]
+    X = np.full((n_in, NE), np.nan)
+    STD = np.full((n_in, NE), np.nan)
+    n_m = 0
+    for e in range(n_ev):
+        if kind[e] != 0:
+            n_m += 1
+    mk = np.zeros(n_m, np.int8)
+    mr = np.zeros(n_m, np.int64)
+    mo = np.zeros(n_m, np.int64)
+    nis = np.full(n_m, np.nan)
+    acc_ = np.zeros(n_m, np.int8)
+    innov = np.full((n_m, 3), np.nan)
+    status = np.zeros(3)
+    n_cov = (n_in + every - 1) // every if every > 0 else 0
+    COV = np.full((n_cov, NE, NE), np.nan)
+    xs = x0.copy()
+    P = np.empty((NE, NE))
+    for i in range(NE):
+        for j in range(NE):
+            P[i, j] = 0.5 * (P0[i, j] + P0[j, i])
+    # work arrays, allocated once (F zero off the structural pattern of A)
+    R = np.empty((3, 3))
+    Rdt = np.empty((3, 3))
+    B = np.empty((3, 3))
+    Y = np.empty((NE, NE))
+    Z = np.empty((NE, NE))
+    H = np.zeros((3, NE))
+    HP = np.empty((3, NE))
+    Kt = np.empty((3, NE))
+    D = np.empty((NE, 3))
+    S = np.empty((3, 3))
+    Si = np.empty((3, 3))
+    Rm = np.zeros((3, 3))
+    hc = np.zeros((3, NE), np.int64)
+    hn = np.zeros(3, np.int64)
+    z = np.zeros(3)
+    dx = np.zeros(NE)
+    y = np.zeros(3)
+    Wa = np.zeros(12)
+    has_pitot = p[P_HASPITOT] != 0.0
+    vmin, lp_tau, max_step = p[P_VMIN], p[P_LPTAU], p[P_MAXSTEP]
+    est = False
+    lp = math.nan
+    t_lp = 0.0
+    cur = -1
+    tc = t[0]
+    im = 0
+    # input sample times (from the schedule; NaN for samples outside it)
+    interp = p[P_INTERP] != 0.0
+    t_in = np.full(n_in, np.nan)
+    for e in range(n_ev):
+        if kind[e] == 0:
+            t_in[index[e]] = t[e]
+    gm = np.empty(3)
+    am = np.empty(3)
+    for e in range(n_ev):
+        dt = t[e] - tc
+        if cur >= 0 and dt > 0.0:
+            nsub = int(math.ceil(dt / max_step)) if max_step > 0.0 else 1
+            h = dt / nsub
+            for j in range(nsub):
+                # the samples at the sub-step's midpoint: linear between input cur and the
+                # next one (second order for instantaneous samples), else held (ZOH)
+                lam = -1.0
+                if interp and cur + 1 < n_in and t_in[cur + 1] > t_in[cur]:
+                    lam = (tc + (j + 0.5) * h - t_in[cur]) / (t_in[cur + 1] - t_in[cur])
+                if lam > 0.0:
+                    lam = min(lam, 1.0)
+                    for i in range(3):
+                        gm[i] = gyro[cur, i] + lam * (gyro[cur + 1, i] - gyro[cur, i])
+                        am[i] = accel[cur, i] + lam * (accel[cur + 1, i] - accel[cur, i])
+                    _propagate(xs, P, gm, am, p, h, est, R, Rdt, B, Y, Z)
+                else:
+                    _propagate(xs, P, gyro[cur], accel[cur], p, h, est, R, Rdt, B, Y, Z)
+        tc = t[e]
+        k = kind[e]
+        ok = True
+        if k == 0:
+            cur = index[e]
+            if not has_pitot:  # no pitot: the estimated airspeed decides (Section IV)
+                s = 0.0
+                for i in range(3):
+                    s += (xs[4 + i] - xs[16 + i]) ** 2
+                est = math.sqrt(s) > vmin
+            _record(xs, P, X[cur], STD[cur], R)
+            if every > 0 and cur % every == 0:
+                for i in range(NE):
+                    for j in range(NE):
+                        COV[cur // every, i, j] = P[i, j]
+        else:
+            r = index[e]
+            if k == 5:
+                yp = pitot[r, 1]
+                if math.isnan(lp):
+                    lp = yp
+                else:
+                    lp += (yp - lp) * (-math.expm1(-(t[e] - t_lp) / lp_tau))
+                t_lp = t[e]
+                est = lp > vmin
+            if k >= 5 and not est:
+                continue  # airspeed-related updates only once the flight is established
+            src = gvel
+            if k == 2:
+                src = gpos
+            elif k == 3:
+                src = mag
+            elif k == 4:
+                src = baro
+            elif k == 5:
+                src = pitot
+            elif k == 6:
+                src = alpha
+            elif k == 7:
+                src = beta
+            nc = src.shape[1] - 1
+            for i in range(3):
+                y[i] = src[r, 1 + i] if i < nc else 0.0
+            mk[im], mr[im], mo[im] = k, r, cur + 1
+            m = _measure(k, xs, P, y, p, R, H, z, Rm, Wa)
+            v, a, ok = _update(
+                xs, P, m, H, z, Rm, p[P_GATE + k - 1], innov[im], HP, Kt, D, S, Si, hc, hn, dx
+            )
+            nis[im], acc_[im] = v, a
+            im += 1
+        if not ok or not _finite(xs, P):
+            status[0], status[1], status[2] = 1.0, e, t[e]
+            break
+    return (
+        X,
+        STD,
+        mk[:im],
+        mr[:im],
+        mo[:im],
+        nis[:im],
+        acc_[:im],
+        innov[:im],
+        status,
+        COV,
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def kernel(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta, x0, P0, params):
+    """The whole MEKF-Wind loop (Algorithm 1) over the runner's schedule.
+
+    Parameters
+    ----------
+    t, kind, index : ndarray
+        The schedule (s, kind code, row), see :func:`windcli.filters.runner.build_schedule`.
+    gyro, accel : ndarray (n, 3)
+        IMU samples, rad/s and m/s^2 (specific force, body FRD).
+    gvel, gpos, mag, baro, pitot, alpha, beta : ndarray
+        Measurement rows ``[t, values...]`` of each kind ((0, 2) when absent).
+    x0 : ndarray (19,)
+        Initial state. P0 : ndarray (18, 18), initial error covariance.
+    params : ndarray
+        :func:`params_array`.
+
+    Returns
+    -------
+    tuple
+        runner.KERNEL_OUTPUTS: X and std (n, 18) in :data:`STATES` order (Euler angles rad,
+        their std from the error angles), the per-update kind / row / output row / NIS /
+        accepted flag / innovation (NaN-padded to 3), and the divergence status.
+    """
+    o = _loop(
+        t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta, x0, P0, params
+    )
+    return o[0], o[1], o[2], o[3], o[4], o[5], o[6], o[7], o[8]
+
+
+def execute_with_covariance(prep: Prepared, sched, every: int = 100):
+    """As :func:`windcli.filters.runner.execute`, plus ``"cov"``: the full 18 x 18 covariance
+    at every ``every``-th input row (row ``i * every``), for NEES checks."""
+    ins = [np.ascontiguousarray(prep.inputs[k], dtype=np.float64) for k in INPUTS]
+    ms = []
+    for k in MEASUREMENTS:
+        a = prep.measurements.get(k)
+        ms.append(np.zeros((0, 2)) if a is None else np.ascontiguousarray(a, dtype=np.float64))
+    p = np.array(prep.params, dtype=np.float64)
+    p[P_COVEVERY] = max(int(every), 0)
+    out = _loop(
+        sched.t,
+        sched.kind,
+        sched.index,
+        *ins,
+        *ms,
+        np.ascontiguousarray(prep.x0, dtype=np.float64),
+        np.ascontiguousarray(prep.P0, dtype=np.float64),
+        p,
+    )
+    d = dict(zip(KERNEL_OUTPUTS, out[:9], strict=True))
+    d["cov"] = out[9]
+    return d
+
+
+# ----------------------------------------------------------------------------- numpy reference
+def step_numpy(xs, P, gyro, accel, params, dt, wind_on=True):
+    """One propagation step in plain numpy (dense matrices): the reference of the kernel's
+    :func:`_propagate` (same equations; used by benchmarks/filters.py for the speed ratio).
+
+    Parameters
+    ----------
+    xs : (19,) state, P : (18, 18) covariance, gyro (rad/s), accel (m/s^2) : (3,) samples,
+    params : the kernel's parameter array, dt : s, wind_on : wind process noise on.
+
+    Returns
+    -------
+    (xs, P) after the step (new arrays).
+    """
+    p = params
+    q = np.asarray(xs[0:4], dtype=np.float64)
+    w, x, y, z = q
+    R = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+    om = np.asarray(gyro, dtype=np.float64) - xs[10:13]
+    f = np.asarray(accel, dtype=np.float64) - xs[13:16]
+    # Phi = I + A dt (bias blocks exp(-dt / tau))
+    Phi = np.eye(NE)
+    Phi[0:3, 9:12] = -R * dt
+    Phi[3:6, 0:3] = -skew(R @ f) * dt
+    Phi[3:6, 12:15] = -R * dt
+    Phi[6:9, 3:6] = np.eye(3) * dt
+    Phi[9:12, 9:12] = np.eye(3) * math.exp(-dt / p[P_TAUG])
+    Phi[12:15, 12:15] = np.eye(3) * math.exp(-dt / p[P_TAUA])
+    An = np.zeros((NE, 15))
+    An[0:3, 0:3] = R
+    An[3:6, 3:6] = R
+    An[9:12, 6:9] = An[12:15, 9:12] = An[15:18, 12:15] = np.eye(3)
+    Q = np.diag(
+        np.repeat(
+            [p[P_SG] ** 2, p[P_SA] ** 2, p[P_SBG] ** 2, p[P_SBA] ** 2, p[P_SW] ** 2 * wind_on], 3
+        )
+    )
+    Pn = Phi @ P @ Phi.T + An @ Q @ An.T * dt
+    Pn = 0.5 * (Pn + Pn.T)
+    # state: exact for the held sample
+    phi = om * dt
+    th = float(np.linalg.norm(phi))
+    Kp = skew(phi)
+    if th < 1e-4:
+        J = np.eye(3) + (0.5 - th**2 / 24) * Kp + (1 / 6 - th**2 / 120) * Kp @ Kp
+    else:
+        J = np.eye(3) + (1 - math.cos(th)) / th**2 * Kp + (th - math.sin(th)) / th**3 * Kp @ Kp
+    gv = np.array([0.0, 0.0, p[P_GRAV]])
+    out = np.array(xs, dtype=np.float64, copy=True)
+    out[7:10] = xs[7:10] + xs[4:7] * dt + 0.5 * (R @ f + gv) * dt * dt
+    out[4:7] = xs[4:7] + R @ (J @ f) * dt + gv * dt
+    out[10:13] = xs[10:13] * math.exp(-dt / p[P_TAUG])
+    out[13:16] = xs[13:16] * math.exp(-dt / p[P_TAUA])
+    half = 0.5 * th
+    dq = np.concatenate([[math.cos(half)], (math.sin(half) / th if th > 0 else 0.5) * phi])
+    a, b = q, dq
+    qn = np.array(
+        [
+            a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
+            a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
+            a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
+            a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
+        ]
+    )
+    out[0:4] = qn / np.linalg.norm(qn)
+    return out, Pn
