@@ -474,3 +474,49 @@ def test_lag_estimate_joint_components():
     b = np.column_stack([np.interp(tb - 0.55, t, x[:, j]) for j in range(2)])
     lag = estimate_lag(t, x, tb, b, max_lag=3.0)
     assert lag.lag == pytest.approx(0.55, abs=0.03) and lag.correlation > 0.95
+
+
+# ----------------------------------------------------------------------------- --against-onboard
+def test_onboard_wind_as_a_peer():
+    """The autopilot's own estimate (wind_onboard) as the reference: errors by hand."""
+    from windcli.compare.core import onboard_truth
+
+    t = np.arange(0.0, 60.0, 0.1)
+    w = np.column_stack([np.full(len(t), 3.0), np.full(len(t), -2.0), np.zeros(len(t))])
+    log = _estimates_flight(t, w + [0.5, 0.0, 0.0], utc=1.7e9, name="tekf")
+    log.add(Stream("wind_onboard", {"t": t, "wind_n": w[:, 0], "wind_e": w[:, 1]},
+                   attrs={"source": "XKF2"}))  # fmt: skip
+    ref = onboard_truth(log)
+    assert list(ref.streams) == ["wind_truth"] and ref["wind_truth"].attrs["source"] == "XKF2"
+    comp = compare(Flight({"tekf": log["tekf"]}, log.meta), ref)
+    m = comp.rows[0].metrics
+    assert m["n_mean_error"] == pytest.approx(0.5) and m["e_rmse"] == pytest.approx(0.0, abs=1e-12)
+    assert m["speed_mean_error"] == pytest.approx(math.hypot(3.5, 2.0) - math.hypot(3.0, 2.0))
+
+
+def test_cli_against_onboard_errors(est_dir, tmp_path):
+    r = run(est_dir)
+    one_error_line(r, "--truth", "--against-onboard")
+    r = run(est_dir, "--truth", TRUTH_PARQUET, "--against-onboard", HOVER)
+    one_error_line(r, "either")
+    r = run(est_dir, "--against-onboard", HOVER)  # the sample log has no onboard wind
+    assert r.exit_code == 2
+    one_error_line(r, "quad_hover.bin", "no onboard wind estimate")
+
+
+def test_cli_against_onboard_on_a_real_tlog(tmp_path):
+    from conftest import real_log
+    from windcli.ingest import load
+
+    log = real_log("mavlink/quadplane_sitl.tlog")
+    # any estimates on the log's clock: the autopilot's own wind, shifted by 1 m/s north
+    f = load(log)
+    s = f["wind_onboard"]
+    est = Flight({"peer": Stream("peer", {"t": s.t, "wind_n": s["wind_n"] + 1.0,
+                                          "wind_e": s["wind_e"]}, attrs={"filter": "peer"})},
+                 f.meta)  # fmt: skip
+    est.write(tmp_path / "est")
+    r = run(tmp_path / "est", "--against-onboard", log, "--json")
+    assert r.exit_code == 0, r.output
+    row = json.loads(r.output)["estimators"][0]
+    assert row["n_mean_error"] == pytest.approx(1.0, abs=1e-6)

@@ -397,9 +397,15 @@ def _lag_option(ctx, param, value):
 @click.option(
     "--truth",
     "truth_path",
-    required=True,
     type=click.Path(path_type=Path),
     help="Ground truth: tower CSV, TriSonica log, or NAME_truth.parquet from windcli simulate.",
+)
+@click.option(
+    "--against-onboard",
+    "onboard_log",
+    type=click.Path(path_type=Path),
+    help="Compare instead with the autopilot's own wind estimate in this log (ArduPilot "
+    "NKF2/XKF2, PX4 wind, Paparazzi WIND_INFO_RET, MAVLink WIND), as a peer.",
 )
 @click.option(
     "--truth-format",
@@ -467,6 +473,7 @@ def _lag_option(ctx, param, value):
 def compare(
     estimates,
     truth_path,
+    onboard_log,
     truth_format,
     height,
     offset,
@@ -499,6 +506,7 @@ def compare(
           --offset 0.8 --lag auto --skip-transient 10 --window 10 --plot plots/
       windcli compare est/a est/b/tekf.parquet --truth tower.csv --height 45 --json
       windcli compare est/hover --truth anemo.txt --max-rmse 1.5 --aligned paired.parquet
+      windcli compare est/flight --against-onboard flight.bin
     """
     from windcli.compare.core import compare as do_compare
     from windcli.compare.plot import plot_comparison, plot_targets
@@ -506,6 +514,12 @@ def compare(
 
     if as_json and as_csv:
         raise WindcliError("--json and --csv exclude each other")
+    if (truth_path is None) == (onboard_log is None):
+        raise WindcliError("give either --truth FILE or --against-onboard LOG")
+    if onboard_log is not None:
+        from windcli.compare.core import onboard_truth
+
+        truth_path = onboard_truth(onboard_log)
     if max_rmse is not None and not max_rmse > 0:
         raise WindcliError(f"--max-rmse must be > 0 m/s, not {max_rmse}")
     if aligned_path is not None:  # before any work

@@ -216,6 +216,28 @@ def read_truth(
         raise
 
 
+def onboard_truth(log: str | os.PathLike | Flight) -> Flight:
+    """The autopilot's own wind estimate in a log (``wind_onboard``: ArduPilot NKF2/XKF2, PX4
+    ``wind``, Paparazzi WIND_INFO_RET, MAVLink WIND) as a truth Flight, to compare the
+    offline estimates with it as with a peer."""
+    from windcli.ingest import load
+
+    flight = log if isinstance(log, Flight) else load(log)
+    name = flight.meta.source_path or str(log)
+    if "wind_onboard" not in flight:
+        raise LogError(
+            name,
+            "has no onboard wind estimate (no NKF2/XKF2, PX4 wind, WIND_INFO_RET or WIND "
+            f"messages; streams: {', '.join(flight.streams) or 'none'})",
+        )
+    s = flight["wind_onboard"]
+    cols = {k: np.asarray(v) for k, v in s.columns.items()}
+    attrs = {**s.attrs, "onboard": True, "label": f"onboard wind ({s.attrs.get('source', '?')})"}
+    out = Flight(meta=flight.meta)
+    out.add(Stream("wind_truth", cols, units=dict(s.units), attrs=attrs))
+    return out
+
+
 def truth_levels(truth: Flight) -> list[Stream]:
     """The truth's wind streams: ``wind_truth`` first, then ``wind_truth_1``..."""
     names = ["wind_truth"] + sorted(
@@ -765,7 +787,11 @@ def compare(
         raise WindcliError(f"--lag must be finite, not {lag}")
     ests = read_estimates(list(estimates))
     tr = read_truth(truth, truth_format, height)
-    tname = "<memory>" if isinstance(truth, Flight) else str(truth)
+    tname = str(truth)
+    if isinstance(truth, Flight):
+        lab = truth["wind_truth"].attrs.get("label") if "wind_truth" in truth else None
+        src = truth.meta.source_path
+        tname = f"{lab} of {src}" if lab and src else (src or "<memory>")
     levels = truth_levels(tr)
     if not levels:
         raise LogError(tname, "has no wind truth stream (wind_n, wind_e)")
