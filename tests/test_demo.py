@@ -40,6 +40,24 @@ def test_demo_rmse_bounds(demo_run):
     assert rmse["tekf"] < 0.9 and rmse["static"] < 1.2
 
 
+def test_demo_fixed_wing_part(demo_run):
+    from windcli.compare import compare
+    from windcli.demo import fixedwing_filters
+
+    _, out = demo_run
+    fw = fixedwing_filters()
+    assert "mekf" in fw
+    for name in fw:
+        assert (out / "fixedwing_survey" / f"{name}.parquet").exists()
+    comp = compare(
+        out / "fixedwing_survey", ROOT / "sample_logs" / "fixedwing_survey_truth.parquet"
+    )
+    m = {row.filter: row.metrics for row in comp.rows}
+    # measured mekf: speed RMSE 0.041, north 0.030, east 0.064 m/s (constant 4 m/s wind)
+    assert m["mekf"]["speed_rmse"] < 0.1 and m["mekf"]["e_rmse"] < 0.12
+    assert "Fixed-wing survey vs the 10 Hz tower" in (out / "report.txt").read_text()
+
+
 def test_demo_refuses_to_overwrite_and_bad_samples(demo_run, tmp_path):
     _, out = demo_run
     r = CliRunner().invoke(main, ["demo", "--samples", str(ROOT / "sample_logs"), "-o", str(out)])
