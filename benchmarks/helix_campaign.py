@@ -1,0 +1,232 @@
+"""Monte-Carlo campaign of paper 002 Section 5 on simulated helices: the shape of Fig. 3.
+
+    python benchmarks/helix_campaign.py [-n 20] [--duration 60] [--workers 2] [--plot out.png]
+
+For each of ``n`` seeded ``fixedwing-helix`` flights (the MTD2 in level flight, then a
+descending helical turn at 20 m/s through 1-D von Karman turbulence, L = 20 ft, sigma = 10
+ft/s), ``fw-iekf`` and ``fw-ekf`` run from t = 0 with the deliberately bad initial estimate
+of Section 5 (``X0 = (0, 0, -200)`` m, ``Theta0 = (4 pi/3, 5 pi/4, 7 pi/6)`` rad, ``v0 =
+(-20, 5, 50)`` m/s, ``omega0 = (5, -5, 1)`` rad/s, ``V_w0 = (-25, -10, 15)`` m/s), ``P(0) =
+I`` and the paper's Q and R (the filters' defaults). Printed:
+
+* the wind RMS error over time, ``RMSE(t) = sqrt(mean_j |V_w,j(t) - V_w_hat,j(t)|^2)`` over the
+  runs (3-D error), at a few times (Fig. 3's curves), or as a PNG with ``--plot``;
+* a table per filter: RMSE per component over the transient (first ``TRANSIENT`` s) and after
+  convergence (``t > CONVERGED`` s), the time after which ``RMSE(t)`` (1-s running mean square)
+  stays below 1.5x its converged level, and in how many runs the IEKF's converged (and
+  transient) error is the lower one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+FILTERS = ("fw-iekf", "fw-ekf")
+DT_GRID = 0.05  # s
+TRANSIENT = 5.0  # s
+CONVERGED = 10.0  # s
+TIMES = (0.0, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 40.0)
+
+
+def paper_config():
+    """The filters' Config with Section 5's initial estimate (and its Q, R, P0 defaults)."""
+    from windcli.filters import se3wind
+
+    pi = se3wind.PAPER_INITIAL
+    return se3wind.Config(
+        x0_pos=pi["pos"], x0_euler=pi["euler"], x0_vr=pi["vr"], x0_omega=pi["omega"],
+        x0_wind=pi["wind"],
+    )  # fmt: skip
+
+
+def run_flight(flight, truth, duration):
+    """Both filters on one flight: dict filter -> (n_grid, 3) wind error N/E/D (NaN after a
+    divergence) on the grid ``k DT_GRID``."""
+    from windcli.filters import runner
+
+    n_grid = int(duration / DT_GRID)
+    tg = DT_GRID * np.arange(n_grid)
+    out = {}
+    for name in FILTERS:
+        a = np.full((n_grid, 3), np.nan)
+        try:
+            est = runner.run(name, flight, None, paper_config())
+            t = est["t"]
+            for k, c in enumerate("ned"):
+                a[:, k] = np.interp(tg, t, est[f"wind_{c}"], right=np.nan) - np.interp(
+                    tg, truth.t, truth[f"wind_{c}"]
+                )
+        except runner.FilterDiverged as e:  # keep NaN: counted as diverged
+            print(f"  {name} diverged at {e.time:.2f} s", file=sys.stderr)
+        out[name] = a
+    return out
+
+
+def _job(args):
+    seeds, duration = args
+    from windcli.sim.scenarios import run_many
+
+    flights = run_many("fixedwing-helix", seeds, duration=duration)
+    return [run_flight(r.to_flight(), r.truth_stream(), duration) for r in flights]
+
+
+def campaign(n=20, duration=60.0, workers=None, progress=None, batch=5):
+    """Run the campaign; dict filter -> (n, n_grid, 3) wind errors (runs stacked)."""
+    workers = workers or os.cpu_count() or 1
+    seeds = list(range(n))
+    jobs = [(seeds[i : i + batch], duration) for i in range(0, n, batch)]
+    per_run = []
+    if workers == 1:
+        for j in jobs:
+            per_run.extend(_job(j))
+            if progress:
+                progress(len(per_run), n)
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as ex:
+            for r in ex.map(_job, jobs):
+                per_run.extend(r)
+                if progress:
+                    progress(len(per_run), n)
+    return {f: np.stack([r[f] for r in per_run]) for f in FILTERS}
+
+
+def summarise(res) -> dict:
+    """Per filter: RMSE(t) (3-D, over the runs), transient / converged RMSE per component,
+    convergence time; per run the converged and transient 3-D RMS errors."""
+    out = {}
+    k0, k1 = int(TRANSIENT / DT_GRID), int(CONVERGED / DT_GRID)
+    for name, a in res.items():
+        ok = np.all(np.isfinite(a), axis=(1, 2))
+        e = a[ok]
+        rmse_t = np.sqrt(np.mean(np.sum(e**2, axis=2), axis=0))
+        level = float(np.sqrt(np.mean(rmse_t[k1:] ** 2)))
+        # 1-s running mean square: single gusts should not count as "not converged"
+        w = max(1, int(round(1.0 / DT_GRID)))
+        ms = np.convolve(rmse_t**2, np.ones(w) / w, mode="same")
+        above = np.flatnonzero(np.sqrt(ms) > 1.5 * level)
+        t_conv = (above[-1] + 1) * DT_GRID if above.size else 0.0
+        run_conv = np.full(a.shape[0], np.nan)
+        run_tr = np.full(a.shape[0], np.nan)
+        run_conv[ok] = np.sqrt(np.mean(np.sum(e[:, k1:] ** 2, axis=2), axis=1))
+        run_tr[ok] = np.sqrt(np.mean(np.sum(e[:, :k0] ** 2, axis=2), axis=1))
+        out[name] = {
+            "rmse_t": rmse_t,
+            "transient": np.sqrt(np.mean(e[:, :k0] ** 2, axis=(0, 1))),
+            "converged": np.sqrt(np.mean(e[:, k1:] ** 2, axis=(0, 1))),
+            "converged_3d": level,
+            "t_converge": float(t_conv),
+            "run_converged": run_conv,
+            "run_transient": run_tr,
+            "diverged": int((~ok).sum()),
+            "runs": int(a.shape[0]),
+        }
+    i, e = out["fw-iekf"], out["fw-ekf"]
+    both = np.isfinite(i["run_converged"]) & np.isfinite(e["run_converged"])
+    out["iekf_wins_converged"] = int(np.sum(i["run_converged"][both] < e["run_converged"][both]))
+    out["iekf_wins_transient"] = int(np.sum(i["run_transient"][both] < e["run_transient"][both]))
+    out["compared"] = int(both.sum())
+    return out
+
+
+def format_report(s) -> str:
+    lines = ["Fig. 3 shape: wind RMS error (3-D, m/s) over the runs vs time"]
+    lines.append(f"{'t (s)':>7} " + " ".join(f"{f:>8}" for f in FILTERS))
+    for tt in TIMES:
+        k = int(round(tt / DT_GRID))
+        if k < len(s[FILTERS[0]]["rmse_t"]):
+            lines.append(f"{tt:7.1f} " + " ".join(f"{s[f]['rmse_t'][k]:8.2f}" for f in FILTERS))
+    lines.append("")
+    lines.append(
+        f"{'filter':8} {'0-' + format(TRANSIENT, 'g') + ' s N/E/D':>20} "
+        f"{'>' + format(CONVERGED, 'g') + ' s N/E/D':>20} {'3-D':>6} {'t_conv':>7} {'div':>4}"
+    )
+    for f in FILTERS:
+        r = s[f]
+        tr = "/".join(f"{v:.2f}" for v in r["transient"])
+        cv = "/".join(f"{v:.2f}" for v in r["converged"])
+        lines.append(
+            f"{f:8} {tr:>20} {cv:>20} {r['converged_3d']:6.2f} {r['t_converge']:6.2f}s "
+            f"{r['diverged']:4d}"
+        )
+    lines.append(
+        f"IEKF lower than EKF in {s['iekf_wins_converged']}/{s['compared']} runs after "
+        f"{CONVERGED:g} s, {s['iekf_wins_transient']}/{s['compared']} over the first "
+        f"{TRANSIENT:g} s; t_conv: RMSE(t) (1-s mean) stays below 1.5x its level after "
+        f"{CONVERGED:g} s"
+    )
+    return "\n".join(lines)
+
+
+def ascii_plot(s, width=60, height=14, t_max=10.0) -> str:
+    """Fig. 3 as text: RMSE(t) of both filters over the first ``t_max`` s (log scale)."""
+    n = min(len(s[FILTERS[0]]["rmse_t"]), int(t_max / DT_GRID))
+    cols = np.linspace(0, n - 1, width).astype(int)
+    vals = {f: s[f]["rmse_t"][cols] for f in FILTERS}
+    lo = math.log10(max(1e-3, min(v.min() for v in vals.values())))
+    hi = math.log10(max(v.max() for v in vals.values()))
+    grid = [[" "] * width for _ in range(height)]
+    for f, mark in zip(FILTERS, "ie", strict=True):
+        for c, v in enumerate(vals[f]):
+            r = int(round((hi - math.log10(max(v, 1e-3))) / max(hi - lo, 1e-9) * (height - 1)))
+            grid[r][c] = "*" if grid[r][c] not in (" ", mark) else mark
+    lines = [f"RMSE (m/s, log) {10**hi:.1f} .. {10**lo:.2f};  i = fw-iekf, e = fw-ekf, * = both"]
+    lines += ["|" + "".join(row) for row in grid]
+    lines.append("+" + "-" * width + f"> t (0-{t_max:g} s)")
+    return "\n".join(lines)
+
+
+def save_plot(s, path, t_max=None):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for f in FILTERS:
+        r = s[f]["rmse_t"]
+        t = DT_GRID * np.arange(len(r))
+        ax.semilogy(t, r, label=f.upper().replace("FW-", ""))
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("wind RMS error (m/s)")
+    ax.set_title(f"paper 002 Fig. 3 shape, {s[FILTERS[0]]['runs']} helix runs")
+    if t_max:
+        ax.set_xlim(0, t_max)
+    ax.legend()
+    ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("-n", type=int, default=20)
+    ap.add_argument("--duration", type=float, default=60.0)
+    ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--plot", default=None, help="write Fig. 3 as a PNG here (and print ASCII)")
+    a = ap.parse_args(argv)
+    t0 = time.perf_counter()
+
+    def progress(i, n):
+        print(f"\r  {i}/{n} flights", end="", file=sys.stderr, flush=True)
+
+    s = summarise(campaign(a.n, a.duration, a.workers, progress))
+    print(file=sys.stderr)
+    print(format_report(s))
+    if a.plot:
+        print(ascii_plot(s))
+        save_plot(s, a.plot)
+        print(f"wrote {a.plot}")
+    print(f"({a.n} flights of {a.duration:g} s, {time.perf_counter() - t0:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,417 @@
+"""``fw-iekf`` / ``fw-ekf`` of paper 002 (windcli.filters.se3wind): the SE(3) symmetry of
+Props. 1-2 checked numerically, the Jacobians of both error definitions against central finite
+differences (each filter under its own error, manif style), the inputs formed from a log, the
+profile, missing streams, accuracy on simulated helices and the CLI end to end."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from conftest import ROOT
+from windcli.filters import fw_ekf, fw_iekf, runner, se3wind
+from windcli.flight import Flight, Stream
+
+MODS = {"fw-iekf": fw_iekf, "fw-ekf": fw_ekf}
+MTD2 = ROOT / "calibration" / "mtd2.toml"
+
+
+def _R(q):
+    return se3wind.quat_rot(np.asarray(q, dtype=np.float64))
+
+
+def _q(R):
+    x, y, z, w = Rotation.from_matrix(R).as_quat()
+    return np.array([w, x, y, z])
+
+
+def _log(R):
+    return Rotation.from_matrix(R).as_rotvec()
+
+
+def _random_state(seed):
+    rng = np.random.default_rng(seed)
+    q = Rotation.random(random_state=rng).as_quat()
+    xs = np.concatenate(
+        [rng.normal(0, 50, 3), np.roll(q, 1), rng.normal(0, 8, 3) + [20, 0, 1]]
+        + [rng.normal(0, 0.5, 3), rng.normal(0, 4, 3)]
+    )
+    return xs, rng.normal(0, 3, 3), rng.normal(0, 2, 3)  # state, f_A, m_A
+
+
+def _params(mode, inertia=None):
+    return se3wind.params_array(se3wind.Config(), mode, inertia)
+
+
+def _act(xs, Xg, Rg):
+    """phi_g(x) of eq. 6: (X + X_g, R R_g^T, R_g v_r, R_g omega, V_w)."""
+    out = xs.copy()
+    out[0:3] += Xg
+    out[3:7] = _q(_R(xs[3:7]) @ Rg.T)
+    out[7:10] = Rg @ xs[7:10]
+    out[10:13] = Rg @ xs[10:13]
+    return out
+
+
+# ----------------------------------------------------------------------------- symmetry
+@pytest.mark.parametrize("seed", range(4))
+def test_dynamics_invariant_and_output_equivariant(seed):
+    """Props. 1-2: D phi_g . f(x, u) = f(phi_g(x), psi_g(u)) and h(phi_g(x)) = rho_g(h(x)),
+    for a random g, to rounding. Eq. 1d needs the inertia transformed as R_g I R_g^T."""
+    xs, fa, ma = _random_state(seed)
+    rng = np.random.default_rng(100 + seed)
+    Xg, Rg = rng.normal(0, 100, 3), Rotation.random(random_state=rng).as_matrix()
+    inertia = se3wind.inertia_matrix(se3wind.Config())
+    p = _params(0)
+    pg = _params(0, Rg @ inertia @ Rg.T)
+    xd, vd, wd = se3wind.derivatives(xs, fa, ma, p)
+    xg = _act(xs, Xg, Rg)
+    xdg, vdg, wdg = se3wind.derivatives(xg, Rg @ fa, Rg @ ma, pg)
+    np.testing.assert_allclose(xdg, xd, atol=1e-10)  # d/dt (X + X_g) = X_dot
+    np.testing.assert_allclose(vdg, Rg @ vd, atol=1e-10)  # d/dt (R_g v_r) = R_g v_r_dot
+    np.testing.assert_allclose(wdg, Rg @ wd, atol=1e-10)
+    # d/dt (R R_g^T) = R S(omega) R_g^T must equal R' S(omega') at the transformed state
+    S = lambda a: np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])  # noqa: E731
+    np.testing.assert_allclose(
+        _R(xg[3:7]) @ S(xg[10:13]), _R(xs[3:7]) @ S(xs[10:13]) @ Rg.T, atol=1e-10
+    )
+    # the output (eq. 4) and rho_g (eq. 8)
+    np.testing.assert_allclose(se3wind.meas_model(1, xg), xs[0:3] + Xg, atol=1e-9)
+    np.testing.assert_allclose(_R(se3wind.meas_model(2, xg)), _R(xs[3:7]) @ Rg.T, atol=1e-12)
+    np.testing.assert_allclose(se3wind.meas_model(3, xg), Rg @ xs[7:10], atol=1e-12)
+    np.testing.assert_allclose(se3wind.meas_model(4, xg), Rg @ xs[10:13], atol=1e-12)
+    # without transforming the (anisotropic) inertia eq. 1d is NOT invariant: the check bites
+    _, _, wd_bad = se3wind.derivatives(xg, Rg @ fa, Rg @ ma, p)
+    assert np.abs(wd_bad - Rg @ wd).max() > 1e-3
+    # an isotropic inertia needs no transformation
+    piso = _params(0, 0.3 * np.eye(3))
+    _, _, wdi = se3wind.derivatives(xs, fa, ma, piso)
+    _, _, wdgi = se3wind.derivatives(xg, Rg @ fa, Rg @ ma, piso)
+    np.testing.assert_allclose(wdgi, Rg @ wdi, atol=1e-10)
+
+
+def _err_iekf(xs, xh):
+    Rh = _R(xh[3:7])
+    return np.concatenate(
+        [
+            xs[0:3] - xh[0:3],
+            _log(_R(xs[3:7]) @ Rh.T),
+            Rh @ (xs[7:10] - xh[7:10]),
+            Rh @ (xs[10:13] - xh[10:13]),
+            xs[13:16] - xh[13:16],
+        ]
+    )
+
+
+def _err_ekf(xs, xh):
+    d = xs - xh
+    return np.concatenate([d[0:3], _log(_R(xh[3:7]).T @ _R(xs[3:7])), d[7:16]])
+
+
+ERRORS = {"fw-iekf": _err_iekf, "fw-ekf": _err_ekf}
+
+
+def test_invariant_error_is_invariant_and_the_conventional_is_not():
+    xs, _, _ = _random_state(1)
+    xh, _, _ = _random_state(2)
+    rng = np.random.default_rng(3)
+    Xg, Rg = rng.normal(0, 100, 3), Rotation.random(random_state=rng).as_matrix()
+    for name, inv in (("fw-iekf", True), ("fw-ekf", False)):
+        e0 = ERRORS[name](xs, xh)
+        e1 = ERRORS[name](_act(xs, Xg, Rg), _act(xh, Xg, Rg))
+        assert np.allclose(e0, e1, atol=1e-9) == inv, name
+
+
+def test_invariant_jacobian_depends_only_on_invariants():
+    """The IEKF's A is unchanged by phi_g (inertia transformed with the state); the EKF's
+    changes with the attitude."""
+    xh, _, _ = _random_state(4)
+    rng = np.random.default_rng(5)
+    Xg, Rg = rng.normal(0, 100, 3), Rotation.random(random_state=rng).as_matrix()
+    inertia = se3wind.inertia_matrix(se3wind.Config())
+    for mode, inv in ((0, True), (1, False)):
+        A0 = se3wind.error_jacobian(xh, _params(mode))
+        A1 = se3wind.error_jacobian(_act(xh, Xg, Rg), _params(mode, Rg @ inertia @ Rg.T))
+        assert np.allclose(A0, A1, atol=1e-9) == inv, mode
+
+
+# ----------------------------------------------------------------------------- Jacobians
+def _flow(xs, fa, ma, p, h):
+    """One first-order step of +-h of the nonlinear model (exact rotation)."""
+    xd, vd, wd = se3wind.derivatives(xs, fa, ma, p)
+    out = xs.copy()
+    out[0:3] += h * xd
+    out[7:10] += h * vd
+    out[10:13] += h * wd
+    out[3:7] = _q(_R(xs[3:7]) @ Rotation.from_rotvec(h * xs[10:13]).as_matrix())
+    return out
+
+
+def _fd(f, n, eps):
+    cols = []
+    for j in range(n):
+        e = np.zeros(n)
+        e[j] = eps
+        cols.append((f(e) - f(-e)) / (2 * eps))
+    return np.stack(cols, -1)
+
+
+@pytest.mark.parametrize("name", MODS)
+def test_retract_inverts_error(name):
+    xh, _, _ = _random_state(3)
+    xi = np.random.default_rng(1).normal(0, 0.2, 15)
+    np.testing.assert_allclose(ERRORS[name](MODS[name].retract(xh, xi), xh), xi, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", MODS)
+@pytest.mark.parametrize("seed", range(3))
+def test_error_dynamics_jacobian_vs_central_differences(name, seed):
+    mod = MODS[name]
+    p = mod.params_array(se3wind.Config())
+    xh, fa, ma = _random_state(seed)
+    err, h = ERRORS[name], 1e-5
+
+    def rate(xi):
+        xs = mod.retract(xh, xi)
+        ep = err(_flow(xs, fa, ma, p, h), _flow(xh, fa, ma, p, h))
+        em = err(_flow(xs, fa, ma, p, -h), _flow(xh, fa, ma, p, -h))
+        return (ep - em) / (2 * h)
+
+    A = mod.error_jacobian(xh, p)
+    np.testing.assert_allclose(A, _fd(rate, 15, 1e-4), rtol=1e-4, atol=2e-5)
+    np.testing.assert_allclose(rate(np.zeros(15)), 0, atol=1e-7)
+
+
+def test_the_two_error_dynamics_differ():
+    xh, _, _ = _random_state(0)
+    Ai = fw_iekf.error_jacobian(xh, fw_iekf.params_array(se3wind.Config()))
+    Ae = fw_ekf.error_jacobian(xh, fw_ekf.params_array(se3wind.Config()))
+    assert np.abs(Ai - Ae).max() > 0.5
+    assert np.all(Ai[6:9, 6:9] == 0)  # invariant: the v_r error does not feed itself
+
+
+@pytest.mark.parametrize("name", MODS)
+@pytest.mark.parametrize("kind", [1, 2, 3, 4], ids=se3wind.MEASUREMENTS)
+def test_measurement_jacobian_vs_central_differences(name, kind):
+    mod = MODS[name]
+    xh, _, _ = _random_state(11 + kind)
+
+    def z(xi):
+        return mod.innovation(kind, xh, mod.meas_model(kind, mod.retract(xh, xi)))
+
+    H = mod.meas_jacobian(kind)
+    np.testing.assert_allclose(H, _fd(z, 15, 1e-6), rtol=1e-6, atol=1e-8)
+    # and the output error is exactly the error block, not only to first order
+    xi = np.random.default_rng(kind).normal(0, 0.3, 15)
+    np.testing.assert_allclose(z(xi), H @ xi, atol=1e-10)
+
+
+# ----------------------------------------------------------------------------- inputs, profile
+def test_specific_moment_from_the_gyro():
+    """m_A from the Savitzky-Golay derivative of the gyro matches the simulator's truth: to
+    rounding of the fit without turbulence, to ~6 % (window 0.05 s) in the paper's 0.3 s von
+    Karman gusts (0.11 s: 26 %, 0.21 s: 52 %: hence the short default window)."""
+    from windcli.sim import helix
+
+    inertia = se3wind.inertia_matrix(se3wind.Config())
+    k = slice(50, -50)
+    for wind, tol in (((3.0, -2.0, 0.5), 0.1), (None, 0.1)):
+        r = helix.simulate(seed=2, duration=40, noise=False, wind=wind)
+        s = r.streams
+        t = s["imu"]["t"]
+        gyro = np.stack([s["imu"][f"gyro_{a}"] for a in "xyz"], -1)
+        w, wd = se3wind.angular_acceleration(t, gyro, se3wind.Config().m_a_window)
+        m_a = se3wind.specific_moment(w, wd, inertia)
+        truth = np.stack([s["aero"][f"m_a_{a}"] for a in "xyz"], -1)
+        scale = np.sqrt(np.mean(truth[k] ** 2))
+        err = np.sqrt(np.mean((m_a[k] - truth[k]) ** 2))
+        assert err < tol * scale, (wind, err, scale)
+    # differentiation noise: 3e-3 rad/s white gyro noise at 100 Hz, 5-point quadratic fit
+    noisy = gyro + np.random.default_rng(0).normal(0, 3e-3, gyro.shape)
+    _, wdn = se3wind.angular_acceleration(t, noisy, 0.05)
+    sd = np.std(wdn[k] - wd[k])
+    pred = 3e-3 * np.sqrt(12 / (5 * (5**2 - 1))) / 0.01  # slope noise of a 5-point LS fit
+    assert 0.8 * pred < sd < 1.2 * pred, (sd, pred)
+
+
+def test_profile_toml_agrees_with_config_defaults(tmp_path):
+    cfg = se3wind.Config()
+    prof = se3wind.load_profile(MTD2)
+    for k in ("mass", "Ixx", "Iyy", "Izz", "Ixz"):
+        assert prof[k] == getattr(cfg, k) == se3wind.MTD2_PROFILE[k], k
+    np.testing.assert_array_equal(
+        se3wind.inertia_matrix(se3wind.Config(profile=str(MTD2))), se3wind.inertia_matrix(cfg)
+    )
+    other = tmp_path / "other.toml"
+    other.write_text(
+        '[vehicle]\nname = "x"\nmass = 2.0\n[inertia]\nIxx = 1.0\nIyy = 2.0\nIzz = 3.0\nIxz = 0.0\n'
+    )
+    np.testing.assert_array_equal(
+        se3wind.inertia_matrix(se3wind.Config(profile=str(other))), np.diag([1.0, 2.0, 3.0])
+    )
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[vehicle]\nmass = 2.0\n")
+    with pytest.raises(runner.FilterError, match="not a vehicle profile"):
+        se3wind.inertia_matrix(se3wind.Config(profile=str(bad)))
+
+
+# ----------------------------------------------------------------------------- flights
+@pytest.fixture(scope="module")
+def helix_flight():
+    from windcli.sim.scenarios import run
+
+    r = run("fixedwing-helix", seed=5, duration=50)
+    return r.to_flight(), r.truth_stream()
+
+
+def _without(flight, stream=None, column=None):
+    out = Flight(meta=flight.meta)
+    for name, s in flight.streams.items():
+        if name == stream and column is None:
+            continue
+        cols = {k: v for k, v in s.columns.items() if not (name == stream and k == column)}
+        out.add(Stream(name, cols, s.units, s.attrs))
+    return out
+
+
+@pytest.mark.parametrize("name", MODS)
+def test_missing_air_angles_named(helix_flight, name):
+    f, _ = helix_flight
+    with pytest.raises(runner.FilterError, match="air_angles"):
+        runner.run(name, _without(f, "air_angles"), None)
+    with pytest.raises(runner.FilterError, match="lacks beta"):
+        runner.run(name, _without(f, "air_angles", "beta"), None)
+
+
+def _wind_rmse(est, tr, t_after):
+    t = est["t"]
+    m = t > t_after
+    return np.array(
+        [
+            np.sqrt(np.mean((est[f"wind_{c}"][m] - np.interp(t[m], tr.t, tr[f"wind_{c}"])) ** 2))
+            for c in "ned"
+        ]
+    )
+
+
+@pytest.mark.parametrize("name", MODS)
+def test_constant_wind_noiseless_is_exact(name):
+    """Without turbulence or sensor noise the model is exact: the wind to ~1 cm/s."""
+    from windcli.sim import helix
+
+    r = helix.simulate(seed=1, duration=30, wind=(3.0, -2.0, 0.5), noise=False)
+    est = runner.run(name, r.to_flight(), None)
+    assert np.all(_wind_rmse(est, r.truth_stream(), 5.0) < 0.03)  # measured 0.011 max
+
+
+@pytest.mark.parametrize("name", MODS)
+def test_helix_accuracy_from_the_paper_initial_estimate(helix_flight, name):
+    """The paper's deliberately bad start (Section 5): converged within a few seconds to
+    the turbulence-limited level (the 0.3 s von Karman gusts are faster than the 5 Hz GPS
+    and q_wind can follow). Measured (seed 5): N/E/D RMSE after 10 s about 2.4-3.0 m/s."""
+    f, tr = helix_flight
+    pi = se3wind.PAPER_INITIAL
+    cfg = se3wind.Config(
+        x0_pos=pi["pos"], x0_euler=pi["euler"], x0_vr=pi["vr"], x0_omega=pi["omega"],
+        x0_wind=pi["wind"],
+    )  # fmt: skip
+    est = runner.run(name, f, None, cfg)
+    rm = _wind_rmse(est, tr, 10.0)
+    std = np.array([np.std(tr[f"wind_{c}"]) for c in "ned"])
+    assert np.all(rm < 1.5 * std), (rm, std)
+    assert np.linalg.norm(rm) < 7.0, rm
+    # started ~36 m/s off
+    w0 = np.array([est["wind_n"][0], est["wind_e"][0], est["wind_d"][0]])
+    assert np.linalg.norm(w0 - np.asarray(pi["wind"])) < 1e-9
+    # the ~180 deg attitude error is gone at the first attitude update; afterwards the
+    # paper's zero attitude process noise lets the attitude gain decay and the estimate follows
+    # the integrated gyro bias (2e-3 rad/s in the simulator): measured 5-7 deg RMS per angle
+    t = est["t"]
+    m = t > 1.0
+    for c in ("roll", "pitch", "yaw"):
+        e = np.angle(np.exp(1j * (est[c][m] - np.interp(t[m], tr.t, np.unwrap(tr[c])))))
+        assert np.degrees(np.sqrt(np.mean(e**2))) < 11.0, c
+
+
+def _flags(on):
+    names = ("gps_pos", "attitude", "airdata", "gyro")
+    keys = ("use_gps", "use_attitude", "use_airdata", "use_gyro")
+    return {k: n in on for n, k in zip(names, keys, strict=True)}
+
+
+@pytest.mark.parametrize("kind", se3wind.MEASUREMENTS)
+def test_each_measurement_alone(helix_flight, kind):
+    """Each kind works on its own (asynchronous updates of its own block); GPS alone leaves
+    v_r, omega and the attitude unobserved, and the paper's 1 cm GPS noise then throws them
+    off until the Euler term blows up: reported as a divergence with its time, never written."""
+    f, _ = helix_flight
+    cfg = se3wind.Config(**_flags({kind}))
+    if kind == "gps_pos":
+        with pytest.raises(runner.FilterDiverged, match=r"t = \d"):
+            runner.run("fw-iekf", f, None, cfg, start=5.0, end=10.0)
+        return
+    est = runner.run("fw-iekf", f, None, cfg, start=5.0, end=10.0)
+    block = {"attitude": "roll", "airdata": "vr_x", "gyro": "omega_x"}[kind]
+    assert est[block + "_std"][-1] < 0.1  # P0 = 1: that kind's updates shrink it
+    used = est.attrs["measurements"]
+    assert used[kind]["used"] > 0 and all(used[k]["used"] == 0 for k in used if k != kind)
+
+
+#: measured wind RMSE N/E/D (m/s, seed 5, 15-45 s) with one kind left out
+LEFT_OUT = {
+    ("fw-iekf", "gps_pos"): (3.55, 2.87, 3.09),  # wind from the initial GPS velocity only
+    ("fw-iekf", "attitude"): (17.1, 19.0, 4.4),  # heading drifts: the wind is lost
+    ("fw-iekf", "airdata"): (3.03, 2.99, 3.73),
+    ("fw-iekf", "gyro"): (2.96, 3.06, 4.21),
+    ("fw-ekf", "gps_pos"): (3.55, 2.87, 3.09),
+    ("fw-ekf", "attitude"): (22.2, 21.1, 4.7),
+    ("fw-ekf", "airdata"): (10.3, 16.1, 56.1),  # the EKF does not cope without the probe
+    ("fw-ekf", "gyro"): (3.08, 3.22, 4.19),
+}
+
+
+@pytest.mark.parametrize("name,kind", LEFT_OUT)
+def test_each_measurement_left_out(helix_flight, name, kind):
+    f, tr = helix_flight
+    others = set(se3wind.MEASUREMENTS) - {kind}
+    est = runner.run(name, f, None, se3wind.Config(**_flags(others)), start=5.0, end=45.0)
+    rm = _wind_rmse(est, tr, 15.0)
+    assert np.all(rm < 1.5 * np.asarray(LEFT_OUT[(name, kind)])), (name, kind, rm)
+
+
+def test_iekf_copes_without_the_probe_and_the_ekf_does_not(helix_flight):
+    f, tr = helix_flight
+    cfg = se3wind.Config(**_flags({"gps_pos", "attitude", "gyro"}))
+    ri = _wind_rmse(runner.run("fw-iekf", f, None, cfg, start=5.0, end=45.0), tr, 15.0)
+    re_ = _wind_rmse(runner.run("fw-ekf", f, None, cfg, start=5.0, end=45.0), tr, 15.0)
+    assert np.linalg.norm(ri) < 0.5 * np.linalg.norm(re_), (ri, re_)
+
+
+# ----------------------------------------------------------------------------- CLI end to end
+#: measured on sample_logs/fixedwing_helix.bin (airborne part 3-66 s): speed, N, E, D RMSE
+MEASURED = {"fw-iekf": (2.42, 2.87, 2.89, 4.04), "fw-ekf": (2.44, 2.93, 3.11, 4.00)}
+
+
+def test_cli_estimate_and_compare(tmp_path):
+    from click.testing import CliRunner
+
+    from windcli.cli import main
+
+    out = tmp_path / "est"
+    cr = CliRunner()
+    log = str(ROOT / "sample_logs" / "fixedwing_helix.bin")
+    r = cr.invoke(main, ["estimate", log, "--filter", "fw-iekf,fw-ekf", "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    truth = str(ROOT / "sample_logs" / "fixedwing_helix_truth.parquet")
+    r = cr.invoke(main, ["compare", str(out), "--truth", truth])
+    assert r.exit_code == 0, r.output
+    for name, ref in MEASURED.items():
+        line = next(ln for ln in r.output.splitlines() if ln.startswith(name + " "))
+        v = [float(x) for x in re.findall(r"[-+]?\d+\.\d+", line)]
+        # columns: duration lag speedME speedRMSE NME NRMSE EME ERMSE DME DRMSE ...
+        got = (v[3], v[5], v[7], v[9])
+        for g, m in zip(got, ref, strict=True):
+            assert g < 1.5 * m, (name, got)
