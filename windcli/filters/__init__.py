@@ -11,6 +11,10 @@ FILTERS: dict[str, str] = {
     "tekf": "windcli.filters.tekf",
     "static": "windcli.filters.static",
     "mekf": "windcli.filters.mekf",
+    "v-ukf": "windcli.filters.v_ukf",
+    "va-ukf": "windcli.filters.va_ukf",
+    "fw-iekf": "windcli.filters.fw_iekf",
+    "fw-ekf": "windcli.filters.fw_ekf",
 }
 
 __all__ = ["FILTERS"]

@@ -128,16 +128,10 @@ established) the wind process noise is zero, so the wind stays at its initial va
 method, eq. 19, over the first second) without gaining correlations. Skipped updates are not
 recorded (neither used nor rejected in the runner's counts).
 
-Defaults (Table 2, how its units are read)
-------------------------------------------
-IMU white noises sigma_omega = 3e-3, sigma_a = 3e-2 are continuous densities (rad/s/sqrt(Hz),
-m/s^2/sqrt(Hz): Table 2's "rad/s^{3/2}" read as rad/s per sqrt(Hz)); the bias drives sigma_omega_b
-= 3e-4 rad/s/sqrt(s), sigma_a_b = 1e-2 m/s^2/sqrt(s) and the wind random walk sigma_w = 1e-2
-m/s/sqrt(s) are densities too; tau_omega = 800 s, tau_a = 1000 s are time constants (Table 2
-prints rate units: a slip). GPS (0.1 m/s, 1 m), magnetometer (1e-5 T), baro (1 m), pitot
-(0.3 m/s) and vanes (0.1 rad) are per-sample standard deviations. This is also how
-:mod:`windcli.sim.fixedwing` simulates them. The initial bias stds are the stationary stds
-``sigma sqrt(tau / 2)`` of eqs. 4-5.
+Defaults (Table 2, how its units are read: :mod:`windcli.filters.fixedwing`, which holds what
+the three fixed-wing filters share: the defaults, prepare, the initial state, flight
+establishment). The initial bias stds are the stationary stds ``sigma sqrt(tau / 2)`` of
+eqs. 4-5.
 
 Magnetic field ``b``: ``Config.mag_field`` (NED, tesla) when given; else, when the log has the
 autopilot's ``attitude`` stream, the flight average of ``R_att(t) m(t)`` (the field in the
@@ -165,8 +159,54 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from windcli.filters.common import gate_threshold, gps_ned
-from windcli.filters.runner import KERNEL_OUTPUTS, FilterError, Prepared
+from windcli.filters import fixedwing as fw
+from windcli.filters.fixedwing import (  # noqa: F401  (re-exported: the MEKF's public names)
+    INPUTS,
+    MAG_SCALE,
+    MEAS_DIMS,
+    MEASUREMENTS,
+    N_PARAMS,
+    NEEDS,
+    P_B,
+    P_BFORM,
+    P_BIASCORR,
+    P_COVEVERY,
+    P_GATE,
+    P_GRAV,
+    P_HASPITOT,
+    P_INTERP,
+    P_LPTAU,
+    P_MAXSTEP,
+    P_RAL,
+    P_RB,
+    P_RBE,
+    P_RM,
+    P_RP,
+    P_RV,
+    P_RX,
+    P_SA,
+    P_SBA,
+    P_SBG,
+    P_SG,
+    P_SW,
+    P_TAUA,
+    P_TAUG,
+    P_VMIN,
+    TYPICAL_FIELD,
+    FixedWingConfig,
+    quat_exp,
+    quat_mul,
+    quat_rot,
+    rotmat_to_rotvec,
+    rotvec_to_rotmat,
+    skew,
+)
+from windcli.filters.fixedwing import air_into as _air_into
+from windcli.filters.fixedwing import noise_jacobian_w as _noise_jacobian_w
+from windcli.filters.fixedwing import propagate_state as _propagate_state
+from windcli.filters.fixedwing import rot_into as _rot_into
+from windcli.filters.fixedwing import row_into as _row_into
+from windcli.filters.runner import KERNEL_OUTPUTS, Prepared
 
 NAME = "mekf"
 VEHICLE = "fixedwing"
@@ -174,10 +214,6 @@ DESCRIPTION = (
     "MEKF-Wind of paper 000: quaternion multiplicative EKF, IMU in; GPS, mag, baro, pitot, "
     "AoA/sideslip pseudo-measurements"
 )
-NEEDS = ("imu", "gps")
-INPUTS = ("gyro", "accel")
-MEASUREMENTS = ("gps_vel", "gps_pos", "mag", "baro", "pitot", "alpha", "beta")
-MEAS_DIMS = (3, 3, 3, 1, 1, 1, 1)
 STATES = (
     ("roll", "pitch", "yaw", "vel_n", "vel_e", "vel_d", "pos_n", "pos_e", "pos_d")
     + ("gyro_bias_x", "gyro_bias_y", "gyro_bias_z", "accel_bias_x", "accel_bias_y")
@@ -186,133 +222,16 @@ STATES = (
 STATE_UNITS = (
     ("rad",) * 3 + ("m/s",) * 3 + ("m",) * 3 + ("rad/s",) * 3 + ("m/s^2",) * 3 + ("m/s",) * 3
 )
+G = fw.G  # m/s^2, as the simulator
 NX = 19  # internal state: q (4), v, x, w_b, a_b, w
 NE = 18  # error state: eps_q, dv, dx, dw_b, da_b, dw
-G = 9.80665  # m/s^2, as the simulator
-#: a typical total field (T) used to scale a normalised (unit "1") magnetometer stream
-TYPICAL_FIELD = 4.6e-5
-
-# parameter array layout
-P_SG, P_SA, P_SBG, P_SBA, P_SW, P_TAUG, P_TAUA, P_GRAV = 0, 1, 2, 3, 4, 5, 6, 7
-P_RV, P_RX, P_RM, P_RB, P_RP, P_RAL, P_RBE = 8, 11, 14, 15, 16, 17, 18
-P_B, P_VMIN, P_LPTAU, P_HASPITOT = 19, 22, 23, 24
-P_GATE, P_MAXSTEP, P_BIASCORR, P_BFORM, P_COVEVERY, P_INTERP = 25, 32, 33, 34, 35, 36
-N_PARAMS = 37
-
-_MAG_SCALE = {
-    "gauss": 1e-4,
-    "g": 1e-4,
-    "mgauss": 1e-7,
-    "milligauss": 1e-7,
-    "mg": 1e-7,
-    "t": 1.0,
-    "tesla": 1.0,
-    "mt": 1e-3,
-    "ut": 1e-6,
-    "µt": 1e-6,
-    "nt": 1e-9,
-    "1": TYPICAL_FIELD,
-    "": TYPICAL_FIELD,
-}
 
 
 @dataclass
-class Config:
-    """MEKF-Wind settings; defaults from paper 000 Table 2 (module docstring: how its units are
-    read).
-
-    Attributes
-    ----------
-    sigma_gyro : float
-        Gyro white-noise density (eq. 1), rad/s/sqrt(Hz).
-    sigma_accel : float
-        Accelerometer white-noise density (eq. 2), m/s^2/sqrt(Hz).
-    sigma_gyro_bias, sigma_accel_bias : float
-        Driving-noise densities of the Gauss-Markov biases (eqs. 4-5), rad/s/sqrt(s) and
-        m/s^2/sqrt(s).
-    sigma_wind : float
-        Wind random-walk density (eq. 6) once the flight is established, m/s/sqrt(s).
-    tau_gyro, tau_accel : float
-        Bias time constants (eqs. 4-5), s.
-    gps_vel_std : tuple
-        GPS velocity noise N, E, D (eq. 11), m/s.
-    gps_pos_std : tuple
-        GPS position noise N, E, D (eq. 12), m.
-    mag_std : float
-        Magnetometer noise per body axis (eq. 13), T.
-    baro_std : float
-        Barometric altitude noise (eq. 14), m.
-    pitot_std : float
-        Pitot (body-x airspeed) noise (eq. 22), m/s.
-    alpha_std, beta_std : float
-        Vane noises (eqs. 16-17), rad.
-    airspeed_min : float
-        Flight-established threshold on the (low-passed) pitot airspeed, m/s (Section IV).
-    airspeed_filter_tau : float
-        Time constant of that low-pass, s.
-    beta_form : str
-        ``"quadratic"`` (eq. 24, the paper's) or ``"linear"`` (``[sin y, -cos y, 0] v_a = 0``).
-    bias_correction : bool
-        Appendix C bias corrections and exact noise variances of the angle pseudo-measurements
-        (module docstring); False: plain transformed measurements (paper Section V).
-    mag_field : tuple or None
-        Earth field, NED, T; None: from the log (module docstring).
-    mag_declination : float
-        Declination (rad, east positive) applied to the TRIAD-derived field (no attitude
-        stream, no ``mag_field``).
-    use_mag, use_baro, use_pitot, use_alpha, use_beta : bool
-        Use these measurements when the log has them.
-    p0_std : tuple
-        Initial std of attitude (rad, per NED axis), velocity (m/s), position (m), gyro bias
-        (rad/s), accel bias (m/s^2), wind (m/s). The bias entries are the stationary stds
-        ``sigma sqrt(tau / 2)``.
-    wind0 : tuple or None
-        Initial wind, NED m/s; None: direct method (GPS velocity minus the rotated air
-        velocity, eq. 19) over the first ``init_window`` s when a pitot reads above
-        ``airspeed_min``, else zero.
-    init_window : float
-        Window of the initial attitude (TRIAD) and wind (direct method) averages, s.
-    gate_probability : float
-        Reject an update whose NIS exceeds the chi-square(dim) quantile of ``1 - p`` (0: none).
-    max_step : float
-        Longest propagation step, s (longer gaps between events are subdivided).
-    interpolate_inputs : bool
-        Over each step use the IMU samples interpolated linearly at the step's midpoint (the
-        next sample is at most one IMU period ahead); False: hold each sample until the next
-        (zero-order hold, which lags the attitude by half a sample period in turns).
+class Config(FixedWingConfig):
+    """MEKF-Wind settings: those of every fixed-wing filter, defaults from paper 000 Table 2
+    (:class:`windcli.filters.fixedwing.FixedWingConfig`, where each attribute is described).
     """
-
-    sigma_gyro: float = 3e-3
-    sigma_accel: float = 3e-2
-    sigma_gyro_bias: float = 3e-4
-    sigma_accel_bias: float = 1e-2
-    sigma_wind: float = 1e-2
-    tau_gyro: float = 800.0
-    tau_accel: float = 1000.0
-    gps_vel_std: tuple[float, float, float] = (0.1, 0.1, 0.1)
-    gps_pos_std: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    mag_std: float = 1e-5
-    baro_std: float = 1.0
-    pitot_std: float = 0.3
-    alpha_std: float = 0.1
-    beta_std: float = 0.1
-    airspeed_min: float = 10.0
-    airspeed_filter_tau: float = 1.0
-    beta_form: str = "quadratic"
-    bias_correction: bool = True
-    mag_field: tuple[float, float, float] | None = None
-    mag_declination: float = 0.0
-    use_mag: bool = True
-    use_baro: bool = True
-    use_pitot: bool = True
-    use_alpha: bool = True
-    use_beta: bool = True
-    p0_std: tuple[float, ...] = (0.05, 0.2, 1.0, 6e-3, 0.22, 2.0)
-    wind0: tuple[float, float, float] | None = None
-    init_window: float = 1.0
-    gate_probability: float = 1e-4
-    max_step: float = 0.05
-    interpolate_inputs: bool = True
 
 
 def needs(calibration) -> tuple[str, ...]:
@@ -320,106 +239,21 @@ def needs(calibration) -> tuple[str, ...]:
     return NEEDS
 
 
-# ----------------------------------------------------------------------------- numpy helpers
-def skew(a) -> np.ndarray:
-    """S(a), the cross-product matrix: S(a) b = a x b."""
-    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-
-
-def rotvec_to_rotmat(th) -> np.ndarray:
-    """exp(S(th)) (Rodrigues)."""
-    th = np.asarray(th, dtype=np.float64)
-    a = float(np.linalg.norm(th))
-    K = skew(th)
-    if a < 1e-12:
-        return np.eye(3) + K
-    return np.eye(3) + math.sin(a) / a * K + (1 - math.cos(a)) / a**2 * K @ K
-
-
-def rotmat_to_rotvec(R) -> np.ndarray:
-    """log(R) as a rotation vector."""
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_matrix(R).as_rotvec()
-
-
-def _rot_to_quat(R) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
-    x, y, z, w = Rotation.from_matrix(R).as_quat()
-    return np.array([w, x, y, z])
-
-
-def _triad(f_body, m_body, f_ned, m_ned) -> np.ndarray:
-    """Body -> NED rotation from two vector pairs (the specific force first: trusted most)."""
-
-    def frame(a, b):
-        u1 = np.asarray(a, dtype=np.float64) / np.linalg.norm(a)
-        u2 = np.cross(u1, b)
-        u2 /= np.linalg.norm(u2)
-        return np.column_stack([u1, u2, np.cross(u1, u2)])
-
-    return frame(f_ned, m_ned) @ frame(f_body, m_body).T
-
-
 # ----------------------------------------------------------------------------- prepare
 def params_array(config: Config, b_ref=(2.4e-5, 0.0, 4.0e-5), has_pitot=True) -> np.ndarray:
     """The flat float64 parameter array of the kernel (layout: the ``P_*`` offsets)."""
-    if config.beta_form not in ("quadratic", "linear"):
-        raise FilterError(f"beta_form must be 'quadratic' or 'linear', not {config.beta_form!r}")
-    for name in ("tau_gyro", "tau_accel"):
-        if not getattr(config, name) > 0:
-            raise FilterError(f"Config.{name} must be > 0 s")
-    p = np.zeros(N_PARAMS)
-    p[P_SG], p[P_SA] = config.sigma_gyro, config.sigma_accel
-    p[P_SBG], p[P_SBA], p[P_SW] = config.sigma_gyro_bias, config.sigma_accel_bias, config.sigma_wind
-    p[P_TAUG], p[P_TAUA], p[P_GRAV] = config.tau_gyro, config.tau_accel, G
-    p[P_RV : P_RV + 3] = config.gps_vel_std
-    p[P_RX : P_RX + 3] = config.gps_pos_std
-    p[P_RM], p[P_RB], p[P_RP] = config.mag_std, config.baro_std, config.pitot_std
-    p[P_RAL], p[P_RBE] = config.alpha_std, config.beta_std
-    p[P_B : P_B + 3] = np.asarray(b_ref, dtype=np.float64)
-    p[P_VMIN], p[P_LPTAU] = config.airspeed_min, config.airspeed_filter_tau
-    p[P_HASPITOT] = 1.0 if has_pitot else 0.0
-    for k, d in enumerate(MEAS_DIMS):
-        p[P_GATE + k] = gate_threshold(config.gate_probability, d)
-    p[P_MAXSTEP] = config.max_step
-    p[P_BIASCORR] = 1.0 if config.bias_correction else 0.0
-    p[P_BFORM] = 0.0 if config.beta_form == "quadratic" else 1.0
-    p[P_INTERP] = 1.0 if config.interpolate_inputs else 0.0
-    return p
-
-
-def _rows(name, cols, dropped, ok_extra=None):
-    """[t, cols...] rows, the non-finite ones dropped and counted under ``name``."""
-    a = np.column_stack([np.asarray(c, dtype=np.float64) for c in cols])
-    ok = np.all(np.isfinite(a), axis=1)
-    if ok_extra is not None:
-        ok &= ok_extra
-    dropped[name] = int(np.count_nonzero(~ok))
-    return a[ok]
-
-
-def _dead(values) -> str | None:
-    """Why a sensor column looks dead (all equal: zeros or stuck), or None."""
-    v = np.asarray(values, dtype=np.float64)
-    v = v[np.isfinite(v)]
-    if v.size == 0:
-        return "no finite sample"
-    if np.ptp(v) == 0.0:
-        return f"constant {v[0]:g} over all {v.size} samples (dead or disconnected sensor)"
-    return None
+    return fw.params_array(config, b_ref, has_pitot)
 
 
 def prepare(flight, calibration, config: Config) -> Prepared:
-    """Vectorised preparation of one log for the kernel.
+    """Vectorised preparation of one log for the kernel
+    (:func:`windcli.filters.fixedwing.prepare_streams`), then :func:`initial_state`.
 
     Parameters
     ----------
     flight : Flight
-        Needs ``imu`` (gyro rad/s, specific force m/s^2) and ``gps``; uses ``mag``, ``baro``
-        (``alt``, m), ``airspeed`` (m/s), ``air_angles`` (``alpha``, ``beta``, rad, either may
-        be absent) and ``attitude`` (initialisation only) when present.
+        Needs ``imu`` and ``gps``; uses ``mag``, ``baro``, ``airspeed``, ``air_angles`` and
+        ``attitude`` (initialisation only) when present.
     calibration
         Ignored (the fixed-wing filter has none); may be None.
     config : Config or None
@@ -428,147 +262,12 @@ def prepare(flight, calibration, config: Config) -> Prepared:
     Returns
     -------
     Prepared
-        ``inputs`` t, gyro, accel (rows with a non-finite value dropped); ``measurements``
-        rows ``[t, values...]`` per kind: gps_vel (m/s), gps_pos (m NED), mag (T, body),
-        baro (down position, m), pitot (m/s), alpha, beta (rad); ``x0``, ``P0``, ``params``
-        from :func:`initial_state`. ``info["dropped"]`` counts the rows dropped per kind
-        (non-finite, or GPS without a 3-D fix); ``info["warnings"]`` names the streams dropped
-        as dead (all samples equal, e.g. an unplugged pitot reading 0, or never above 1 m/s)
-        and other degradations.
+        Inputs and measurement rows (see ``prepare_streams``), ``x0``, ``P0`` and ``params``.
     """
     config = config if config is not None else Config()
-    imu = flight["imu"]
-    warnings: list[str] = []
-    dropped: dict[str, int] = {}
-    cols = [imu.t] + [imu[f"gyro_{a}"] for a in "xyz"] + [imu[f"accel_{a}"] for a in "xyz"]
-    a = _rows("input", cols, dropped)
-    if len(a) < 2:
-        raise FilterError("the imu stream has fewer than 2 finite samples")
-    t, gyro, acc = a[:, 0].copy(), a[:, 1:4].copy(), a[:, 4:7].copy()
-    meas: dict[str, np.ndarray] = {}
-
-    gps = flight["gps"]
-    tg, pos = gps_ned(flight)
-    fix_ok = None
-    if "fix" in gps:
-        fix = np.asarray(gps["fix"], dtype=np.float64)
-        fix_ok = ~(fix < 3)  # 0-1 no fix, 2 a 2-D fix (no height); NaN = unknown: kept
-    meas["gps_pos"] = _rows("gps_pos", [tg, pos[:, 0], pos[:, 1], pos[:, 2]], dropped, fix_ok)
-    if all(f"vel_{c}" in gps for c in "ned"):
-        vcols = [gps.t] + [gps[f"vel_{c}"] for c in "ned"]
-        meas["gps_vel"] = _rows("gps_vel", vcols, dropped, fix_ok)
-    else:
-        warnings.append("gps has no vel_n/e/d: no GPS velocity updates")
-    if len(meas["gps_pos"]) == 0:
-        raise FilterError("the gps stream has no finite position with a 3-D fix")
-
-    mag_rows = None
-    if "mag" in flight:
-        mg = flight["mag"]
-        unit = str(mg.units.get("mag_x", "gauss")).strip().lower()
-        if unit not in _MAG_SCALE:
-            raise FilterError(f"mag stream unit {unit!r} unknown (expected gauss, T, uT ...)")
-        mcols = [mg.t] + [np.asarray(mg[f"mag_{c}"], float) * _MAG_SCALE[unit] for c in "xyz"]
-        mm = _rows("mag", mcols, dropped)
-        nz = np.linalg.norm(mm[:, 1:], axis=1) > 0  # an all-zero sample is an error sentinel
-        dropped["mag"] += int(np.count_nonzero(~nz))
-        mm = mm[nz]
-        why = _dead(np.linalg.norm(mm[:, 1:], axis=1)) if len(mm) else "no finite sample"
-        if why:
-            warnings.append(f"mag dropped: {why}")
-        else:
-            mag_rows = mm
-            if config.use_mag:
-                meas["mag"] = mm
-            if unit in ("1", ""):
-                warnings.append(f"mag is normalised: scaled by {TYPICAL_FIELD} T")
-
-    info_baro_offset = None
-    if "baro" in flight and config.use_baro:
-        br = flight["baro"]
-        if "alt" in br:
-            bb = _rows("baro", [br.t, br["alt"]], dropped)
-            why = _dead(bb[:, 1]) if len(bb) else "no finite sample"
-            if why:
-                warnings.append(f"baro dropped: {why}")
-            else:
-                # eq. 14 as a down position: the barometric altitude minus its datum, the
-                # median offset to the GPS height over the whole log (an offset error is a
-                # bias the state does not model: a short window would leave ~0.2 m of it)
-                gp = meas["gps_pos"]
-                inside = (gp[:, 0] >= bb[0, 0]) & (gp[:, 0] <= bb[-1, 0])
-                if not inside.any():
-                    inside = np.ones(len(gp), bool)
-                hb = np.interp(gp[inside, 0], bb[:, 0], bb[:, 1])
-                off = float(np.median(hb + gp[inside, 3]))
-                info_baro_offset = off
-                meas["baro"] = np.column_stack([bb[:, 0], off - bb[:, 1]])
-
-    if "airspeed" in flight and config.use_pitot:
-        ar = flight["airspeed"]
-        col = "airspeed" if "airspeed" in ar else None
-        if col is None:
-            warnings.append("airspeed stream has no 'airspeed' column: no pitot updates")
-        else:
-            pr = _rows("pitot", [ar.t, ar[col]], dropped)
-            why = _dead(pr[:, 1]) if len(pr) else "no finite sample"
-            if why is None and np.nanmax(np.abs(pr[:, 1])) < 1.0:
-                why = "never above 1 m/s"
-            if why:
-                warnings.append(f"airspeed (pitot) dropped: {why}")
-            else:
-                meas["pitot"] = pr
-
-    if "air_angles" in flight:
-        aa = flight["air_angles"]
-        for kind, use in (("alpha", config.use_alpha), ("beta", config.use_beta)):
-            if kind not in aa or not use:
-                continue
-            rr = _rows(kind, [aa.t, aa[kind]], dropped)
-            why = _dead(rr[:, 1]) if len(rr) else "no finite sample"
-            if why:
-                warnings.append(f"air_angles.{kind} dropped: {why}")
-            else:
-                meas[kind] = rr
-
-    att = None
-    if "attitude" in flight and all(c in flight["attitude"] for c in ("roll", "pitch", "yaw")):
-        at = flight["attitude"]
-        ar_ = np.column_stack([at.t, at["roll"], at["pitch"], at["yaw"]]).astype(np.float64)
-        ar_ = ar_[np.all(np.isfinite(ar_), axis=1)]
-        ar_[:, 3] = np.unwrap(ar_[:, 3])  # interpolated below: no 2 pi jumps
-        att = ar_ if len(ar_) else None
-
-    info = {
-        "dropped": dropped,
-        "warnings": warnings,
-        "imu": np.column_stack([t, acc]),
-        "mag": mag_rows,
-        "att": att,
-        "baro_offset": info_baro_offset,
-        "config": config,
-    }
-    inputs = {"t": t, "gyro": gyro, "accel": acc}
-    prep = Prepared(inputs, meas, np.zeros(NX), np.eye(NE), np.zeros(N_PARAMS))
-    prep.info = info
-    prep.x0 = initial_state(prep, float(t[0]), config)
+    prep = fw.prepare_streams(flight, config, NX, NE)
+    prep.x0 = initial_state(prep, float(prep.inputs["t"][0]), config)
     return prep
-
-
-def _at(a, t0):
-    """Row values of [t, ...] array ``a`` interpolated at t0 (held at the ends)."""
-    return np.array([np.interp(t0, a[:, 0], a[:, 1 + j]) for j in range(a.shape[1] - 1)])
-
-
-def _window_mean(a, t0, width):
-    w = (a[:, 0] >= t0) & (a[:, 0] <= t0 + width)
-    return a[w, 1:].mean(axis=0) if w.any() else _at(a, t0)
-
-
-def _euler_rot(roll, pitch, yaw):
-    from windcli.geometry import euler_to_rotmat
-
-    return np.asarray(euler_to_rotmat(roll, pitch, yaw), dtype=np.float64)
 
 
 def initial_state(prep: Prepared, t0: float, config: Config) -> np.ndarray:
@@ -577,154 +276,26 @@ def initial_state(prep: Prepared, t0: float, config: Config) -> np.ndarray:
     Parameters
     ----------
     prep : Prepared
-        From :func:`prepare` (its ``info`` holds the IMU, mag and attitude rows used here).
+        From :func:`prepare`.
     t0 : float
         Time of the first event, s (log clock).
     config : Config
-        Settings (``p0_std``, ``wind0``, ``mag_field``, ``init_window`` ...).
+        Settings.
 
     Returns
     -------
     ndarray (19,)
-        ``[q, v, x, w_b, a_b, w]``: attitude from the attitude stream (else TRIAD of the
-        GPS-compensated specific force and the magnetometer, else level with the GPS course),
-        GPS velocity and position at t0, zero biases, wind from ``wind0`` or the direct
-        method (eq. 19) over ``init_window`` s.
+        ``[q, v, x, w_b, a_b, w]`` (:func:`windcli.filters.fixedwing.initial_navigation`); P0
+        diagonal in the error coordinates (the left NED attitude error per axis).
     """
     config = config if config is not None else Config()
-    info, meas = prep.info, prep.measurements
-    W = max(float(config.init_window), 1e-3)
-    gp = meas["gps_pos"]
-    gv = meas.get("gps_vel")
-    v0 = _at(gv, t0) if gv is not None and len(gv) else np.zeros(3)
-    # NED acceleration over the window from the GPS velocity (compensates the TRIAD's
-    # specific force when the aircraft is already manoeuvring)
-    a_ned = np.zeros(3)
-    if gv is not None and len(gv) >= 2:
-        v1 = _at(gv, t0 + W)
-        a_ned = (v1 - v0) / W
-    f_ned = a_ned - np.array([0.0, 0.0, G])
-    f_body = _window_mean(info["imu"], t0, W)
-    mag = info["mag"]
-    p0 = np.asarray(config.p0_std, dtype=np.float64)
-    att_var = np.full(3, p0[0] ** 2)
-    if info["att"] is not None:
-        r, p_, y = _at(info["att"], t0)
-        R0 = _euler_rot(r, p_, y)[0]
-    elif mag is not None:
-        m_ned = (
-            np.asarray(config.mag_field, dtype=np.float64)
-            if config.mag_field is not None
-            else np.array([math.cos(config.mag_declination), math.sin(config.mag_declination), 0.0])
-        )
-        R0 = _triad(-f_body, _window_mean(mag, t0, W), -f_ned, m_ned)
-    else:
-        # no heading reference: level attitude from the specific force, yaw along the GPS
-        # course (the crab angle unknown: a wide yaw uncertainty)
-        yaw = math.atan2(v0[1], v0[0]) if np.hypot(v0[0], v0[1]) > 3.0 else 0.0
-        m_ned = np.array([math.cos(yaw), math.sin(yaw), 0.0])
-        Ry = _euler_rot(0.0, 0.0, yaw)[0]
-        R0 = _triad(-f_body, Ry.T @ m_ned, -f_ned, m_ned)
-        att_var[2] = 0.5**2
-    q0 = _rot_to_quat(R0)
-    q0 /= np.linalg.norm(q0)
-    # magnetic field reference (T, NED)
-    if config.mag_field is not None:
-        b = np.asarray(config.mag_field, dtype=np.float64)
-    elif mag is not None and info["att"] is not None:
-        at = info["att"]
-        tm = mag[:, 0]
-        sel = (tm >= at[0, 0]) & (tm <= at[-1, 0])
-        if not sel.any():
-            sel = np.ones(len(tm), bool)
-        Rm = _euler_rot(*(np.interp(tm[sel], at[:, 0], at[:, j]) for j in (1, 2, 3)))
-        b = np.einsum("nij,nj->i", Rm, mag[sel, 1:]) / np.count_nonzero(sel)
-    elif mag is not None:
-        # the first second's mean sample in NED (its strength and inclination), its
-        # horizontal part turned to the declination (the TRIAD's own heading reference)
-        b = R0 @ _window_mean(mag, t0, W)
-        h = math.hypot(b[0], b[1])
-        b = np.array(
-            [h * math.cos(config.mag_declination), h * math.sin(config.mag_declination), b[2]]
-        )
-    else:
-        b = np.array([2.4e-5, 0.0, 4.0e-5])  # unused: no magnetometer updates
-    # initial wind
-    if config.wind0 is not None:
-        w0 = np.asarray(config.wind0, dtype=np.float64)
-    else:
-        w0 = np.zeros(3)
-        pt = meas.get("pitot")
-        if pt is not None and gv is not None and len(gv):
-            sel = (pt[:, 0] >= t0) & (pt[:, 0] <= t0 + W)
-            if sel.any() and np.median(pt[sel, 1]) > config.airspeed_min:
-                ts = pt[sel, 0]
-                u = pt[sel, 1]
-                al = meas.get("alpha")
-                be = meas.get("beta")
-                ta = np.interp(ts, al[:, 0], al[:, 1]) if al is not None and len(al) else 0.0 * u
-                tb = np.interp(ts, be[:, 0], be[:, 1]) if be is not None and len(be) else 0.0 * u
-                va = np.stack([u, u * np.tan(tb), u * np.tan(ta)], -1)
-                vg = np.stack([np.interp(ts, gv[:, 0], gv[:, 1 + j]) for j in range(3)], -1)
-                w0 = (vg - va @ R0.T).mean(axis=0)
-    x0 = np.zeros(NX)
-    x0[0:4] = q0
-    x0[4:7] = v0
-    x0[7:10] = _at(gp, t0)
-    x0[16:19] = w0
-    prep.params = params_array(config, b, has_pitot="pitot" in meas)
-    s = np.concatenate([att_var, np.repeat(p0[1:] ** 2, 3)])
-    prep.P0 = np.diag(s)
+    x0, var, b = fw.initial_navigation(prep, t0, config)
+    prep.params = params_array(config, b, has_pitot="pitot" in prep.measurements)
+    prep.P0 = np.diag(var)
     return x0
 
 
 # ----------------------------------------------------------------------------- numba model
-@njit(cache=True, error_model="numpy")
-def _rot_into(R, q):
-    """R(q) body -> NED written into the 3 x 3 work array R."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    R[0, 0] = 1 - 2 * (y * y + z * z)
-    R[0, 1] = 2 * (x * y - w * z)
-    R[0, 2] = 2 * (x * z + w * y)
-    R[1, 0] = 2 * (x * y + w * z)
-    R[1, 1] = 1 - 2 * (x * x + z * z)
-    R[1, 2] = 2 * (y * z - w * x)
-    R[2, 0] = 2 * (x * z - w * y)
-    R[2, 1] = 2 * (y * z + w * x)
-    R[2, 2] = 1 - 2 * (x * x + y * y)
-
-
-@njit(cache=True, error_model="numpy")
-def quat_mul(a, b):
-    """Hamilton product a * b (scalar first)."""
-    out = np.empty(4)
-    out[0] = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3]
-    out[1] = a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2]
-    out[2] = a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1]
-    out[3] = a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0]
-    return out
-
-
-@njit(cache=True, error_model="numpy")
-def quat_exp(th):
-    """Unit quaternion of the rotation vector th (rad)."""
-    a = math.sqrt(th[0] ** 2 + th[1] ** 2 + th[2] ** 2)
-    q = np.empty(4)
-    q[0] = math.cos(0.5 * a)
-    s = 0.5 - a * a / 48.0 if a < 1e-6 else math.sin(0.5 * a) / a
-    for i in range(3):
-        q[1 + i] = s * th[i]
-    return q
-
-
-@njit(cache=True, error_model="numpy")
-def quat_rot(q):
-    """R(q) (3 x 3), body -> NED."""
-    R = np.empty((3, 3))
-    _rot_into(R, q)
-    return R
-
-
 @njit(cache=True, error_model="numpy")
 def model_rates(xs, gyro, accel, noise, p):
     """Rates of the nonlinear model (eqs. 1-6) at ``xs`` with the 15 noises of eq. 7.
@@ -803,54 +374,6 @@ def noise_jacobian(xs):
 
 
 @njit(cache=True, error_model="numpy")
-def _propagate_state(xs, R, gyro, accel, p, dt, eg, ea):
-    """Exact integration of eqs. 1-6 (zero noise) over dt with the sample held constant;
-    ``eg, ea = exp(-dt / tau)`` of the two biases."""
-    w0, w1, w2 = (gyro[0] - xs[10]) * dt, (gyro[1] - xs[11]) * dt, (gyro[2] - xs[12]) * dt
-    f0, f1, f2 = accel[0] - xs[13], accel[1] - xs[14], accel[2] - xs[15]
-    th2 = w0 * w0 + w1 * w1 + w2 * w2
-    if th2 < 1e-8:  # series of the left-Jacobian coefficients
-        c1 = 0.5 - th2 / 24.0
-        c2 = 1.0 / 6.0 - th2 / 120.0
-    else:
-        th = math.sqrt(th2)
-        c1 = (1.0 - math.cos(th)) / th2
-        c2 = (th - math.sin(th)) / (th2 * th)
-    # J(phi) f = f + c1 phi x f + c2 phi x (phi x f)
-    a0 = w1 * f2 - w2 * f1
-    a1 = w2 * f0 - w0 * f2
-    a2 = w0 * f1 - w1 * f0
-    b0 = w1 * a2 - w2 * a1
-    b1 = w2 * a0 - w0 * a2
-    b2 = w0 * a1 - w1 * a0
-    j0 = f0 + c1 * a0 + c2 * b0
-    j1 = f1 + c1 * a1 + c2 * b1
-    j2 = f2 + c1 * a2 + c2 * b2
-    g = p[P_GRAV]
-    for i in range(3):
-        dvi = (R[i, 0] * j0 + R[i, 1] * j1 + R[i, 2] * j2) * dt
-        ai = R[i, 0] * f0 + R[i, 1] * f1 + R[i, 2] * f2 + (g if i == 2 else 0.0)
-        xs[7 + i] += xs[4 + i] * dt + 0.5 * ai * dt * dt
-        xs[4 + i] += dvi
-    xs[6] += g * dt
-    for i in range(3):
-        xs[10 + i] *= eg
-        xs[13 + i] *= ea
-    # q <- q * exp(phi), written out (no temporaries in the hot loop)
-    th = math.sqrt(th2)
-    c = math.cos(0.5 * th)
-    sn = 0.5 - th2 / 48.0 if th < 1e-6 else math.sin(0.5 * th) / th
-    e1, e2, e3 = sn * w0, sn * w1, sn * w2
-    a0, a1, a2, a3 = xs[0], xs[1], xs[2], xs[3]
-    q0 = a0 * c - a1 * e1 - a2 * e2 - a3 * e3
-    q1 = a0 * e1 + a1 * c + a2 * e3 - a3 * e2
-    q2 = a0 * e2 - a1 * e3 + a2 * c + a3 * e1
-    q3 = a0 * e3 + a1 * e2 - a2 * e1 + a3 * c
-    n = 1.0 / math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
-    xs[0], xs[1], xs[2], xs[3] = q0 * n, q1 * n, q2 * n, q3 * n
-
-
-@njit(cache=True, error_model="numpy")
 def _f_times(G, In, Rdt, B, dt, eg, ea):
     """G = F In with F = A dt on its structure (module docstring): ``Rdt = R dt`` (the -R
     blocks of eps_q / dw_b and dv / da_b), ``B = -S(R f) dt`` (dv / eps_q), ``dt`` (dx / dv),
@@ -923,39 +446,7 @@ def _propagate(xs, P, gyro, accel, p, dt, wind_on, R, Rdt, B, G, M):
 
 
 # ----------------------------------------------------------------------------- measurements
-# Work vector W (length 12) of the airspeed kinds: W[0:3] = v~ = v - w (NED), W[3:6] = v_a =
-# R^T v~ (body), W[6:9] the body row c of H (c^T d v_a), W[9:12] E[v_a] (bias corrections).
-
-
-@njit(cache=True, error_model="numpy")
-def _air_into(W, xs, R):
-    """W[0:3] = v~ = v - w (NED), W[3:6] = v_a = R^T v~ (body, eqs. 19 and 22)."""
-    for i in range(3):
-        W[i] = xs[4 + i] - xs[16 + i]
-    for i in range(3):
-        W[3 + i] = R[0, i] * W[0] + R[1, i] * W[1] + R[2, i] * W[2]
-
-
-@njit(cache=True, error_model="numpy")
-def _row_into(W, k, y, p):
-    """The airspeed kind k at v_a = W[3:6]: writes the body row of H into W[6:9] (``e_1`` for
-    the pitot, ``C^T`` for alpha and the linear beta, ``2 B v_a`` for the quadratic beta) and
-    returns h (``u_a``, ``C v_a`` or ``v_a^T B v_a``; eqs. 22-26)."""
-    u, v, w = W[3], W[4], W[5]
-    W[6], W[7], W[8] = 0.0, 0.0, 0.0
-    if k == 5:
-        W[6] = 1.0
-        return u
-    s, co = math.sin(y), math.cos(y)
-    if k == 6:
-        W[6], W[8] = s, -co
-        return s * u - co * w
-    if p[P_BFORM] != 0.0:  # linear beta
-        W[6], W[7] = s, -co
-        return s * u - co * v
-    b0, b1 = s * s, -co * co
-    W[6], W[7] = 2.0 * b0 * u, 2.0 * b1 * v
-    return b0 * u * u + b1 * v * v
+# Work vector W (length 12): :mod:`windcli.filters.fixedwing` (air data section).
 
 
 @njit(cache=True, error_model="numpy")
@@ -1037,17 +528,6 @@ def angle_noise_jacobian(k, xs, y, p):
 
 
 @njit(cache=True, error_model="numpy")
-def _noise_jacobian_w(W, k, y, p):
-    u, v, w = W[3], W[4], W[5]
-    s, co = math.sin(y), math.cos(y)
-    if k == 6:
-        return -(co * u + s * w)
-    if p[P_BFORM] != 0.0:
-        return -(co * u + s * v)
-    return -math.sin(2.0 * y) * (u * u + v * v)
-
-
-@njit(cache=True, error_model="numpy")
 def _mean_air_into(W, P, R):
     """W[9:12] = E[v_a] to second order in P for z = z_hat (+) e, e ~ N(0, P) (Appendix C,
     eqs. 58-61 completed): v_a_hat + R^T (1/2 (P_qq - tr(P_qq) I) v~ - vee(C^T - C)),
@@ -1078,17 +558,15 @@ def _angle_corrections_w(W, k, P, y, p, R):
     """(state_term, noise_bias, noise_var) of angle kind k (:func:`angle_corrections`) with W
     holding v~, v_a (``_air_into``); no allocation."""
     _mean_air_into(W, P, R)
-    sig = p[P_RAL] if k == 6 else p[P_RBE]
-    s2 = sig * sig
     s, co = math.sin(y), math.cos(y)
     u, v, w = W[3], W[4], W[5]
     du, dv, dw = W[9] - u, W[10] - v, W[11] - w
     if k == 6:
-        var = (u * u + w * w) * 0.5 * (-math.expm1(-2.0 * s2))
-        return s * du - co * dw, 0.0, var
+        bias, var = fw.angle_noise_moments(k, u, w, p)
+        return s * du - co * dw, bias, var
     if p[P_BFORM] != 0.0:
-        var = (u * u + v * v) * 0.5 * (-math.expm1(-2.0 * s2))
-        return s * du - co * dv, 0.0, var
+        bias, var = fw.angle_noise_moments(k, u, v, p)
+        return s * du - co * dv, bias, var
     # quadratic beta: E[v_a^T B v_a] = E[v_a]^T B E[v_a] + tr(B Cov(v_a)), Cov = J P J^T with
     # rows i = 0, 1 of J = R^T [S(v~), I, 0, 0, 0, -I]: j_i = (r_i x v~, r_i, -r_i), r_i = R[:, i]
     b0, b1 = s * s, -co * co
@@ -1110,17 +588,8 @@ def _angle_corrections_w(W, k, P, y, p, R):
                 acc += 2.0 * ja * rb * (P[a, 3 + b] - P[a, 15 + b])
                 acc += ra * rb * (P[3 + a, 3 + b] - 2.0 * P[3 + a, 15 + b] + P[15 + a, 15 + b])
         state += (b0 if i == 0 else b1) * acc
-    ss = u * u + v * v
-    be = math.atan2(v, u)
-    bias = 0.5 * ss * math.cos(2.0 * be) * (-math.expm1(-2.0 * s2))
-    c2 = math.cos(2.0 * be)
-    var = (
-        ss
-        * ss
-        / 4.0
-        * (0.5 * (1.0 + math.exp(-8.0 * s2) * math.cos(4.0 * be)) - math.exp(-4.0 * s2) * c2 * c2)
-    )
-    return state, bias, max(var, 0.0)
+    bias, var = fw.angle_noise_moments(k, u, v, p)
+    return state, bias, var
 
 
 @njit(cache=True, error_model="numpy")
@@ -1463,10 +932,7 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
             r = index[e]
             if k == 5:
                 yp = pitot[r, 1]
-                if math.isnan(lp):
-                    lp = yp
-                else:
-                    lp += (yp - lp) * (-math.expm1(-(t[e] - t_lp) / lp_tau))
+                lp = fw.lowpass_airspeed(lp, yp, t[e] - t_lp, lp_tau)
                 t_lp = t[e]
                 est = lp > vmin
             if k >= 5 and not est:

@@ -1,0 +1,246 @@
+"""Monte-Carlo campaign of paper 000 Section V on simulated box surveys: the shape of Table 3.
+
+    python benchmarks/fw_campaign.py [-n 200] [--duration 150] [--workers N] [--skip 0]
+
+For each of ``n`` seeded ``fixedwing-survey`` flights (150 s, 300 m x 200 m box at 15 m/s,
+constant wind (4 cos 30 deg, 4 sin 30 deg, 0.5) m/s, Table 2 noise on every sensor; simulated
+inside the worker processes), MEKF-Wind, v-UKF and va-UKF run with their defaults (Table 2,
+the same measurement set, the same initial prior: :mod:`windcli.filters.fixedwing`) over the
+whole log, as the paper's filters start on the raw first measurements.
+
+Printed, per filter, Table 3's two halves over the runs and the rows after ``--skip`` s:
+
+* RMSE ``sqrt(mean e^2)`` over runs, times and the 3 components of each state group (Euler
+  angles in deg, wrapped; v, x, w_b, a_b, w); the va-UKF has no ground speed in its state
+  (Table 3 leaves it blank too);
+* the mean estimated std (``sqrt(diag P)``) over the same;
+* the NEES of each group from the diagonal of P (``sum_c e_c^2 / sigma_c^2``, 3 dof; the
+  cross-covariances within a group are not output by the kernels), averaged over the runs at
+  each second, so ``chi2(3 M) / M`` distributed for M consistent runs: its time average and
+  the fraction of seconds inside the two-sided 95 % band.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+FILTERS = ("mekf", "v-ukf", "va-ukf")
+MODULES = {
+    "mekf": "windcli.filters.mekf",
+    "v-ukf": "windcli.filters.v_ukf",
+    "va-ukf": "windcli.filters.va_ukf",
+}
+#: state group -> (filter state columns, truth columns); ``None``: not in that filter's state
+GROUPS = {
+    "euler": (("roll", "pitch", "yaw"), ("roll", "pitch", "yaw")),
+    "v": (("vel_n", "vel_e", "vel_d"), ("vel_n", "vel_e", "vel_d")),
+    "x": (("pos_n", "pos_e", "pos_d"), ("pos_n", "pos_e", "pos_d")),
+    "w_b": (("gyro_bias_x", "gyro_bias_y", "gyro_bias_z"),) * 2,
+    "a_b": (("accel_bias_x", "accel_bias_y", "accel_bias_z"),) * 2,
+    "w": (("wind_n", "wind_e", "wind_d"),) * 2,
+}
+UNITS = {"euler": "deg", "v": "m/s", "x": "m", "w_b": "rad/s", "a_b": "m/s^2", "w": "m/s"}
+#: paper 000 Table 3: group -> (RMSE mekf, v-ukf, va-ukf), (est. std mekf, v-ukf, va-ukf)
+PAPER = {
+    "euler": ((2.0, 5.5, 6.0), (2.5, 1.7, 1.7)),
+    "v": ((3.1e-2, 5.1e-2, None), (9.0e-2, 8.8e-2, None)),
+    "x": ((6.3e-2, 1.0e-1, 1.2e-1), (5.1e-1, 5.1e-1, 5.1e-1)),
+    "w_b": ((5.1e-3, 4.9e-3, 5.1e-3), (1.2e-2, 5.2e-2, 5.1e-2)),
+    "a_b": ((8.0e-2, 8.0e-2, 8.1e-2), (2.0e-2, 2.1e-2, 2.0e-2)),
+    "w": ((1.8e-1, 2.2e-1, 2.7e-1), (2.4e-1, 2.4e-1, 2.0e-1)),
+}
+
+
+def run_flight(flight, truth, skip=0.0, filters=FILTERS):
+    """Every filter on one flight.
+
+    Returns
+    -------
+    dict
+        filter -> group -> ``(sse, count, sum_std, nees_1hz)``: the sum of squared errors and
+        of the stds over the rows after ``skip`` s and the 3 components (Euler in rad), and
+        the diagonal NEES at each whole second after ``skip`` (NaN when diverged there).
+    """
+    from windcli.filters import runner
+
+    out = {}
+    for name in filters:
+        mod = importlib.import_module(MODULES[name])
+        prep = mod.prepare(flight, None, mod.Config())
+        sched = runner.build_schedule(
+            prep.inputs["t"], {k: v[:, 0] for k, v in prep.measurements.items()},
+            mod.MEASUREMENTS,
+        )  # fmt: skip
+        res = runner.execute(mod, prep, sched)
+        t = prep.inputs["t"]
+        X, S = res["X"], res["std"]
+        col = {s: j for j, s in enumerate(mod.STATES)}
+        tt = np.asarray(truth.t)
+        sel = (t >= skip) & np.isfinite(X[:, 0])
+        grid = np.arange(np.ceil(max(skip, t[0])), t[-1], 1.0)
+        gi = np.clip(np.searchsorted(t, grid), 0, len(t) - 1)
+        gi = gi[sel[gi]] if sel.any() else gi[:0]
+        groups = {}
+        for g, (cols, tcols) in GROUPS.items():
+            if not all(c in col for c in cols):
+                continue
+            e = np.stack(
+                [
+                    X[:, col[c]] - np.interp(t, tt, truth[tc])
+                    for c, tc in zip(cols, tcols, strict=True)
+                ],
+                -1,
+            )
+            if g == "euler":  # yaw truth unwrapped before interpolating, errors wrapped
+                for k, tc in enumerate(tcols):
+                    e[:, k] = np.angle(
+                        np.exp(1j * (X[:, col[cols[k]]] - np.interp(t, tt, np.unwrap(truth[tc]))))
+                    )
+            s = np.stack([S[:, col[c]] for c in cols], -1)
+            nees = np.full(len(grid), np.nan)
+            ok_g = np.isin(np.clip(np.searchsorted(t, grid), 0, len(t) - 1), gi)
+            nees[ok_g] = np.sum((e[gi] / s[gi]) ** 2, axis=1)
+            groups[g] = (float(np.sum(e[sel] ** 2)), int(sel.sum() * 3), float(s[sel].sum()), nees)
+        groups["_diverged"] = bool(res["status"][0] != 0)
+        out[name] = groups
+    return out
+
+
+def _job(args):
+    seeds, duration, skip = args
+    from windcli.sim.scenarios import run
+
+    res = []
+    for s in seeds:
+        r = run("fixedwing-survey", seed=s, duration=duration)
+        res.append(run_flight(r.to_flight(), r.truth_stream(), skip))
+    return res
+
+
+def campaign(n=200, duration=150.0, workers=None, skip=0.0, progress=None, first_seed=0):
+    """Run the campaign; list (one per run, seed order) of :func:`run_flight` dicts."""
+    workers = workers or os.cpu_count() or 1
+    seeds = list(range(first_seed, first_seed + n))
+    jobs = [(seeds[i : i + 4], duration, skip) for i in range(0, n, 4)]
+    runs = []
+    if workers == 1:
+        for j in jobs:
+            runs.extend(_job(j))
+            if progress:
+                progress(len(runs), n)
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as ex:
+            for r in ex.map(_job, jobs):
+                runs.extend(r)
+                if progress:
+                    progress(len(runs), n)
+    return runs
+
+
+def summarise(runs) -> dict:
+    """filter -> group -> {rmse, std (Euler in deg), nees, in_band, band, runs, diverged}."""
+    from scipy.stats import chi2
+
+    out = {}
+    for name in FILTERS:
+        if name not in runs[0]:
+            continue
+        ok = [r[name] for r in runs if not r[name]["_diverged"]]
+        m = len(ok)
+        out[name] = {"_runs": len(runs), "_diverged": len(runs) - m}
+        for g in GROUPS:
+            if not ok or g not in ok[0]:
+                continue
+            sse = sum(r[g][0] for r in ok)
+            cnt = sum(r[g][1] for r in ok)
+            sst = sum(r[g][2] for r in ok)
+            k = min(len(r[g][3]) for r in ok)
+            N = np.stack([r[g][3][:k] for r in ok])
+            mean_t = np.nanmean(N, axis=0)
+            lo, hi = chi2.ppf([0.025, 0.975], 3 * m) / m
+            scale = np.degrees(1.0) if g == "euler" else 1.0
+            out[name][g] = {
+                "rmse": float(np.sqrt(sse / cnt)) * scale,
+                "std": float(sst / cnt) * scale,
+                "nees": float(np.nanmean(mean_t)),
+                "in_band": float(np.mean((mean_t > lo) & (mean_t < hi))),
+                "band": (float(lo), float(hi)),
+            }
+    return out
+
+
+def _f(v):
+    return "      -" if v is None else f"{v:7.2g}" if abs(v) < 0.1 else f"{v:7.3f}"
+
+
+def format_table(summary) -> str:
+    """Table 3's shape (ours beside the paper's) and the NEES table."""
+    names = [f for f in FILTERS if f in summary]
+    lines = ["Table 3 shape: RMSE and mean estimated std per state group (paper 000 in [ ])"]
+    head = f"{'state':14}" + "".join(f"{n:>17}" for n in names)
+    lines += [f"{'RMSE':14}", head]
+    for half, key in ((0, "rmse"), (1, "std")):
+        if half == 1:
+            lines += ["", f"{'Estimated STD':14}", head]
+        for g in GROUPS:
+            row = f"{g + ' (' + UNITS[g] + ')':14}"
+            for j, n in enumerate(names):
+                ours = summary[n].get(g, {}).get(key)
+                paper = PAPER[g][half][FILTERS.index(n)]
+                row += f" {_f(ours)} [{_f(paper).strip():>6}]"
+                del j
+            lines.append(row)
+    lines += ["", "NEES per group (diagonal of P, 3 dof), mean over seconds; fraction inside 95 %"]
+    lines.append(f"{'state':14}" + "".join(f"{n:>17}" for n in names))
+    band = None
+    for g in GROUPS:
+        row = f"{g:14}"
+        for n in names:
+            s = summary[n].get(g)
+            if s is None:
+                row += f"{'-':>17}"
+            else:
+                row += f"   {s['nees']:6.2f} ({s['in_band']:4.0%})"
+                band = s["band"]
+        lines.append(row)
+    div = ", ".join(f"{n} {summary[n]['_diverged']}" for n in names)
+    runs = summary[names[0]]["_runs"]
+    if band:
+        lines.append(
+            f"  {runs} runs; 95% band of the run-averaged NEES {band[0]:.2f}-{band[1]:.2f}"
+        )
+    lines.append(f"  diverged: {div}")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("-n", type=int, default=200)
+    ap.add_argument("--duration", type=float, default=150.0)
+    ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--skip", type=float, default=0.0, help="score rows after this time, s")
+    a = ap.parse_args(argv)
+    t0 = time.perf_counter()
+
+    def progress(i, n):
+        print(f"\r  {i}/{n} flights", end="", file=sys.stderr, flush=True)
+
+    runs = campaign(a.n, a.duration, a.workers, a.skip, progress)
+    print(file=sys.stderr)
+    print(format_table(summarise(runs)))
+    print(
+        f"({a.n} flights of {a.duration:g} s, scored after {a.skip:g} s, "
+        f"{time.perf_counter() - t0:.0f} s on {a.workers or os.cpu_count()} workers)"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,62 @@
+"""The Section V campaign of paper 000 (benchmarks/fw_campaign.py): a fast version (two short
+runs, loose bounds) and the full 200-run one (``-m slow``) against the issue's targets."""
+
+import sys
+
+import numpy as np
+import pytest
+
+from conftest import ROOT
+
+sys.path.insert(0, str(ROOT / "benchmarks"))
+import fw_campaign  # noqa: E402
+
+
+def _check_common(s, wind_max, euler_max):
+    for name in fw_campaign.FILTERS:
+        assert s[name]["_diverged"] == 0, name
+        for g, v in s[name].items():
+            if g.startswith("_"):
+                continue
+            assert np.isfinite(v["rmse"]) and v["std"] > 0, (name, g)
+            # the estimated std speaks of the error (Table 3: "coherent", not overconfident)
+            assert 0.3 < v["rmse"] / v["std"] < 3.0, (name, g, v)
+    assert s["mekf"]["w"]["rmse"] < wind_max, s["mekf"]["w"]
+    assert s["mekf"]["euler"]["rmse"] < euler_max, s["mekf"]["euler"]
+
+
+def test_fast_campaign_and_table():
+    runs = fw_campaign.campaign(n=2, duration=60.0, workers=1, first_seed=50)
+    s = fw_campaign.summarise(runs)
+    _check_common(s, wind_max=0.3, euler_max=3.0)
+    text = fw_campaign.format_table(s)
+    for word in ("RMSE", "Estimated STD", "NEES", "va-ukf", "[ 0.180]", "[ 2.000]"):
+        assert word in text, word
+    assert "v (m/s)" in text and s["va-ukf"].get("v") is None  # no ground speed in its state
+
+
+@pytest.fixture(scope="module")
+def full():
+    return fw_campaign.summarise(fw_campaign.campaign(n=200, duration=150.0))
+
+
+@pytest.mark.slow
+def test_full_campaign_targets(full):
+    """Issue targets on 200 runs. Measured (seeds 0-199, whole flight): wind RMSE MEKF 0.090,
+    v-UKF 0.092, va-UKF 0.081 m/s; Euler 0.57, 0.58, 0.49 deg (Table 3: 0.18 / 0.22 / 0.27
+    and 2.0 / 5.5 / 6.0); wind NEES 1.9 (< 3: Table 2's random walk on a constant wind)."""
+    _check_common(full, wind_max=0.18, euler_max=2.0)
+    assert full["mekf"]["w"]["rmse"] < full["v-ukf"]["w"]["rmse"]
+    for name in fw_campaign.FILTERS:
+        assert full[name]["w"]["nees"] < full[name]["w"]["band"][1], name  # not overconfident
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="paper 000 Table 3 ranks v-UKF above va-UKF on wind (0.22 vs 0.27 m/s); on "
+    "windcli's simulator the va-UKF is better (0.081 vs 0.092 m/s over 200 runs): its raw "
+    "vane/pitot measurements match the simulated sensors' additive Gaussian noise exactly",
+)
+def test_full_campaign_paper_ranking_v_ukf_beats_va_ukf(full):
+    assert full["v-ukf"]["w"]["rmse"] < full["va-ukf"]["w"]["rmse"]

@@ -1,0 +1,481 @@
+"""``va-ukf``: the va-UKF baseline of paper 000 Section V (i): an unscented Kalman filter on
+Euler angles with the **airspeed** (body frame) in the state instead of the ground speed, and
+the raw measurements of eq. 8 (like Rhudy et al., paper 000's ref. 17).
+
+State (18, the order of :data:`STATES`)::
+
+    s = [roll, pitch, yaw (ZYX Euler, body FRD -> NED), v_a (body), x (NED), w_b, a_b, w]
+
+the ground speed being implicit through the wind triangle (eq. 19), ``v = R v_a + w``. Same
+model (eqs. 1-6), same noise (Table 2), same measurement streams, dead-sensor and NaN
+handling, flight establishment, initial prior and gate as :mod:`windcli.filters.mekf` and
+:mod:`windcli.filters.v_ukf` (:mod:`windcli.filters.fixedwing`).
+
+Propagation: each sigma point's ground speed ``R v_a + w`` is integrated exactly for the held
+IMU sample as in v-UKF (:func:`windcli.filters.fixedwing.propagate_state`) and turned back
+into ``v_a+ = R+^T (v+ - w)``. Process noise ``G Q G^T dt`` at the mean (noise order of eq.
+7): ``v_a = R^T (v - w)`` gives ``d v_a / dt = -(omega - w_b) x v_a + (a - a_b) + R^T g e3 -
+R^T n_w``, so ``G`` has ``W^-1`` (Euler rows) and ``S(v_a)`` (v_a rows) on the gyro noise,
+``I`` on the accelerometer noise, ``-R^T`` on the wind noise in the v_a rows and ``I`` in the
+wind rows: the airspeed and the wind errors are correlated by the process itself.
+
+Measurements (eq. 8, raw):
+
+* ``gps_vel`` ``y = R v_a + w`` (eq. 20: nonlinear here, unscented), ``mag`` ``y = R^T b``
+  (eq. 13): unscented;
+* ``gps_pos`` ``y = x`` (eq. 12), ``baro`` ``y = x_d`` (eq. 14), ``pitot`` ``y = u_a`` (eq. 15:
+  linear here): the Kalman update, which the UKF equals for a linear measurement;
+* ``alpha`` ``y = atan2(w_a, u_a)`` (eq. 9) and ``beta`` ``y = asin(v_a / sqrt(u_a^2 +
+  v_a^2))`` (eq. 10) with additive vane noise (eqs. 16-17): unscented, innovations wrapped.
+  ``Config.beta_form`` and ``bias_correction`` (the transformed measurements') do not apply.
+
+Without a pitot the flight counts as established when ``|v_a|`` exceeds ``airspeed_min``.
+The ground speed is not an output column (``vr_x/y/z`` are the body airspeed); paper 000's
+Table 3 also leaves the va-UKF's v blank.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from windcli.filters import fixedwing as fw
+from windcli.filters import v_ukf
+from windcli.filters.fixedwing import (
+    INPUTS,
+    MEAS_DIMS,
+    MEASUREMENTS,
+    NEEDS,
+    P_B,
+    P_GATE,
+    P_HASPITOT,
+    P_INTERP,
+    P_LPTAU,
+    P_MAXSTEP,
+    P_RAL,
+    P_RB,
+    P_RBE,
+    P_RM,
+    P_RP,
+    P_RV,
+    P_RX,
+    P_SA,
+    P_SBA,
+    P_SBG,
+    P_SG,
+    P_SW,
+    P_TAUA,
+    P_TAUG,
+    P_UKF_ALPHA,
+    P_UKF_BETA,
+    P_UKF_KAPPA,
+    P_VMIN,
+)
+from windcli.filters.runner import KERNEL_OUTPUTS, Prepared
+from windcli.filters.v_ukf import NANG, NS, N, _finite, _np_propagate_sigma, _np_ut
+
+__all__ = ["INPUTS", "KERNEL_OUTPUTS", "MEASUREMENTS", "MEAS_DIMS", "NEEDS"]
+
+NAME = "va-ukf"
+VEHICLE = "fixedwing"
+DESCRIPTION = (
+    "va-UKF baseline of paper 000 (like Rhudy et al.): UKF on Euler angles and body airspeed, "
+    "IMU in; GPS, mag, baro, pitot, raw AoA/sideslip"
+)
+STATES = (
+    ("roll", "pitch", "yaw", "vr_x", "vr_y", "vr_z", "pos_n", "pos_e", "pos_d")
+    + ("gyro_bias_x", "gyro_bias_y", "gyro_bias_z", "accel_bias_x", "accel_bias_y")
+    + ("accel_bias_z", "wind_n", "wind_e", "wind_d")
+)
+STATE_UNITS = v_ukf.STATE_UNITS
+
+
+@dataclass
+class Config(fw.UKFConfig):
+    """va-UKF settings: the fixed-wing ones (Table 2) and the sigma-point parameters."""
+
+
+def needs(calibration) -> tuple[str, ...]:
+    """imu and gps; no calibration."""
+    return NEEDS
+
+
+params_array = v_ukf.params_array
+
+
+def prepare(flight, calibration, config: Config) -> Prepared:
+    """As :func:`windcli.filters.mekf.prepare` (shared: ``fixedwing.prepare_streams``)."""
+    config = config if config is not None else Config()
+    prep = fw.prepare_streams(flight, config, N, N)
+    prep.x0 = initial_state(prep, float(prep.inputs["t"][0]), config)
+    return prep
+
+
+def initial_state(prep: Prepared, t0: float, config: Config) -> np.ndarray:
+    """The mekf initial state and prior in va-UKF coordinates; sets ``prep.P0``, ``params``.
+
+    ``v_a = R^T (v - w)``: with the MEKF error ``(eps_q, dv, dw)``, ``d v_a = R^T S(v - w)
+    eps_q + R^T (dv - dw)``, so ``P0 = T P_mekf T^T`` with that row block and ``M = d euler /
+    d eps_q`` for the angles (the same prior, correlated in these coordinates).
+
+    Returns
+    -------
+    ndarray (18,)
+        ``[roll, pitch, yaw, v_a, x, w_b, a_b, w]``.
+    """
+    from windcli.geometry import quat_to_euler, quat_to_rotmat
+
+    config = config if config is not None else Config()
+    x19, var, b = fw.initial_navigation(prep, t0, config)
+    R = np.asarray(quat_to_rotmat(x19[0:4]), dtype=np.float64).reshape(3, 3)
+    vt = x19[4:7] - x19[16:19]
+    _, M = v_ukf.euler_covariance(x19[0:4], np.eye(3))
+    T = np.eye(N)
+    T[0:3, 0:3] = M
+    T[3:6, 0:3] = R.T @ fw.skew(vt)
+    T[3:6, 3:6] = R.T
+    T[3:6, 15:18] = -R.T
+    P = T @ np.diag(var) @ T.T
+    prep.P0 = 0.5 * (P + P.T)
+    prep.params = params_array(config, b, has_pitot="pitot" in prep.measurements)
+    e = np.array(quat_to_euler(x19[0:4]), dtype=np.float64)
+    return np.concatenate([e, R.T @ vt, x19[7:19]])
+
+
+# ----------------------------------------------------------------------------- model
+@njit(cache=True, error_model="numpy")
+def propagate_sigma(s, gyro, accel, p, dt, eg, ea, xs, R):
+    """One sigma point over dt: its ground speed ``R v_a + w`` integrated exactly
+    (:func:`fixedwing.propagate_state`), then ``v_a+ = R+^T (v+ - w)``."""
+    fw.euler_to_quat_into(xs, s[0], s[1], s[2])
+    fw.rot_into(R, xs)
+    for i in range(3):
+        xs[4 + i] = R[i, 0] * s[3] + R[i, 1] * s[4] + R[i, 2] * s[5] + s[15 + i]
+    for i in range(3, 15):
+        xs[4 + i] = s[3 + i]
+    fw.propagate_state(xs, R, gyro, accel, p, dt, eg, ea)
+    fw.rot_into(R, xs)
+    fw.rot_to_euler_into(s, R)
+    for i in range(3, 15):
+        s[3 + i] = xs[4 + i]
+    for i in range(3):
+        s[3 + i] = (
+            R[0, i] * (xs[4] - xs[16]) + R[1, i] * (xs[5] - xs[17]) + R[2, i] * (xs[6] - xs[18])
+        )
+
+
+@njit(cache=True, error_model="numpy")
+def _skew_entry(u, v, w, i, j):
+    """S(v_a)[i, j] (no temporary matrix in the hot loop)."""
+    if i == j:
+        return 0.0
+    if i == 0:
+        return -w if j == 1 else v
+    if i == 1:
+        return w if j == 0 else -u
+    return -v if j == 0 else u
+
+
+@njit(cache=True, error_model="numpy")
+def add_process_noise(P, x, p, dt, wind_on, R, Wi):
+    """P += G Q G^T dt at the mean x (module docstring); R, Wi 3 x 3 work arrays."""
+    fw.euler_rate_inverse_into(Wi, x[0], x[1])
+    fw.euler_rot_into(R, x[0], x[1], x[2])
+    qg, qa = p[P_SG] ** 2 * dt, p[P_SA] ** 2 * dt
+    qbg, qba = p[P_SBG] ** 2 * dt, p[P_SBA] ** 2 * dt
+    qw = p[P_SW] ** 2 * dt if wind_on else 0.0
+    u, v, w = x[3], x[4], x[5]
+    for i in range(3):
+        for j in range(3):
+            ee = 0.0
+            ev = 0.0
+            vv = 0.0
+            for k in range(3):
+                ee += Wi[i, k] * Wi[j, k]
+                ev += Wi[i, k] * _skew_entry(u, v, w, j, k)
+                vv += _skew_entry(u, v, w, i, k) * _skew_entry(u, v, w, j, k)
+            P[i, j] += qg * ee
+            P[i, 3 + j] += qg * ev
+            P[3 + j, i] += qg * ev
+            P[3 + i, 3 + j] += qg * vv
+            P[3 + i, 15 + j] -= qw * R[j, i]
+            P[15 + j, 3 + i] -= qw * R[j, i]
+        P[3 + i, 3 + i] += qa + qw
+        P[9 + i, 9 + i] += qbg
+        P[12 + i, 12 + i] += qba
+        P[15 + i, 15 + i] += qw
+
+
+@njit(cache=True, error_model="numpy")
+def _predict(x, P, gyro, accel, p, dt, wind_on, Wm, Wc, gamma, L, X, D, xs, R, Wi):
+    """The unscented prediction over dt; False when P is not positive definite."""
+    if not fw.cholesky_into(L, P, N):
+        return False
+    fw.sigma_points_into(X, x, L, gamma, N)
+    eg, ea = math.exp(-dt / p[P_TAUG]), math.exp(-dt / p[P_TAUA])
+    for i in range(NS):
+        propagate_sigma(X[i], gyro, accel, p, dt, eg, ea, xs, R)
+    fw.ut_mean_into(x, X, Wm, N, NANG)
+    fw.ut_cov_into(P, X, x, Wc, N, NANG, D)
+    add_process_noise(P, x, p, dt, wind_on, R, Wi)
+    return True
+
+
+@njit(cache=True, error_model="numpy")
+def measure_sigma(k, s, p, R, z):
+    """h(s) of the nonlinear kinds 1 (GPS velocity, eq. 20), 3 (mag), 6 (alpha, eq. 9), 7
+    (beta, eq. 10) into z."""
+    u, v, w = s[3], s[4], s[5]
+    if k == 6:
+        z[0] = math.atan2(w, u)
+        return
+    if k == 7:
+        z[0] = math.asin(max(-1.0, min(1.0, v / math.sqrt(u * u + v * v))))
+        return
+    fw.euler_rot_into(R, s[0], s[1], s[2])
+    if k == 1:
+        for i in range(3):
+            z[i] = R[i, 0] * u + R[i, 1] * v + R[i, 2] * w + s[15 + i]
+    else:
+        for i in range(3):
+            z[i] = R[0, i] * p[P_B] + R[1, i] * p[P_B + 1] + R[2, i] * p[P_B + 2]
+
+
+@njit(cache=True, error_model="numpy")
+def meas_model(k, s, p):
+    """h(s) (3,) of any kind (1..7; scalar kinds in [0]), for the tests."""
+    z = np.zeros(3)
+    if k == 2:
+        for i in range(3):
+            z[i] = s[6 + i]
+    elif k == 4:
+        z[0] = s[8]
+    elif k == 5:
+        z[0] = s[3]
+    else:
+        measure_sigma(k, s, p, np.empty((3, 3)), z)
+    return z
+
+
+# ----------------------------------------------------------------------------- kernel
+@njit(cache=True, error_model="numpy")
+def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta, x0, P0, p):
+    n_in = gyro.shape[0]
+    n_ev = t.shape[0]
+    X_out = np.full((n_in, N), np.nan)
+    STD = np.full((n_in, N), np.nan)
+    n_m = 0
+    for e in range(n_ev):
+        if kind[e] != 0:
+            n_m += 1
+    mk = np.zeros(n_m, np.int8)
+    mr = np.zeros(n_m, np.int64)
+    mo = np.zeros(n_m, np.int64)
+    nis = np.full(n_m, np.nan)
+    acc_ = np.zeros(n_m, np.int8)
+    innov = np.full((n_m, 3), np.nan)
+    status = np.zeros(3)
+    # weights of the scaled unscented transform (fixedwing.ukf_weights)
+    a_, b_, k_ = p[P_UKF_ALPHA], p[P_UKF_BETA], p[P_UKF_KAPPA]
+    lam = a_ * a_ * (N + k_) - N
+    Wm = np.full(NS, 0.5 / (N + lam))
+    Wc = Wm.copy()
+    Wm[0] = lam / (N + lam)
+    Wc[0] = Wm[0] + 1.0 - a_ * a_ + b_
+    gamma = math.sqrt(N + lam)
+    x = x0.copy()
+    P = np.empty((N, N))
+    for i in range(N):
+        for j in range(N):
+            P[i, j] = 0.5 * (P0[i, j] + P0[j, i])
+    # work arrays, allocated once
+    L = np.zeros((N, N))
+    Xs = np.empty((NS, N))
+    D = np.empty((NS, N))
+    xs = np.empty(19)
+    R = np.empty((3, 3))
+    Wi = np.empty((3, 3))
+    Z = np.zeros((NS, 3))
+    y = np.zeros(3)
+    zoff = np.zeros(3)
+    Rm = np.zeros((3, 3))
+    mang = np.zeros(3, np.bool_)
+    idx = np.zeros(3, np.int64)
+    uw = (
+        np.zeros((NS, 3)),
+        np.zeros((NS, N)),
+        np.zeros(3),
+        np.zeros((3, 3)),
+        np.zeros((3, 3)),
+        np.zeros((N, 3)),
+        np.zeros((N, 3)),
+        np.zeros(3),
+    )
+    has_pitot = p[P_HASPITOT] != 0.0
+    vmin, lp_tau, max_step = p[P_VMIN], p[P_LPTAU], p[P_MAXSTEP]
+    interp = p[P_INTERP] != 0.0
+    est = False
+    lp = math.nan
+    t_lp = 0.0
+    cur = -1
+    tc = t[0]
+    im = 0
+    t_in = np.full(n_in, np.nan)
+    for e in range(n_ev):
+        if kind[e] == 0:
+            t_in[index[e]] = t[e]
+    gm = np.empty(3)
+    am = np.empty(3)
+    for e in range(n_ev):
+        dt = t[e] - tc
+        ok = True
+        if cur >= 0 and dt > 0.0:
+            nsub = int(math.ceil(dt / max_step)) if max_step > 0.0 else 1
+            h = dt / nsub
+            for j in range(nsub):
+                lam_i = -1.0  # the samples at the sub-step's midpoint, as mekf
+                if interp and cur + 1 < n_in and t_in[cur + 1] > t_in[cur]:
+                    lam_i = (tc + (j + 0.5) * h - t_in[cur]) / (t_in[cur + 1] - t_in[cur])
+                if lam_i > 0.0:
+                    lam_i = min(lam_i, 1.0)
+                    for i in range(3):
+                        gm[i] = gyro[cur, i] + lam_i * (gyro[cur + 1, i] - gyro[cur, i])
+                        am[i] = accel[cur, i] + lam_i * (accel[cur + 1, i] - accel[cur, i])
+                else:
+                    for i in range(3):
+                        gm[i], am[i] = gyro[cur, i], accel[cur, i]
+                ok = _predict(x, P, gm, am, p, h, est, Wm, Wc, gamma, L, Xs, D, xs, R, Wi)
+                if not ok:
+                    break
+        tc = t[e]
+        k = kind[e]
+        if ok and k == 0:
+            cur = index[e]
+            if not has_pitot:  # no pitot: the estimated airspeed decides (Section IV)
+                s = 0.0
+                for i in range(3):
+                    s += x[3 + i] ** 2
+                est = math.sqrt(s) > vmin
+            for i in range(N):
+                X_out[cur, i] = x[i]
+                STD[cur, i] = math.sqrt(P[i, i]) if P[i, i] >= 0.0 else math.nan
+        elif ok:
+            r = index[e]
+            if k == 5:
+                lp = fw.lowpass_airspeed(lp, pitot[r, 1], t[e] - t_lp, lp_tau)
+                t_lp = t[e]
+                est = lp > vmin
+            if k >= 5 and not est:
+                continue  # airspeed-related updates only once the flight is established
+            src = gvel
+            if k == 2:
+                src = gpos
+            elif k == 3:
+                src = mag
+            elif k == 4:
+                src = baro
+            elif k == 5:
+                src = pitot
+            elif k == 6:
+                src = alpha
+            elif k == 7:
+                src = beta
+            nc = src.shape[1] - 1
+            for i in range(3):
+                y[i] = src[r, 1 + i] if i < nc else 0.0
+                zoff[i] = 0.0
+                for j in range(3):
+                    Rm[i, j] = 0.0
+            mk[im], mr[im], mo[im] = k, r, cur + 1
+            gate = p[P_GATE + k - 1]
+            if k == 2 or k == 4 or k == 5:  # linear: the UKF update is the Kalman update
+                m = 3 if k == 2 else 1
+                for i in range(m):
+                    idx[i] = 6 + i if k == 2 else (8 if k == 4 else 3)
+                    Rm[i, i] = p[P_RX + i] ** 2 if k == 2 else p[P_RB if k == 4 else P_RP] ** 2
+                v, a, ok = fw.kf_select_update(x, P, idx, m, y, Rm, gate, innov[im], N, NANG, uw)
+            else:
+                m = 3 if k <= 3 else 1
+                ok = fw.cholesky_into(L, P, N)
+                if ok:
+                    fw.sigma_points_into(Xs, x, L, gamma, N)
+                    for i in range(NS):
+                        measure_sigma(k, Xs[i], p, R, Z[i])
+                    for i in range(3):
+                        mang[i] = k >= 6  # the raw vane angles: wrapped innovations
+                    if k == 1:
+                        for i in range(3):
+                            Rm[i, i] = p[P_RV + i] ** 2
+                    elif k == 3:
+                        for i in range(3):
+                            Rm[i, i] = p[P_RM] ** 2
+                    else:
+                        Rm[0, 0] = p[P_RAL if k == 6 else P_RBE] ** 2
+                    v, a, ok = fw.ukf_update(
+                        x, P, Xs, Z, m, y, zoff, Rm, mang, Wm, Wc, gate, innov[im], N, NANG, uw
+                    )
+                else:
+                    v, a = math.nan, 0
+            nis[im], acc_[im] = v, a
+            im += 1
+        if not ok or not _finite(x, P):
+            status[0], status[1], status[2] = 1.0, e, t[e]
+            break
+    return X_out, STD, mk[:im], mr[:im], mo[:im], nis[:im], acc_[:im], innov[:im], status
+
+
+@njit(cache=True, error_model="numpy")
+def kernel(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta, x0, P0, params):
+    """The whole va-UKF loop over the runner's schedule.
+
+    Parameters
+    ----------
+    t, kind, index : ndarray
+        The schedule (s, kind code, row), see :func:`windcli.filters.runner.build_schedule`.
+    gyro, accel : ndarray (n, 3)
+        IMU samples, rad/s and m/s^2 (specific force, body FRD).
+    gvel, gpos, mag, baro, pitot, alpha, beta : ndarray
+        Measurement rows ``[t, values...]`` of each kind ((0, 2) when absent).
+    x0 : ndarray (18,)
+        Initial state. P0 : ndarray (18, 18), its covariance.
+    params : ndarray
+        :func:`params_array`.
+
+    Returns
+    -------
+    tuple
+        runner.KERNEL_OUTPUTS (X and std in :data:`STATES` order).
+    """
+    return _loop(
+        t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta, x0, P0, params
+    )
+
+
+# ----------------------------------------------------------------------------- numpy reference
+def step_numpy(x, P, gyro, accel, params, dt, wind_on=True):
+    """One unscented prediction in plain numpy (vectorised over the sigma points): the
+    reference of :func:`_predict` for the benchmark. Same arguments as
+    :func:`windcli.filters.v_ukf.step_numpy`; returns (x, P) (new arrays)."""
+    p = params
+    Wm, Wc, gamma = fw.ukf_weights(N, p[P_UKF_ALPHA], p[P_UKF_BETA], p[P_UKF_KAPPA])
+    L = np.linalg.cholesky(P)
+    X = np.concatenate([x[None], x + gamma * L.T, x - gamma * L.T])
+    X = _np_propagate_sigma(X, gyro, accel, p, dt, "va")
+    xm, Pn = _np_ut(X, Wm, Wc)
+    sr, cr, tp, cp = math.sin(xm[0]), math.cos(xm[0]), math.tan(xm[1]), math.cos(xm[1])
+    Wi = np.array([[1.0, sr * tp, cr * tp], [0.0, cr, -sr], [0.0, sr / cp, cr / cp]])
+    from windcli.geometry import euler_to_rotmat
+
+    R = euler_to_rotmat(*xm[0:3])[0]
+    G = np.zeros((N, 15))
+    G[0:3, 0:3] = Wi
+    G[3:6, 0:3] = fw.skew(xm[3:6])
+    G[3:6, 3:6] = np.eye(3)
+    G[3:6, 12:15] = -R.T
+    G[9:12, 6:9] = G[12:15, 9:12] = G[15:18, 12:15] = np.eye(3)
+    q = np.repeat([p[P_SG] ** 2, p[P_SA] ** 2, p[P_SBG] ** 2, p[P_SBA] ** 2, p[P_SW] ** 2], 3)
+    q[12:15] *= wind_on
+    return xm, Pn + G @ np.diag(q) @ G.T * dt
