@@ -1,6 +1,10 @@
-"""Filter speed: TEKF, IEKF and EKF (numba kernels) and static on a 1-hour simulated hover log.
+"""Filter speed: every estimator on 1 hour of simulated 200 Hz log, against plain numpy.
 
-    python benchmarks/filters.py [--hours 1] [--baseline-seconds 120]
+    python benchmarks/filters.py [--hours 1] [--baseline-seconds 120] [--multirotor-only]
+
+Multirotor (paper 001): TEKF, IEKF, EKF (numba kernels) and static, below. Fixed-wing: the
+MEKF-Wind and UKFs of paper 000 (``benchmarks/fixedwing_bench.py``) and the SE(3) filters of
+paper 002 (``benchmarks/helix_bench.py``), each on its own simulated log, same measures.
 
 The log: a 120 s ``quad-hover`` simulation whose 90 s hover segment (attitude, motors and
 battery 10 Hz, GPS 5 Hz, IMU 200 Hz, mag) is tiled end to end to the requested length (the
@@ -246,6 +250,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--hours", type=float, default=1.0)
     ap.add_argument("--baseline-seconds", type=float, default=120.0)
+    ap.add_argument("--multirotor-only", action="store_true", help="skip the fixed-wing filters")
     a = ap.parse_args(argv)
 
     t0 = time.perf_counter()
@@ -356,6 +361,21 @@ def main(argv=None) -> int:
     runner.run("static", flight, cal)
     t_st = time.perf_counter() - t0
     print(f"static: {t_st:.3f} s ({dur / t_st:,.0f}x real time)")
+
+    if a.multirotor_only:
+        return 0
+    # the fixed-wing filters (papers 000 and 002), on their own simulated logs
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import fixedwing_bench
+    import helix_bench
+
+    for line in fixedwing_bench.bench(a.hours, a.baseline_seconds):
+        print(line)
+    for line in helix_bench.bench(a.hours, a.baseline_seconds):
+        print(line)
     return 0
 
 

@@ -148,12 +148,16 @@ def estimate(
             have = ", ".join(flight.streams) or "none"
             lacks = []
             for name, path in FILTERS.items():
+                if vehicle(name) not in kinds:
+                    continue
                 mod = importlib.import_module(path)
                 miss = [x for x in runner.needs(mod, cal) if x not in flight]
                 if miss:
                     lacks.append(f"{name} needs {'+'.join(miss)}")
                 elif name == "static":
                     lacks.append("static needs a tilt map in the calibration")
+            if cal is None and flight.meta.vehicle_type in ("multirotor", "vtol", None):
+                lacks.append("the multirotor filters need --calibration (windcli calibrate)")
             raise runner.FilterError(
                 f"no filter can run on this flight (it has: {have}; {'; '.join(lacks)})"
             )
