@@ -133,3 +133,38 @@ def inv3(S):
     out[1, 2] = -(a * f - c * d) / det
     out[2, 2] = (a * e - b * d) / det
     return out, det
+
+
+@njit(cache=True, error_model="numpy")
+def kernel_outputs(kind, n_in, nx, max_dim):
+    """The arrays of :data:`windcli.filters.runner.KERNEL_OUTPUTS` for a schedule, before
+    the loop: state and std rows (``n_in`` x ``nx``, NaN), one entry per measurement event
+    (kind, row, output row, NIS, accepted, innovation padded to ``max_dim``), status."""
+    n_m = 0
+    for e in range(kind.shape[0]):
+        if kind[e] != 0:
+            n_m += 1
+    return (
+        np.full((n_in, nx), np.nan),
+        np.full((n_in, nx), np.nan),
+        np.zeros(n_m, np.int8),
+        np.zeros(n_m, np.int64),
+        np.zeros(n_m, np.int64),
+        np.full(n_m, np.nan),
+        np.zeros(n_m, np.int8),
+        np.full((n_m, max_dim), np.nan),
+        np.zeros(3),
+    )
+
+
+@njit(cache=True, error_model="numpy")
+def finite(x, P):
+    """Whether the state is finite and the covariance's diagonal finite and non-negative
+    (the runner's divergence test)."""
+    for i in range(x.shape[0]):
+        if not np.isfinite(x[i]):
+            return False
+    for i in range(P.shape[0]):
+        if not np.isfinite(P[i, i]) or P[i, i] < 0.0:
+            return False
+    return True

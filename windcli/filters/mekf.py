@@ -160,6 +160,7 @@ import numpy as np
 from numba import njit
 
 from windcli.filters import fixedwing as fw
+from windcli.filters.common import finite, kernel_outputs
 from windcli.filters.fixedwing import (  # noqa: F401  (re-exported: the MEKF's public names)
     INPUTS,
     MAG_SCALE,
@@ -819,17 +820,6 @@ def _record(xs, P, Xo, So, R):
         So[i] = math.sqrt(s) if s >= 0.0 else math.nan
 
 
-@njit(cache=True, error_model="numpy")
-def _finite(xs, P):
-    for i in range(NX):
-        if not np.isfinite(xs[i]):
-            return False
-    for i in range(NE):
-        if not np.isfinite(P[i, i]) or P[i, i] < 0.0:
-            return False
-    return True
-
-
 # ----------------------------------------------------------------------------- kernel
 @njit(cache=True, error_model="numpy")
 def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta, x0, P0, p):
@@ -839,19 +829,7 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
     every = int(p[P_COVEVERY])
     n_in = gyro.shape[0]
     n_ev = t.shape[0]
-    X = np.full((n_in, NE), np.nan)
-    STD = np.full((n_in, NE), np.nan)
-    n_m = 0
-    for e in range(n_ev):
-        if kind[e] != 0:
-            n_m += 1
-    mk = np.zeros(n_m, np.int8)
-    mr = np.zeros(n_m, np.int64)
-    mo = np.zeros(n_m, np.int64)
-    nis = np.full(n_m, np.nan)
-    acc_ = np.zeros(n_m, np.int8)
-    innov = np.full((n_m, 3), np.nan)
-    status = np.zeros(3)
+    X, STD, mk, mr, mo, nis, acc_, innov, status = kernel_outputs(kind, n_in, NE, 3)
     n_cov = (n_in + every - 1) // every if every > 0 else 0
     COV = np.full((n_cov, NE, NE), np.nan)
     xs = x0.copy()
@@ -960,7 +938,7 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
             )
             nis[im], acc_[im] = v, a
             im += 1
-        if not ok or not _finite(xs, P):
+        if not ok or not finite(xs, P):
             status[0], status[1], status[2] = 1.0, e, t[e]
             break
     return (

@@ -58,9 +58,11 @@ from windcli.filters.common import (
     P_MASS,
     _interp,
     fill_model_params,
+    finite,
     gate_threshold,
     gps_ned,
     inv3,
+    kernel_outputs,
     thrust_input,
 )
 from windcli.filters.runner import FilterError, Prepared
@@ -857,17 +859,6 @@ def _update(xs, P, k, y, fc, p, gate, innov_out, mode, ne, W3, U, wk):
 
 
 @njit(cache=True, error_model="numpy")
-def _finite(xs, P):
-    for i in range(NX):
-        if not np.isfinite(xs[i]):
-            return False
-    for i in range(NE):
-        if not np.isfinite(P[i, i]) or P[i, i] < 0.0:
-            return False
-    return True
-
-
-@njit(cache=True, error_model="numpy")
 def _record(xs, P, Xo, So, mode, R):
     """Output row: position, v_r (body), roll/pitch/yaw, wind, biases (body) and their std.
     Attitude std: of the NED rotation error (about N, E, D) in both modes."""
@@ -905,19 +896,7 @@ def kernel(t, kind, index, gyro, thrust, pos, acc, mag, x0, P0, params):
     mode = int(params[P_MODE])
     n_in = gyro.shape[0]
     n_ev = t.shape[0]
-    X = np.full((n_in, NE), np.nan)
-    STD = np.full((n_in, NE), np.nan)
-    n_m = 0
-    for e in range(n_ev):
-        if kind[e] != 0:
-            n_m += 1
-    mk = np.zeros(n_m, np.int8)
-    mr = np.zeros(n_m, np.int64)
-    mo = np.zeros(n_m, np.int64)
-    nis = np.full(n_m, np.nan)
-    acc_ = np.zeros(n_m, np.int8)
-    innov = np.full((n_m, 3), np.nan)
-    status = np.zeros(3)
+    X, STD, mk, mr, mo, nis, acc_, innov, status = kernel_outputs(kind, n_in, NE, 3)
     xs = x0.copy()
     P = np.zeros((NE, NE))
     frozen = True
@@ -990,7 +969,7 @@ def kernel(t, kind, index, gyro, thrust, pos, acc, mag, x0, P0, params):
                 rej_count[k] += 1
             nis[im], acc_[im] = v, a
             im += 1
-        if not ok or not _finite(xs, P):
+        if not ok or not finite(xs, P):
             status[0], status[1], status[2] = 1.0, e, t[e]
             return X, STD, mk[:im], mr[:im], mo[:im], nis[:im], acc_[:im], innov[:im], status
     return X, STD, mk, mr, mo, nis, acc_, innov, status

@@ -109,7 +109,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from windcli.filters.common import gate_threshold, gps_ned
+from windcli.filters.common import finite, gate_threshold, gps_ned, kernel_outputs
 from windcli.filters.quadrotor import _quat_mul_exp, _skew_into, quat_rot, quat_rot_into
 from windcli.filters.runner import FilterError, Prepared
 
@@ -851,17 +851,6 @@ def _inv3_into(S, out):
 
 
 @njit(cache=True, error_model="numpy")
-def _finite(xs, P):
-    for i in range(NX):
-        if not np.isfinite(xs[i]):
-            return False
-    for i in range(NE):
-        if not np.isfinite(P[i, i]) or P[i, i] < 0.0:
-            return False
-    return True
-
-
-@njit(cache=True, error_model="numpy")
 def _record(xs, P, Xo, So, mode, R):
     """Output row: position, roll/pitch/yaw, v_r and omega (body), wind, and their std.
     Attitude std: of the NED rotation error in both modes; v_r, omega std: body axes."""
@@ -898,19 +887,7 @@ def kernel(t, kind, index, f_a, m_a, gps_pos, attitude, airdata, gyro, x0, P0, p
     mode = int(params[P_MODE])
     n_in = f_a.shape[0]
     n_ev = t.shape[0]
-    X = np.full((n_in, NE), np.nan)
-    STD = np.full((n_in, NE), np.nan)
-    n_m = 0
-    for e in range(n_ev):
-        if kind[e] != 0:
-            n_m += 1
-    mk = np.zeros(n_m, np.int8)
-    mr = np.zeros(n_m, np.int64)
-    mo = np.zeros(n_m, np.int64)
-    nis = np.full(n_m, np.nan)
-    acc_ = np.zeros(n_m, np.int8)
-    innov = np.full((n_m, 3), np.nan)
-    status = np.zeros(3)
+    X, STD, mk, mr, mo, nis, acc_, innov, status = kernel_outputs(kind, n_in, NE, 3)
     xs = x0.copy()
     P = np.zeros((NE, NE))
     for i in range(NE):
@@ -974,7 +951,7 @@ def kernel(t, kind, index, f_a, m_a, gps_pos, attitude, airdata, gyro, x0, P0, p
                 rej_count[k] += 1
             nis[im], acc_[im] = v, a
             im += 1
-        if not ok or not _finite(xs, P):
+        if not ok or not finite(xs, P):
             status[0], status[1], status[2] = 1.0, e, t[e]
             return X, STD, mk[:im], mr[:im], mo[:im], nis[:im], acc_[:im], innov[:im], status
     return X, STD, mk, mr, mo, nis, acc_, innov, status

@@ -45,9 +45,11 @@ from windcli.filters.common import (
     drag_force,
     drag_jacobian,
     fill_model_params,
+    finite,
     gate_threshold,
     gps_ned,
     inv3,
+    kernel_outputs,
     thrust_input,
 )
 from windcli.filters.runner import FilterError, Prepared
@@ -343,31 +345,11 @@ def update_block(x, P, z, off, rstd, gate, innov_out):
 
 
 @njit(cache=True, error_model="numpy")
-def _finite(x, P):
-    for i in range(NX):
-        if not np.isfinite(x[i]) or not np.isfinite(P[i, i]) or P[i, i] < 0.0:
-            return False
-    return True
-
-
-@njit(cache=True, error_model="numpy")
 def kernel(t, kind, index, R, thrust, pos, vel, x0, P0, params):
     """The whole TEKF loop over the schedule; returns runner.KERNEL_OUTPUTS."""
     n_in = R.shape[0]
     n_ev = t.shape[0]
-    X = np.full((n_in, NX), np.nan)
-    STD = np.full((n_in, NX), np.nan)
-    n_m = 0
-    for e in range(n_ev):
-        if kind[e] != 0:
-            n_m += 1
-    mk = np.zeros(n_m, np.int8)
-    mr = np.zeros(n_m, np.int64)
-    mo = np.zeros(n_m, np.int64)
-    nis = np.full(n_m, np.nan)
-    acc = np.zeros(n_m, np.int8)
-    innov = np.full((n_m, 3), np.nan)
-    status = np.zeros(3)
+    X, STD, mk, mr, mo, nis, acc, innov, status = kernel_outputs(kind, n_in, NX, 3)
     x = x0.copy()
     P = P0.copy()
     for i in range(NX):
@@ -408,7 +390,7 @@ def kernel(t, kind, index, R, thrust, pos, vel, x0, P0, params):
                 v, a, ok = update_block(x, P, z, 3, rvel, params[P_GATE_VEL], innov[im])
             nis[im], acc[im] = v, a
             im += 1
-        if not ok or not _finite(x, P):
+        if not ok or not finite(x, P):
             status[0], status[1], status[2] = 1.0, e, t[e]
             return X, STD, mk[:im], mr[:im], mo[:im], nis[:im], acc[:im], innov[:im], status
     return X, STD, mk, mr, mo, nis, acc, innov, status

@@ -44,6 +44,7 @@ from numba import njit
 
 from windcli.filters import fixedwing as fw
 from windcli.filters import v_ukf
+from windcli.filters.common import finite, kernel_outputs
 from windcli.filters.fixedwing import (
     INPUTS,
     MEAS_DIMS,
@@ -75,7 +76,7 @@ from windcli.filters.fixedwing import (
     P_VMIN,
 )
 from windcli.filters.runner import KERNEL_OUTPUTS, Prepared
-from windcli.filters.v_ukf import NANG, NS, N, _finite, _np_propagate_sigma, _np_ut
+from windcli.filters.v_ukf import NANG, NS, N, _np_propagate_sigma, _np_ut
 
 __all__ = ["INPUTS", "KERNEL_OUTPUTS", "MEASUREMENTS", "MEAS_DIMS", "NEEDS"]
 
@@ -265,19 +266,7 @@ def meas_model(k, s, p):
 def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta, x0, P0, p):
     n_in = gyro.shape[0]
     n_ev = t.shape[0]
-    X_out = np.full((n_in, N), np.nan)
-    STD = np.full((n_in, N), np.nan)
-    n_m = 0
-    for e in range(n_ev):
-        if kind[e] != 0:
-            n_m += 1
-    mk = np.zeros(n_m, np.int8)
-    mr = np.zeros(n_m, np.int64)
-    mo = np.zeros(n_m, np.int64)
-    nis = np.full(n_m, np.nan)
-    acc_ = np.zeros(n_m, np.int8)
-    innov = np.full((n_m, 3), np.nan)
-    status = np.zeros(3)
+    X_out, STD, mk, mr, mo, nis, acc_, innov, status = kernel_outputs(kind, n_in, N, 3)
     # weights of the scaled unscented transform (fixedwing.ukf_weights)
     a_, b_, k_ = p[P_UKF_ALPHA], p[P_UKF_BETA], p[P_UKF_KAPPA]
     lam = a_ * a_ * (N + k_) - N
@@ -421,7 +410,7 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
                     v, a = math.nan, 0
             nis[im], acc_[im] = v, a
             im += 1
-        if not ok or not _finite(x, P):
+        if not ok or not finite(x, P):
             status[0], status[1], status[2] = 1.0, e, t[e]
             break
     return X_out, STD, mk[:im], mr[:im], mo[:im], nis[:im], acc_[:im], innov[:im], status
