@@ -168,3 +168,29 @@ def finite(x, P):
         if not np.isfinite(P[i, i]) or P[i, i] < 0.0:
             return False
     return True
+
+
+@njit(cache=True, error_model="numpy")
+def joseph3(P, K, PHt, Y, KR, ne):
+    """Joseph-form covariance update of a 3-dimensional measurement, in place on P[:ne, :ne].
+
+    ``P <- P + (K R - Y) K^T - K (P H^T)^T`` with ``Y = P H^T - K (H P H^T)``: this is
+    ``(I - K H) P (I - K H)^T + K R K^T`` expanded (no optimal-gain shortcut) and formed from
+    the ``ne x 3`` blocks ``K``, ``P H^T``, ``Y`` and ``K R`` only, without any ``ne x ne``
+    product; computed on the upper triangle and mirrored.
+    """
+    for i in range(ne):
+        g0, g1, g2 = KR[i, 0] - Y[i, 0], KR[i, 1] - Y[i, 1], KR[i, 2] - Y[i, 2]
+        k0, k1, k2 = K[i, 0], K[i, 1], K[i, 2]
+        for m in range(i, ne):
+            P[i, m] += (
+                g0 * K[m, 0]
+                + g1 * K[m, 1]
+                + g2 * K[m, 2]
+                - k0 * PHt[m, 0]
+                - k1 * PHt[m, 1]
+                - k2 * PHt[m, 2]
+            )
+    for i in range(ne):
+        for m in range(i + 1, ne):
+            P[m, i] = P[i, m]

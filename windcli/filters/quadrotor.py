@@ -62,6 +62,7 @@ from windcli.filters.common import (
     gate_threshold,
     gps_ned,
     inv3,
+    joseph3,
     kernel_outputs,
     thrust_input,
 )
@@ -839,22 +840,7 @@ def _update(xs, P, k, y, fc, p, gate, innov_out, mode, ne, W3, U, wk):
     for i in range(ne):
         xi[i] = K[i, 0] * z[0] + K[i, 1] * z[1] + K[i, 2] * z[2]
     _retract_into(xs, xi, mode, R)
-    # Joseph: P <- P + (K R - Y) K^T - K (P H^T)^T, upper triangle then mirrored
-    for i in range(ne):
-        g0, g1, g2 = KR[i, 0] - Yh[i, 0], KR[i, 1] - Yh[i, 1], KR[i, 2] - Yh[i, 2]
-        k0, k1, k2 = K[i, 0], K[i, 1], K[i, 2]
-        for m in range(i, ne):
-            P[i, m] += (
-                g0 * K[m, 0]
-                + g1 * K[m, 1]
-                + g2 * K[m, 2]
-                - k0 * PHt[m, 0]
-                - k1 * PHt[m, 1]
-                - k2 * PHt[m, 2]
-            )
-    for i in range(ne):
-        for m in range(i + 1, ne):
-            P[m, i] = P[i, m]
+    joseph3(P, K, PHt, Yh, KR, ne)  # Joseph form, expanded (common.joseph3)
     return nis, 1, True
 
 

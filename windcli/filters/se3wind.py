@@ -109,7 +109,7 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from windcli.filters.common import finite, gate_threshold, gps_ned, kernel_outputs
+from windcli.filters.common import finite, gate_threshold, gps_ned, joseph3, kernel_outputs
 from windcli.filters.quadrotor import _quat_mul_exp, _skew_into, quat_rot, quat_rot_into
 from windcli.filters.runner import FilterError, Prepared
 
@@ -815,22 +815,7 @@ def _update(xs, P, k, y, p, gate, innov_out, mode, R, U, wk, Si):
     for i in range(NE):
         xi[i] = K[i, 0] * z[0] + K[i, 1] * z[1] + K[i, 2] * z[2]
     _retract_into(xs, xi, mode, R)
-    # Joseph: P <- P + (K R - Y) K^T - K (P H^T)^T, upper triangle then mirrored
-    for i in range(NE):
-        g0, g1, g2 = KR[i, 0] - Yh[i, 0], KR[i, 1] - Yh[i, 1], KR[i, 2] - Yh[i, 2]
-        k0, k1, k2 = K[i, 0], K[i, 1], K[i, 2]
-        for m in range(i, NE):
-            P[i, m] += (
-                g0 * K[m, 0]
-                + g1 * K[m, 1]
-                + g2 * K[m, 2]
-                - k0 * PHt[m, 0]
-                - k1 * PHt[m, 1]
-                - k2 * PHt[m, 2]
-            )
-    for i in range(NE):
-        for m in range(i + 1, NE):
-            P[m, i] = P[i, m]
+    joseph3(P, K, PHt, Yh, KR, NE)  # Joseph form, expanded (common.joseph3)
     return nis, 1, True
 
 
