@@ -40,6 +40,41 @@ def fixedwing_filters() -> list[str]:
     return out
 
 
+def _estimate_survey(samples: str, filters: list[str]):
+    """Estimates of the survey with ``filters`` (dict name -> Stream), or an error message.
+    Runs in a worker process."""
+    from windcli.estimate import estimate
+
+    try:
+        return estimate(Path(samples) / SURVEY, None, filters=filters), None
+    except WindcliError as e:
+        return {}, str(e)
+
+
+def _survey_report(S: Path, O: Path, est: dict) -> list[str]:
+    """Write the survey's estimates, compare them with its truth and the tower."""
+    from windcli.compare import compare
+    from windcli.compare.plot import plot_comparison
+    from windcli.compare.report import format_table
+    from windcli.estimate import format_summary
+    from windcli.flight import Flight
+    from windcli.ingest import load
+
+    f = Flight(meta=load(S / SURVEY).meta)
+    for name in est:
+        f.add(est[name])
+    f.write(O / "fixedwing_survey", force=True)
+    lines = ["# Estimates (fixedwing_survey)", format_summary(est), ""]
+    comp = compare(O / "fixedwing_survey", S / SURVEY_TRUTH, airborne=True)
+    plots = plot_comparison(comp, O / "plots" / "fixedwing_survey", force=True)
+    lines += ["# Fixed-wing survey vs the simulated truth", format_table(comp)]
+    lines += [f"wrote {p}" for p in plots] + [""]
+    if (S / SURVEY_TOWER).exists():
+        comp = compare(O / "fixedwing_survey", S / SURVEY_TOWER, airborne=True, window=30.0)
+        lines += ["# Fixed-wing survey vs the 10 Hz tower (30 s means)", format_table(comp), ""]
+    return lines
+
+
 def demo(
     samples: str | os.PathLike = "sample_logs",
     out: str | os.PathLike = "demo",
@@ -85,6 +120,22 @@ def demo(
     def step(msg):
         say(f"[{time.perf_counter() - t_all:5.1f} s] {msg}")
 
+    # the paper-000 fixed-wing filters run in a second process meanwhile, the rest here after
+    # the quad (on a first run most of the time is numba compiling the kernels, which then
+    # sit in the on-disk cache; the split balances the two cores)
+    fw = fixedwing_filters()
+    survey = pool = None
+    fw_here = [f for f in fw if f.startswith("fw-")]
+    fw_there = [f for f in fw if f not in fw_here]
+    if fw and (S / SURVEY).exists():
+        from concurrent.futures import ProcessPoolExecutor
+
+        if fw_there:
+            step(f"estimate {SURVEY} with {', '.join(fw_there)} (in a second process)")
+            pool = ProcessPoolExecutor(max_workers=1)
+            survey = pool.submit(_estimate_survey, str(S), fw_there)
+    else:
+        fw = []
     step(f"calibrate on {S / QUAD_CALIBRATION} with {QUAD_CALIBRATION_TRUTH}")
     cal = calibrate(
         S / QUAD_CALIBRATION,
@@ -111,22 +162,21 @@ def demo(
     report += ["# Quad hover vs the TriSonica capture (first 10 s skipped)", format_table(comp)]
     report += [f"wrote {p}" for p in plots] + [""]
 
-    fw = fixedwing_filters()
-    if fw and (S / SURVEY).exists():
-        step(f"estimate {SURVEY} with {', '.join(fw)}")
-        est = estimate(S / SURVEY, None, filters=fw, out=O / "fixedwing_survey", force=True)
-        report += ["# Estimates (fixedwing_survey)", format_summary(est), ""]
-        step(f"compare with {SURVEY_TRUTH} and the tower")
-        comp = compare(O / "fixedwing_survey", S / SURVEY_TRUTH, airborne=True)
-        plots = plot_comparison(comp, O / "plots" / "fixedwing_survey", force=True)
-        report += ["# Fixed-wing survey vs the simulated truth", format_table(comp)]
-        report += [f"wrote {p}" for p in plots] + [""]
-        if (S / SURVEY_TOWER).exists():
-            comp = compare(O / "fixedwing_survey", S / SURVEY_TOWER, airborne=True, window=30.0)
-            report += ["# Fixed-wing survey vs the 10 Hz tower (30 s means)", format_table(comp)]
-            report += [""]
+    if fw:
+        est = {}
+        if fw_here:
+            step(f"estimate {SURVEY} with {', '.join(fw_here)}")
+            est.update(estimate(S / SURVEY, None, filters=fw_here))
+        if survey is not None:
+            more, err = survey.result()
+            pool.shutdown()
+            if err:
+                raise WindcliError(err)
+            est = {**more, **est}
+        step("compare the survey with its truth and the tower")
+        report += _survey_report(S, O, {n: est[n] for n in fw})
     else:
-        report += ["(no fixed-wing filter yet: the survey is not estimated)", ""]
+        report += ["(no fixed-wing filter: the survey is not estimated)", ""]
     step("done")
     text = "\n".join(report)
     atomic_write(O / "report.txt", text)
