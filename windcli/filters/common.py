@@ -194,3 +194,38 @@ def joseph3(P, K, PHt, Y, KR, ne):
     for i in range(ne):
         for m in range(i + 1, ne):
             P[m, i] = P[i, m]
+
+
+@njit(cache=True, error_model="numpy")
+def sparse_pattern(F, ne, nzc, nnz):
+    """Column indices ``nzc[i, :nnz[i]]`` of the non-zero entries of each row of F[:ne, :ne]
+    (F evaluated once at a generic state, where no structural entry vanishes by accident)."""
+    for i in range(ne):
+        c = 0
+        for j in range(ne):
+            if F[i, j] != 0.0:
+                nzc[i, c] = j
+                c += 1
+        nnz[i] = c
+
+
+@njit(cache=True, error_model="numpy")
+def propagate_sparse(P, F, dt, ne, nzc, nnz, Y):
+    """P[:ne, :ne] <- Phi P Phi^T with Phi = I + F dt, over F's structural non-zeros only
+    (``nzc``/``nnz`` from :func:`sparse_pattern`): ``Y = Phi P`` row by row, then the upper
+    triangle of ``Y Phi^T``; the caller adds the process noise and mirrors the triangle."""
+    for i in range(ne):
+        for k in range(ne):
+            Y[i, k] = P[i, k]
+        for c in range(nnz[i]):
+            j = nzc[i, c]
+            a = F[i, j] * dt
+            for k in range(ne):
+                Y[i, k] += a * P[j, k]
+    for i in range(ne):
+        for k in range(i, ne):
+            s = Y[i, k]
+            for c in range(nnz[k]):
+                j = nzc[k, c]
+                s += F[k, j] * dt * Y[i, j]
+            P[i, k] = s

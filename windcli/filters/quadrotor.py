@@ -64,6 +64,8 @@ from windcli.filters.common import (
     inv3,
     joseph3,
     kernel_outputs,
+    propagate_sparse,
+    sparse_pattern,
     thrust_input,
 )
 from windcli.filters.runner import FilterError, Prepared
@@ -682,13 +684,7 @@ def _pattern(xs_generic, p, mode, ne, nzc, nnz):
     _drag_into(xs_generic[3:6], p, fd, J)
     g = np.array([0.31, -0.23, 0.17])
     _jacobian_into(F, xs_generic, g, p, mode, R, J)
-    for i in range(ne):
-        c = 0
-        for j in range(ne):
-            if F[i, j] != 0.0:
-                nzc[i, c] = j
-                c += 1
-        nnz[i] = c
+    sparse_pattern(F, ne, nzc, nnz)
 
 
 @njit(cache=True, error_model="numpy")
@@ -707,23 +703,7 @@ def _propagate(xs, P, gyro, fc, p, dt, mode, ne, F, Y, nzc, nnz, R, J, wk):
         xs[3 + i] += vd[i] * dt
         xs[10 + i] += Ad[i] * dt
     _quat_mul_exp(xs[6:10], w[0] * dt, w[1] * dt, w[2] * dt, False)
-    # Y = Phi P (row i: P[i] + dt sum_j F[i, j] P[j])
-    for i in range(ne):
-        for k in range(ne):
-            Y[i, k] = P[i, k]
-        for c in range(nnz[i]):
-            j = nzc[i, c]
-            a = F[i, j] * dt
-            for k in range(ne):
-                Y[i, k] += a * P[j, k]
-    # P = Y Phi^T, upper triangle: P[i, k] = Y[i, k] + dt sum_j F[k, j] Y[i, j]
-    for i in range(ne):
-        for k in range(i, ne):
-            s = Y[i, k]
-            for c in range(nnz[k]):
-                j = nzc[k, c]
-                s += F[k, j] * dt * Y[i, j]
-            P[i, k] = s
+    propagate_sparse(P, F, dt, ne, nzc, nnz, Y)  # Phi P Phi^T, upper triangle
     # N Q N^T dt. Gyro noise n_g (omega = gyro - b_w - n_g) enters, invariant:
     # th_dot = -R n_g, dv_dot = -S(R v_r) R n_g; multiplicative: th_dot = -n_g,
     # dv_dot = -S(v_r) n_g. Both: blocks qg [S S^T, S; S^T, I] with S = S(I_v) or S(v_r).

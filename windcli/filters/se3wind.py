@@ -109,7 +109,15 @@ from pathlib import Path
 import numpy as np
 from numba import njit
 
-from windcli.filters.common import finite, gate_threshold, gps_ned, joseph3, kernel_outputs
+from windcli.filters.common import (
+    finite,
+    gate_threshold,
+    gps_ned,
+    joseph3,
+    kernel_outputs,
+    propagate_sparse,
+    sparse_pattern,
+)
 from windcli.filters.quadrotor import _quat_mul_exp, _skew_into, quat_rot, quat_rot_into
 from windcli.filters.runner import FilterError, Prepared
 
@@ -713,13 +721,7 @@ def _pattern(p, mode, nzc, nnz):
     F = np.zeros((NE, NE))
     M = np.empty((3, 3))
     _jacobian_into(F, xs, p, mode, quat_rot(xs[3:7]), M)
-    for i in range(NE):
-        c = 0
-        for j in range(NE):
-            if F[i, j] != 0.0:
-                nzc[i, c] = j
-                c += 1
-        nnz[i] = c
+    sparse_pattern(F, NE, nzc, nnz)
 
 
 @njit(cache=True, error_model="numpy")
@@ -736,23 +738,7 @@ def _propagate(xs, P, fa, ma, p, dt, mode, F, Y, nzc, nnz, R, M, wk):
         xs[7 + i] += vd[i] * dt
         xs[10 + i] += wd[i] * dt
     _quat_mul_exp(xs[3:7], w0 * dt, w1 * dt, w2 * dt, False)
-    # Y = Phi P: row i is P[i] + dt sum_j F[i, j] P[j]
-    for i in range(NE):
-        for k in range(NE):
-            Y[i, k] = P[i, k]
-        for c in range(nnz[i]):
-            j = nzc[i, c]
-            a = F[i, j] * dt
-            for k in range(NE):
-                Y[i, k] += a * P[j, k]
-    # P = Y Phi^T on the upper triangle: P[i, k] = Y[i, k] + dt sum_j F[k, j] Y[i, j]
-    for i in range(NE):
-        for k in range(i, NE):
-            s = Y[i, k]
-            for c in range(nnz[k]):
-                j = nzc[k, c]
-                s += F[k, j] * dt * Y[i, j]
-            P[i, k] = s
+    propagate_sparse(P, F, dt, NE, nzc, nnz, Y)  # Phi P Phi^T, upper triangle
     # Q dt: isotropic blocks, the same in the NED (invariant) and body (conventional) frames
     for b in range(5):
         q = p[P_QPOS + b] ** 2 * dt
