@@ -229,3 +229,34 @@ def wind_from_speed_direction(speed, direction_from_rad):
 def direction_from(wind_n, wind_e):
     """Meteorological FROM direction (rad in [0, 2pi)) of a blowing-to wind vector."""
     return np.mod(np.arctan2(-np.asarray(wind_e), -np.asarray(wind_n)), 2 * np.pi)
+
+
+# ----------------------------------------------------------------------------- SO(3), 3-vectors
+def skew(a) -> np.ndarray:
+    """S(a), the cross-product matrix: S(a) b = a x b."""
+    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+
+
+def rotvec_to_rotmat(th) -> np.ndarray:
+    """exp(S(th)) of a rotation vector th (rad), by Rodrigues' formula."""
+    th = np.asarray(th, dtype=np.float64)
+    a = float(np.linalg.norm(th))
+    K = skew(th)
+    if a < 1e-12:
+        return np.eye(3) + K
+    return np.eye(3) + np.sin(a) / a * K + (1 - np.cos(a)) / a**2 * K @ K
+
+
+def rotmat_to_rotvec(R) -> np.ndarray:
+    """log(R) as a rotation vector (rad); robust near pi (scipy)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(np.asarray(R, dtype=np.float64)).as_rotvec()
+
+
+def rotmat_to_quat(R) -> np.ndarray:
+    """Rotation matrix (body -> NED) -> Hamilton quaternion (w, x, y, z)."""
+    from scipy.spatial.transform import Rotation
+
+    x, y, z, w = Rotation.from_matrix(np.asarray(R, dtype=np.float64)).as_quat()
+    return np.array([w, x, y, z])

@@ -41,6 +41,12 @@ from numba import njit
 from windcli.filters.common import gate_threshold, gps_ned
 from windcli.filters.runner import FilterError, Prepared
 
+# SO(3) helpers, re-exported for mekf and the UKFs (``x as x``: an explicit re-export)
+from windcli.geometry import rotmat_to_quat as rot_to_quat  # noqa: F401
+from windcli.geometry import rotmat_to_rotvec as rotmat_to_rotvec
+from windcli.geometry import rotvec_to_rotmat as rotvec_to_rotmat
+from windcli.geometry import skew as skew
+
 #: the measurement kinds of the three filters, in kind-code order (eq. 8)
 MEASUREMENTS = ("gps_vel", "gps_pos", "mag", "baro", "pitot", "alpha", "beta")
 MEAS_DIMS = (3, 3, 3, 1, 1, 1, 1)
@@ -199,35 +205,6 @@ class UKFConfig(FixedWingConfig):
 
 
 # ----------------------------------------------------------------------------- numpy helpers
-def skew(a) -> np.ndarray:
-    """S(a), the cross-product matrix: S(a) b = a x b."""
-    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-
-
-def rotvec_to_rotmat(th) -> np.ndarray:
-    """exp(S(th)) (Rodrigues)."""
-    th = np.asarray(th, dtype=np.float64)
-    a = float(np.linalg.norm(th))
-    K = skew(th)
-    if a < 1e-12:
-        return np.eye(3) + K
-    return np.eye(3) + math.sin(a) / a * K + (1 - math.cos(a)) / a**2 * K @ K
-
-
-def rotmat_to_rotvec(R) -> np.ndarray:
-    """log(R) as a rotation vector."""
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_matrix(R).as_rotvec()
-
-
-def rot_to_quat(R) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
-    x, y, z, w = Rotation.from_matrix(R).as_quat()
-    return np.array([w, x, y, z])
-
-
 def triad(f_body, m_body, f_ned, m_ned) -> np.ndarray:
     """Body -> NED rotation from two vector pairs (the specific force first: trusted most)."""
 

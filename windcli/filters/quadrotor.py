@@ -69,6 +69,12 @@ from windcli.filters.common import (
     thrust_input,
 )
 from windcli.filters.runner import FilterError, Prepared
+from windcli.geometry import (  # noqa: F401 (rotvec helpers re-exported for the tests)
+    rotmat_to_quat,
+    rotmat_to_rotvec,
+    rotvec_to_rotmat,
+    skew,
+)
 from windcli.models.thrust import G, PolynomialThrust  # noqa: F401 (G: the model's gravity)
 
 MODE_INVARIANT, MODE_MULTIPLICATIVE = 0, 1
@@ -197,27 +203,6 @@ def needs(calibration) -> tuple[str, ...]:
 
 
 # ----------------------------------------------------------------------------- numpy helpers
-def skew(a) -> np.ndarray:
-    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-
-
-def rotvec_to_rotmat(th) -> np.ndarray:
-    """exp(S(th)) (Rodrigues)."""
-    th = np.asarray(th, dtype=np.float64)
-    a = float(np.linalg.norm(th))
-    K = skew(th)
-    if a < 1e-12:
-        return np.eye(3) + K
-    return np.eye(3) + math.sin(a) / a * K + (1 - math.cos(a)) / a**2 * K @ K
-
-
-def rotmat_to_rotvec(R) -> np.ndarray:
-    c = max(-1.0, min(1.0, (np.trace(R) - 1.0) / 2.0))
-    a = math.acos(c)
-    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2.0
-    return w if a < 1e-12 else w * a / math.sin(a)
-
-
 def _triad(acc, mag) -> np.ndarray:
     """Body->NED rotation from a specific force (~ -g R^T e3) and a field direction."""
     down = -np.asarray(acc, dtype=np.float64)
@@ -227,13 +212,6 @@ def _triad(acc, mag) -> np.ndarray:
     east /= np.linalg.norm(east)
     north = np.cross(east, down)
     return np.stack([north, east, down])  # rows: N, E, D in body axes -> R (body -> NED)
-
-
-def _rot_to_quat(R) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
-    x, y, z, w = Rotation.from_matrix(R).as_quat()
-    return np.array([w, x, y, z])
 
 
 # ----------------------------------------------------------------------------- prepare
@@ -361,7 +339,7 @@ def initial_state(prep: Prepared, t0: float, config: Config) -> np.ndarray:
         a = info["imu_acc"]
         w = (a[:, 0] >= t0) & (a[:, 0] <= t0 + 1.0)
         acc = a[w, 1:].mean(axis=0) if w.any() else _interp_rows(a, t0)
-        q = _rot_to_quat(_triad(acc, mdir))
+        q = rotmat_to_quat(_triad(acc, mdir))
     q /= np.linalg.norm(q)
     R = np.asarray(quat_to_rotmat(q), dtype=np.float64).reshape(3, 3)
     v = np.zeros(3) if info["gps_v"] is None else _interp_rows(info["gps_v"], t0)
