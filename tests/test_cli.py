@@ -315,3 +315,34 @@ def test_estimate_help_lists_every_filter():
 
     r = run("estimate", "--help")
     assert all(name in r.output for name in FILTERS)
+
+
+def test_estimate_config_file(tmp_path):
+    """--config: one TOML table per filter, keys = its Config fields (lists -> tuples)."""
+    from windcli.flight import Flight
+
+    cfg = tmp_path / "noise.toml"
+    cfg.write_text("[tekf]\nq_wind = 0.9\ngps_pos_std = [0.3, 0.3, 0.5]\n")
+    out = tmp_path / "est"
+    r = run("estimate", SAMPLES / "quad_hover.bin", "--calibration", "calibration/sk8_paper.toml",
+            "--filter", "tekf", "--config", cfg, "-o", out)  # fmt: skip
+    assert r.exit_code == 0, r.output
+    c = Flight.read(out)["tekf"].attrs["config"]
+    assert c["q_wind"] == 0.9 and c["gps_pos_std"] == [0.3, 0.3, 0.5]
+
+
+@pytest.mark.parametrize(
+    "text, fragment",
+    [
+        ("[tekf]\nq_nope = 1\n", "has no setting q_nope"),
+        ("[nofilter]\na = 1\n", "is not a filter"),
+        ("q = [\n", "not a valid TOML file"),
+    ],
+)
+def test_estimate_bad_config_is_one_line(tmp_path, text, fragment):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text(text)
+    r = run("estimate", SAMPLES / "quad_hover.bin", "--calibration", "calibration/sk8_paper.toml",
+            "--config", cfg, "-o", tmp_path / "est")  # fmt: skip
+    assert r.exit_code == 2 and fragment in r.output and "Traceback" not in r.output
+    assert not (tmp_path / "est").exists()

@@ -352,9 +352,15 @@ def calibrate(
     type=click.Path(file_okay=False, path_type=Path),
     help="Folder receiving one estimates Parquet file per filter (default: estimates/LOGSTEM).",
 )
+@click.option(
+    "--config",
+    "config_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="TOML file of filter settings, one table per filter ([iekf] q_wind = 1.0 ...).",
+)
 @click.option("--force", is_flag=True, help="Replace estimates that already exist.")
 @guarded
-def estimate(log, calibration_path, filters, start, end, out_dir, force):
+def estimate(log, calibration_path, filters, start, end, out_dir, config_path, force):
     """Run wind estimators offline on a log and write their estimates.
 
     Each filter's estimates (time, wind_n/e/d and their standard deviations, the other
@@ -364,7 +370,7 @@ def estimate(log, calibration_path, filters, start, end, out_dir, force):
     Examples:
       windcli estimate sample_logs/quad_hover.bin --calibration calibration/sk8_paper.toml
       windcli estimate flights/hover --calibration calibration/sk8.toml --filter iekf,tekf -o est/
-      windcli estimate sample_logs/fixedwing_survey.data --filter mekf
+      windcli estimate sample_logs/fixedwing_survey.data --filter mekf --config my_noise.toml
     """
     from windcli.estimate import estimate as do_estimate
     from windcli.estimate import format_summary
@@ -377,9 +383,15 @@ def estimate(log, calibration_path, filters, start, end, out_dir, force):
             f"unknown filter(s) {', '.join(unknown)}; available: {', '.join(FILTERS)}"
         )
     out = out_dir or Path("estimates") / log.stem
+    configs = None
+    if config_path is not None:  # read before any work: a bad key fails at once
+        from windcli.estimate import read_configs
+
+        configs = read_configs(config_path)
     results = do_estimate(
-        log, calibration_path, filters=names, start=start, end=end, out=out, force=force
-    )
+        log, calibration_path, filters=names, start=start, end=end, out=out, force=force,
+        configs=configs,
+    )  # fmt: skip
     click.echo(format_summary(results))
     click.echo(f"wrote {out}/")
 

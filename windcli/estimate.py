@@ -36,6 +36,56 @@ def _calibration(cal):
     return read_toml(p)
 
 
+def read_configs(path: str | os.PathLike) -> dict:
+    """Filter settings from a TOML file: one table per filter, keys = its ``Config`` fields.
+
+    ::
+
+        [iekf]
+        q_wind = 1.0                    # m/s/sqrt(s)
+        accel_std = [0.2, 0.2, 0.3]     # m/s^2
+
+        [mekf]
+        airspeed_min = 12.0             # m/s
+
+    Lists become tuples. Returns filter name -> Config (defaults for the keys not given).
+    Unknown filters or keys are errors naming the valid ones (the units of each key are in
+    the filter's ``Config`` docstring: ``python -c "import windcli.filters.iekf as m;
+    help(m.Config)"``).
+    """
+    import dataclasses
+    import tomllib
+
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text())
+    except FileNotFoundError:
+        raise WindcliError(f"{p}: config file not found") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise WindcliError(f"{p}: not a valid TOML file ({e})") from None
+    out = {}
+    for name, table in data.items():
+        if name not in FILTERS:
+            raise WindcliError(
+                f"{p}: [{name}] is not a filter; tables must be one of {', '.join(FILTERS)}"
+            )
+        if not isinstance(table, dict):
+            raise WindcliError(f"{p}: {name} must be a table ([{name}])")
+        cfg_type = importlib.import_module(FILTERS[name]).Config
+        fields = {f.name for f in dataclasses.fields(cfg_type)}
+        bad = sorted(set(table) - fields)
+        if bad:
+            raise WindcliError(
+                f"{p}: [{name}] has no setting {', '.join(bad)}; it has {', '.join(sorted(fields))}"
+            )
+        values = {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}
+        try:
+            out[name] = cfg_type(**values)
+        except (TypeError, ValueError) as e:
+            raise WindcliError(f"{p}: [{name}]: {e}") from None
+    return out
+
+
 def summarise(est: Stream) -> str:
     """The one-screen summary of one filter's estimates."""
     t = est["t"]
@@ -118,7 +168,8 @@ def estimate(
     out
         Folder to write ``<filter>.parquet`` files into (replaced only with ``force``).
     configs
-        Filter name -> its Config (defaults otherwise).
+        Filter name -> its Config (defaults otherwise), or a TOML file of them
+        (:func:`read_configs`).
     """
     if out is not None and Path(out).exists() and not force:
         raise WindcliError(f"{out} exists; use --force to replace it")  # before any work
@@ -176,6 +227,8 @@ def estimate(
             f"filter 'static' needs a tilt map and the calibration {cal.name!r} has none; "
             f"drop it (e.g. --filter tekf) or re-run windcli calibrate"
         )
+    if isinstance(configs, str | os.PathLike):
+        configs = read_configs(configs)
     configs = configs or {}
     segment = "given"
     if start is None and end is None:
