@@ -881,6 +881,36 @@ def _inv_into(S, Si, m):
 
 
 @njit(cache=True, error_model="numpy")
+def _gate_and_correct(x, nu, C, S, Si, K, gate, n, m, nang):
+    """What the UKF and the linear KF updates share once the innovation ``nu``, its
+    covariance ``S`` and the cross covariance ``C`` (= P H^T) are known: invert S, NIS, the
+    gate, the gain ``K = C S^-1`` and the state correction (angles wrapped). Returns (nis,
+    accepted, ok); the caller updates P only when accepted."""
+    if not _inv_into(S, Si, m):
+        return math.nan, 0, False
+    nis = 0.0
+    for r in range(m):
+        for c in range(m):
+            nis += nu[r] * Si[r, c] * nu[c]
+    if not (nis <= gate):
+        return nis, 0, np.isfinite(nis)
+    for j in range(n):
+        for r in range(m):
+            s = 0.0
+            for c in range(m):
+                s += C[j, c] * Si[c, r]
+            K[j, r] = s
+    for j in range(n):
+        s = 0.0
+        for r in range(m):
+            s += K[j, r] * nu[r]
+        x[j] += s
+        if j < nang:
+            x[j] = wrap_angle(x[j])
+    return nis, 1, True
+
+
+@njit(cache=True, error_model="numpy")
 def ukf_update(x, P, X, Z, m, y, zoff, Rm, mang, Wm, Wc, gate, innov_out, n, nang, W):
     """Unscented update with the sigma points X (drawn from x, P) and their predicted
     measurements Z[:, :m]; the prediction is ``sum Wm Z - zoff`` (``zoff``: a known mean
@@ -923,27 +953,9 @@ def ukf_update(x, P, X, Z, m, y, zoff, Rm, mang, Wm, Wc, gate, innov_out, n, nan
             for i in range(ns):
                 s += Wc[i] * Dx[i, j] * Dz[i, r]
             C[j, r] = s
-    if not _inv_into(S, Si, m):
-        return math.nan, 0, False
-    nis = 0.0
-    for r in range(m):
-        for c in range(m):
-            nis += nu[r] * Si[r, c] * nu[c]
-    if not (nis <= gate):
-        return nis, 0, np.isfinite(nis)
-    for j in range(n):
-        for r in range(m):
-            s = 0.0
-            for c in range(m):
-                s += C[j, c] * Si[c, r]
-            K[j, r] = s
-    for j in range(n):
-        s = 0.0
-        for r in range(m):
-            s += K[j, r] * nu[r]
-        x[j] += s
-        if j < nang:
-            x[j] = wrap_angle(x[j])
+    nis, accepted, ok = _gate_and_correct(x, nu, C, S, Si, K, gate, n, m, nang)
+    if not accepted:
+        return nis, 0, ok
     for a in range(n):
         for b in range(a, n):
             s = 0.0
@@ -987,27 +999,9 @@ def kf_select_update(x, P, idx, m, y, Rm, gate, innov_out, n, nang, W):
     for r in range(m):
         for c in range(m):
             S[r, c] = C[idx[r], c] + Rm[r, c]
-    if not _inv_into(S, Si, m):
-        return math.nan, 0, False
-    nis = 0.0
-    for r in range(m):
-        for c in range(m):
-            nis += nu[r] * Si[r, c] * nu[c]
-    if not (nis <= gate):
-        return nis, 0, np.isfinite(nis)
-    for j in range(n):
-        for r in range(m):
-            s = 0.0
-            for c in range(m):
-                s += C[j, c] * Si[c, r]
-            K[j, r] = s
-    for j in range(n):
-        s = 0.0
-        for r in range(m):
-            s += K[j, r] * nu[r]
-        x[j] += s
-        if j < nang:
-            x[j] = wrap_angle(x[j])
+    nis, accepted, ok = _gate_and_correct(x, nu, C, S, Si, K, gate, n, m, nang)
+    if not accepted:
+        return nis, 0, ok
     # KS = K S (n x m), then P += K S K^T - K C^T - C K^T
     for j in range(n):
         for r in range(m):
