@@ -19,10 +19,16 @@ import math
 import time
 
 import numpy as np
+from npquat import conj as _conj
+from npquat import qexp as _qexp
+from npquat import qlog as _qlog
+from npquat import qmul as _qmul
+from npquat import qrot as _qrot
 
 from windcli.filters import fw_ekf, fw_iekf, runner, se3wind
 from windcli.filters.common import gps_ned
 from windcli.flight import Flight, Stream
+from windcli.geometry import skew as _skew
 
 
 def tiled_flight(hours: float, seed: int = 0) -> Flight:
@@ -56,43 +62,6 @@ def tiled_flight(hours: float, seed: int = 0) -> Flight:
 
 
 # ----------------------------------------------------------------------------- numpy baseline
-def _skew(a):
-    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-
-
-def _qmul(a, b):
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return np.array([
-        w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-    ])  # fmt: skip
-
-
-def _qexp(th):
-    a = np.linalg.norm(th)
-    s = 0.5 if a < 1e-12 else np.sin(a / 2) / a
-    return np.concatenate([[np.cos(a / 2)], s * th])
-
-
-def _qlog(q):
-    if q[0] < 0:
-        q = -q
-    n = np.linalg.norm(q[1:])
-    return 2.0 * q[1:] if n < 1e-12 else 2.0 * math.atan2(n, q[0]) / n * q[1:]
-
-
-def _qrot(q):
-    w, x, y, z = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])  # fmt: skip
-
-
-def _conj(q):
-    return np.array([q[0], -q[1], -q[2], -q[3]])
 
 
 def numpy_kernel(t, kind, index, f_a, m_a, gps, att, air, gyro, x0, P0, p):
