@@ -229,3 +229,54 @@ def propagate_sparse(P, F, dt, ne, nzc, nnz, Y):
                 j = nzc[k, c]
                 s += F[k, j] * dt * Y[i, j]
             P[i, k] = s
+
+
+# ------------------------------------------------------------------ rotations (numba)
+@njit(cache=True, error_model="numpy")
+def quat_rot_into(q, R):
+    """R (3 x 3) <- the rotation matrix (body -> NED) of the unit quaternion q."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    R[0, 0] = 1 - 2 * (y * y + z * z)
+    R[0, 1] = 2 * (x * y - w * z)
+    R[0, 2] = 2 * (x * z + w * y)
+    R[1, 0] = 2 * (x * y + w * z)
+    R[1, 1] = 1 - 2 * (x * x + z * z)
+    R[1, 2] = 2 * (y * z - w * x)
+    R[2, 0] = 2 * (x * z - w * y)
+    R[2, 1] = 2 * (y * z + w * x)
+    R[2, 2] = 1 - 2 * (x * x + y * y)
+
+
+@njit(cache=True, error_model="numpy")
+def quat_rot(q):
+    """R(q) (3 x 3), body -> NED (a new array)."""
+    R = np.empty((3, 3))
+    quat_rot_into(q, R)
+    return R
+
+
+@njit(cache=True, error_model="numpy")
+def quat_mul_exp(q, th0, th1, th2, left):
+    """q <- exp(th) (x) q (left) or q (x) exp(th) (right), renormalised; th a rotation vector."""
+    a = math.sqrt(th0 * th0 + th1 * th1 + th2 * th2)
+    c = math.cos(0.5 * a)
+    s = 0.5 if a < 1e-12 else math.sin(0.5 * a) / a
+    b0, b1, b2, b3 = c, s * th0, s * th1, s * th2
+    a0, a1, a2, a3 = q[0], q[1], q[2], q[3]
+    if left:  # (b) (x) (a)
+        a0, a1, a2, a3, b0, b1, b2, b3 = b0, b1, b2, b3, a0, a1, a2, a3
+    r0 = a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3
+    r1 = a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2
+    r2 = a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1
+    r3 = a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0
+    n = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2 + r3 * r3)
+    q[0], q[1], q[2], q[3] = r0 / n, r1 / n, r2 / n, r3 / n
+
+
+@njit(cache=True, error_model="numpy")
+def skew_into(F, r0, c0, u0, u1, u2, s):
+    """F[r0:r0+3, c0:c0+3] = s S(u)."""
+    F[r0, c0], F[r0 + 1, c0 + 1], F[r0 + 2, c0 + 2] = 0.0, 0.0, 0.0
+    F[r0, c0 + 1], F[r0, c0 + 2] = -s * u2, s * u1
+    F[r0 + 1, c0], F[r0 + 1, c0 + 2] = s * u2, -s * u0
+    F[r0 + 2, c0], F[r0 + 2, c0 + 1] = -s * u1, s * u0

@@ -542,21 +542,6 @@ def initial_navigation(prep: Prepared, t0: float, config: FixedWingConfig):
 
 # ----------------------------------------------------------------------------- numba model
 @njit(cache=True, error_model="numpy")
-def rot_into(R, q):
-    """R(q) body -> NED written into the 3 x 3 work array R."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    R[0, 0] = 1 - 2 * (y * y + z * z)
-    R[0, 1] = 2 * (x * y - w * z)
-    R[0, 2] = 2 * (x * z + w * y)
-    R[1, 0] = 2 * (x * y + w * z)
-    R[1, 1] = 1 - 2 * (x * x + z * z)
-    R[1, 2] = 2 * (y * z - w * x)
-    R[2, 0] = 2 * (x * z - w * y)
-    R[2, 1] = 2 * (y * z + w * x)
-    R[2, 2] = 1 - 2 * (x * x + y * y)
-
-
-@njit(cache=True, error_model="numpy")
 def quat_mul(a, b):
     """Hamilton product a * b (scalar first)."""
     out = np.empty(4)
@@ -577,14 +562,6 @@ def quat_exp(th):
     for i in range(3):
         q[1 + i] = s * th[i]
     return q
-
-
-@njit(cache=True, error_model="numpy")
-def quat_rot(q):
-    """R(q) (3 x 3), body -> NED."""
-    R = np.empty((3, 3))
-    rot_into(R, q)
-    return R
 
 
 @njit(cache=True, error_model="numpy")

@@ -160,7 +160,7 @@ import numpy as np
 from numba import njit
 
 from windcli.filters import fixedwing as fw
-from windcli.filters.common import finite, kernel_outputs
+from windcli.filters.common import finite, kernel_outputs, quat_rot, quat_rot_into
 from windcli.filters.fixedwing import (  # noqa: F401  (re-exported: the MEKF's public names)
     INPUTS,
     MAG_SCALE,
@@ -197,7 +197,6 @@ from windcli.filters.fixedwing import (  # noqa: F401  (re-exported: the MEKF's 
     FixedWingConfig,
     quat_exp,
     quat_mul,
-    quat_rot,
     rotmat_to_rotvec,
     rotvec_to_rotmat,
     skew,
@@ -205,7 +204,6 @@ from windcli.filters.fixedwing import (  # noqa: F401  (re-exported: the MEKF's 
 from windcli.filters.fixedwing import air_into as _air_into
 from windcli.filters.fixedwing import noise_jacobian_w as _noise_jacobian_w
 from windcli.filters.fixedwing import propagate_state as _propagate_state
-from windcli.filters.fixedwing import rot_into as _rot_into
 from windcli.filters.fixedwing import row_into as _row_into
 from windcli.filters.runner import KERNEL_OUTPUTS, Prepared
 
@@ -402,7 +400,7 @@ def _propagate(xs, P, gyro, accel, p, dt, wind_on, R, Rdt, B, G, M):
     R, Rdt, B (3 x 3), G, M (18 x 18) are work arrays. With Phi = I + F (F = A dt, 33
     non-zeros), ``Phi P Phi^T = P + G + G^T + F G^T`` with ``G = F P`` (:func:`_f_times`
     twice: ``F G^T = (F (F P)^T)`` is symmetric), upper triangle formed, then mirrored."""
-    _rot_into(R, xs[0:4])
+    quat_rot_into(xs[0:4], R)
     f0, f1, f2 = accel[0] - xs[13], accel[1] - xs[14], accel[2] - xs[15]
     n0 = R[0, 0] * f0 + R[0, 1] * f1 + R[0, 2] * f2
     n1 = R[1, 0] * f0 + R[1, 1] * f1 + R[1, 2] * f2
@@ -731,7 +729,7 @@ def _update(xs, P, m, H, z, Rm, gate, innov_out, HP, Kt, D, S, Si, hc, hn, dx):
 @njit(cache=True, error_model="numpy")
 def _measure(k, xs, P, y, p, R, H, z, Rm, W):
     """Fill H, innovation z and noise Rm for kind k with measurement row values y; returns m."""
-    _rot_into(R, xs[0:4])
+    quat_rot_into(xs[0:4], R)
     m = _jacobian_rows(k, xs, R, y[0], p, H, W)
     for i in range(3):
         for j in range(3):
@@ -790,7 +788,7 @@ def euler_jacobian(q):
 def _record(xs, P, Xo, So, R):
     """One output row: Euler angles (ZYX) and the other states; std of the Euler angles from
     the error-angle covariance mapped by :func:`euler_jacobian` (R: a 3 x 3 work array)."""
-    _rot_into(R, xs[0:4])
+    quat_rot_into(xs[0:4], R)
     roll = math.atan2(R[2, 1], R[2, 2])
     pitch = math.asin(max(-1.0, min(1.0, -R[2, 0])))
     Xo[0], Xo[1], Xo[2] = roll, pitch, math.atan2(R[1, 0], R[0, 0])

@@ -65,6 +65,10 @@ from windcli.filters.common import (
     joseph3,
     kernel_outputs,
     propagate_sparse,
+    quat_mul_exp,
+    quat_rot,
+    quat_rot_into,
+    skew_into,
     sparse_pattern,
     thrust_input,
 )
@@ -368,46 +372,6 @@ def initial_state(prep: Prepared, t0: float, config: Config) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- numba model
 @njit(cache=True, error_model="numpy")
-def quat_rot_into(q, R):
-    """R (3 x 3) <- the rotation matrix (body -> NED) of the unit quaternion q."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    R[0, 0] = 1 - 2 * (y * y + z * z)
-    R[0, 1] = 2 * (x * y - w * z)
-    R[0, 2] = 2 * (x * z + w * y)
-    R[1, 0] = 2 * (x * y + w * z)
-    R[1, 1] = 1 - 2 * (x * x + z * z)
-    R[1, 2] = 2 * (y * z - w * x)
-    R[2, 0] = 2 * (x * z - w * y)
-    R[2, 1] = 2 * (y * z + w * x)
-    R[2, 2] = 1 - 2 * (x * x + y * y)
-
-
-@njit(cache=True, error_model="numpy")
-def quat_rot(q):
-    R = np.empty((3, 3))
-    quat_rot_into(q, R)
-    return R
-
-
-@njit(cache=True, error_model="numpy")
-def _quat_mul_exp(q, th0, th1, th2, left):
-    """q <- exp(th) (x) q (left) or q (x) exp(th) (right), renormalised; th a rotation vector."""
-    a = math.sqrt(th0 * th0 + th1 * th1 + th2 * th2)
-    c = math.cos(0.5 * a)
-    s = 0.5 if a < 1e-12 else math.sin(0.5 * a) / a
-    b0, b1, b2, b3 = c, s * th0, s * th1, s * th2
-    a0, a1, a2, a3 = q[0], q[1], q[2], q[3]
-    if left:  # (b) (x) (a)
-        a0, a1, a2, a3, b0, b1, b2, b3 = b0, b1, b2, b3, a0, a1, a2, a3
-    r0 = a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3
-    r1 = a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2
-    r2 = a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1
-    r3 = a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0
-    n = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2 + r3 * r3)
-    q[0], q[1], q[2], q[3] = r0 / n, r1 / n, r2 / n, r3 / n
-
-
-@njit(cache=True, error_model="numpy")
 def _drag_into(vr, p, fd, J):
     """fd <- f_d(vr) = d0 - D1 vr - D2 |vr| vr (body, N); J <- d f_d / d vr."""
     n = math.sqrt(vr[0] ** 2 + vr[1] ** 2 + vr[2] ** 2)
@@ -458,15 +422,6 @@ def _derivatives_into(xs, gyro, fc, p, R, fd, xd, vd, w, Ad):
 
 
 @njit(cache=True, error_model="numpy")
-def _skew_into(F, r0, c0, u0, u1, u2, s):
-    """F[r0:r0+3, c0:c0+3] = s S(u)."""
-    F[r0, c0], F[r0 + 1, c0 + 1], F[r0 + 2, c0 + 2] = 0.0, 0.0, 0.0
-    F[r0, c0 + 1], F[r0, c0 + 2] = -s * u2, s * u1
-    F[r0 + 1, c0], F[r0 + 1, c0 + 2] = s * u2, -s * u0
-    F[r0 + 2, c0], F[r0 + 2, c0 + 1] = -s * u1, s * u0
-
-
-@njit(cache=True, error_model="numpy")
 def _jacobian_into(F, xs, gyro, p, mode, R, J):
     """Write the structurally non-zero entries of the error-dynamics matrix (18 x 18) into F
     (the other entries are left untouched). R must hold the rotation of xs, J the drag
@@ -499,11 +454,11 @@ def _jacobian_into(F, xs, gyro, p, mode, R, J):
                 F[3 + i, 9 + j] = -a
                 F[9 + i, 9 + j] = a
         # F[x, th] = -S(I_v), F[v, th] = S(g e3 - A d), F[v, bw] = -S(I_v), F[b, b] = S(I_w)
-        _skew_into(F, 0, 6, v0, v1, v2, -1.0)
-        _skew_into(F, 3, 6, u0, u1, u2, 1.0)
-        _skew_into(F, 3, 12, v0, v1, v2, -1.0)
-        _skew_into(F, 12, 12, i0, i1, i2, 1.0)
-        _skew_into(F, 15, 15, i0, i1, i2, 1.0)
+        skew_into(F, 0, 6, v0, v1, v2, -1.0)
+        skew_into(F, 3, 6, u0, u1, u2, 1.0)
+        skew_into(F, 3, 12, v0, v1, v2, -1.0)
+        skew_into(F, 12, 12, i0, i1, i2, 1.0)
+        skew_into(F, 15, 15, i0, i1, i2, 1.0)
     else:
         # body-frame errors: F[x, v] = R, F[x, th] = -R S(v_r), F[x, d] = I,
         # F[v, v] = -S(omega) + J / m, F[v, th] = S(R^T (g e3 - A d)), F[v, d] = -R^T A,
@@ -511,10 +466,10 @@ def _jacobian_into(F, xs, gyro, p, mode, R, J):
         r0 = R[0, 0] * u0 + R[1, 0] * u1 + R[2, 0] * u2  # R^T (g e3 - A d)
         r1 = R[0, 1] * u0 + R[1, 1] * u1 + R[2, 1] * u2
         r2 = R[0, 2] * u0 + R[1, 2] * u1 + R[2, 2] * u2
-        _skew_into(F, 3, 3, w0, w1, w2, -1.0)
-        _skew_into(F, 3, 6, r0, r1, r2, 1.0)
-        _skew_into(F, 3, 12, vr0, vr1, vr2, -1.0)
-        _skew_into(F, 6, 6, w0, w1, w2, -1.0)
+        skew_into(F, 3, 3, w0, w1, w2, -1.0)
+        skew_into(F, 3, 6, r0, r1, r2, 1.0)
+        skew_into(F, 3, 12, vr0, vr1, vr2, -1.0)
+        skew_into(F, 6, 6, w0, w1, w2, -1.0)
         for i in range(3):
             # -R S(v_r): row i = -(R[i] x ... ) written out: (R S(v))[i, j] = sum_k R[i,k] S_kj
             s0 = R[i, 1] * vr2 - R[i, 2] * vr1
@@ -599,7 +554,7 @@ def _meas_block(k, p, mode, R, J, Hb):
             R[0, 1] * p[P_B] + R[1, 1] * p[P_B + 1] + R[2, 1] * p[P_B + 2],
             R[0, 2] * p[P_B] + R[1, 2] * p[P_B + 1] + R[2, 2] * p[P_B + 2],
         )
-    _skew_into(Hb, 0, 0, b0, b1, b2, 1.0)
+    skew_into(Hb, 0, 0, b0, b1, b2, 1.0)
     return 6
 
 
@@ -633,13 +588,13 @@ def _retract_into(xs, xi, mode, R):
                 xs[3 + i] += R[j, i] * xi[3 + j]
                 xs[13 + i] += R[j, i] * xi[12 + j]
                 xs[16 + i] += R[j, i] * xi[15 + j]
-        _quat_mul_exp(xs[6:10], xi[6], xi[7], xi[8], True)
+        quat_mul_exp(xs[6:10], xi[6], xi[7], xi[8], True)
     else:  # additive, R = R exp(th)
         for i in range(3):
             xs[3 + i] += xi[3 + i]
             xs[13 + i] += xi[12 + i]
             xs[16 + i] += xi[15 + i]
-        _quat_mul_exp(xs[6:10], xi[6], xi[7], xi[8], False)
+        quat_mul_exp(xs[6:10], xi[6], xi[7], xi[8], False)
 
 
 @njit(cache=True, error_model="numpy")
@@ -680,7 +635,7 @@ def _propagate(xs, P, gyro, fc, p, dt, mode, ne, F, Y, nzc, nnz, R, J, wk):
         xs[i] += xd[i] * dt
         xs[3 + i] += vd[i] * dt
         xs[10 + i] += Ad[i] * dt
-    _quat_mul_exp(xs[6:10], w[0] * dt, w[1] * dt, w[2] * dt, False)
+    quat_mul_exp(xs[6:10], w[0] * dt, w[1] * dt, w[2] * dt, False)
     propagate_sparse(P, F, dt, ne, nzc, nnz, Y)  # Phi P Phi^T, upper triangle
     # N Q N^T dt. Gyro noise n_g (omega = gyro - b_w - n_g) enters, invariant:
     # th_dot = -R n_g, dv_dot = -S(R v_r) R n_g; multiplicative: th_dot = -n_g,

@@ -116,9 +116,12 @@ from windcli.filters.common import (
     joseph3,
     kernel_outputs,
     propagate_sparse,
+    quat_mul_exp,
+    quat_rot,
+    quat_rot_into,
+    skew_into,
     sparse_pattern,
 )
-from windcli.filters.quadrotor import _quat_mul_exp, _skew_into, quat_rot, quat_rot_into
 from windcli.filters.runner import FilterError, Prepared
 
 MODE_INVARIANT, MODE_MULTIPLICATIVE = 0, 1
@@ -564,9 +567,9 @@ def _jacobian_into(F, xs, p, mode, R, M):
         iv0 = R[0, 0] * v0 + R[0, 1] * v1 + R[0, 2] * v2  # I_v = R v_r
         iv1 = R[1, 0] * v0 + R[1, 1] * v1 + R[1, 2] * v2
         iv2 = R[2, 0] * v0 + R[2, 1] * v1 + R[2, 2] * v2
-        _skew_into(F, 0, 3, iv0, iv1, iv2, -1.0)  # dX/th = -S(I_v)
-        _skew_into(F, 6, 3, 0.0, 0.0, g, 1.0)  # dv/th = S(g e3)
-        _skew_into(F, 6, 9, iv0, iv1, iv2, 1.0)  # dv/dw = S(I_v)
+        skew_into(F, 0, 3, iv0, iv1, iv2, -1.0)  # dX/th = -S(I_v)
+        skew_into(F, 6, 3, 0.0, 0.0, g, 1.0)  # dv/th = S(g e3)
+        skew_into(F, 6, 9, iv0, iv1, iv2, 1.0)  # dv/dw = S(I_v)
         for i in range(3):
             F[i, 6 + i] = 1.0  # dX/dv
             F[3 + i, 9 + i] = 1.0  # th/dw
@@ -593,10 +596,10 @@ def _jacobian_into(F, xs, p, mode, R, M):
                 F[i, 6 + j] = R[i, j]  # dX/dv = R
                 F[9 + i, 9 + j] = M[i, j]  # dw/dw = M
             F[3 + i, 9 + i] = 1.0  # th/dw
-        _skew_into(F, 3, 3, w[0], w[1], w[2], -1.0)  # th/th = -S(w)
-        _skew_into(F, 6, 3, R[2, 0] * g, R[2, 1] * g, R[2, 2] * g, 1.0)  # S(R^T g e3)
-        _skew_into(F, 6, 6, w[0], w[1], w[2], -1.0)  # dv/dv = -S(w)
-        _skew_into(F, 6, 9, v0, v1, v2, 1.0)  # dv/dw = S(v_r)
+        skew_into(F, 3, 3, w[0], w[1], w[2], -1.0)  # th/th = -S(w)
+        skew_into(F, 6, 3, R[2, 0] * g, R[2, 1] * g, R[2, 2] * g, 1.0)  # S(R^T g e3)
+        skew_into(F, 6, 6, w[0], w[1], w[2], -1.0)  # dv/dv = -S(w)
+        skew_into(F, 6, 9, v0, v1, v2, 1.0)  # dv/dw = S(v_r)
 
 
 @njit(cache=True, error_model="numpy")
@@ -694,12 +697,12 @@ def _retract_into(xs, xi, mode, R):
             for j in range(3):
                 xs[7 + i] += R[j, i] * xi[6 + j]
                 xs[10 + i] += R[j, i] * xi[9 + j]
-        _quat_mul_exp(xs[3:7], xi[3], xi[4], xi[5], True)
+        quat_mul_exp(xs[3:7], xi[3], xi[4], xi[5], True)
     else:
         for i in range(3):
             xs[7 + i] += xi[6 + i]
             xs[10 + i] += xi[9 + i]
-        _quat_mul_exp(xs[3:7], xi[3], xi[4], xi[5], False)
+        quat_mul_exp(xs[3:7], xi[3], xi[4], xi[5], False)
 
 
 @njit(cache=True, error_model="numpy")
@@ -737,7 +740,7 @@ def _propagate(xs, P, fa, ma, p, dt, mode, F, Y, nzc, nnz, R, M, wk):
         xs[i] += xd[i] * dt
         xs[7 + i] += vd[i] * dt
         xs[10 + i] += wd[i] * dt
-    _quat_mul_exp(xs[3:7], w0 * dt, w1 * dt, w2 * dt, False)
+    quat_mul_exp(xs[3:7], w0 * dt, w1 * dt, w2 * dt, False)
     propagate_sparse(P, F, dt, NE, nzc, nnz, Y)  # Phi P Phi^T, upper triangle
     # Q dt: isotropic blocks, the same in the NED (invariant) and body (conventional) frames
     for b in range(5):

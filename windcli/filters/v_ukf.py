@@ -52,7 +52,7 @@ import numpy as np
 from numba import njit
 
 from windcli.filters import fixedwing as fw
-from windcli.filters.common import finite, kernel_outputs
+from windcli.filters.common import finite, kernel_outputs, quat_rot_into
 from windcli.filters.fixedwing import (
     INPUTS,
     MEAS_DIMS,
@@ -174,9 +174,9 @@ def propagate_sigma(s, gyro, accel, p, dt, eg, ea, xs, R):
     fw.euler_to_quat_into(xs, s[0], s[1], s[2])
     for i in range(15):
         xs[4 + i] = s[3 + i]
-    fw.rot_into(R, xs)
+    quat_rot_into(xs, R)
     fw.propagate_state(xs, R, gyro, accel, p, dt, eg, ea)
-    fw.rot_into(R, xs)
+    quat_rot_into(xs, R)
     fw.rot_to_euler_into(s, R)
     for i in range(15):
         s[3 + i] = xs[4 + i]

@@ -44,7 +44,7 @@ from numba import njit
 
 from windcli.filters import fixedwing as fw
 from windcli.filters import v_ukf
-from windcli.filters.common import finite, kernel_outputs
+from windcli.filters.common import finite, kernel_outputs, quat_rot_into
 from windcli.filters.fixedwing import (
     INPUTS,
     MEAS_DIMS,
@@ -152,13 +152,13 @@ def propagate_sigma(s, gyro, accel, p, dt, eg, ea, xs, R):
     """One sigma point over dt: its ground speed ``R v_a + w`` integrated exactly
     (:func:`fixedwing.propagate_state`), then ``v_a+ = R+^T (v+ - w)``."""
     fw.euler_to_quat_into(xs, s[0], s[1], s[2])
-    fw.rot_into(R, xs)
+    quat_rot_into(xs, R)
     for i in range(3):
         xs[4 + i] = R[i, 0] * s[3] + R[i, 1] * s[4] + R[i, 2] * s[5] + s[15 + i]
     for i in range(3, 15):
         xs[4 + i] = s[3 + i]
     fw.propagate_state(xs, R, gyro, accel, p, dt, eg, ea)
-    fw.rot_into(R, xs)
+    quat_rot_into(xs, R)
     fw.rot_to_euler_into(s, R)
     for i in range(3, 15):
         s[3 + i] = xs[4 + i]
