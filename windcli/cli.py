@@ -604,6 +604,15 @@ def _wind_mean(value: str | None):
 @click.option("--turbulence", type=float, help="Turbulence intensity sigma (m/s); 0 for none.")
 @click.option("--length", type=float, help="Turbulence length scale (m).")
 @click.option(
+    "--sensor-errors",
+    default="ideal",
+    show_default=True,
+    metavar="ideal|realistic|FILE.toml",
+    help="Fixed-wing scenarios: sensor and environment errors (pitot scale, vane offsets, "
+    "IMU misalignment, GPS latency, ...; see windcli/sim/errors.py). ideal: the filters' "
+    "own models; realistic: drawn per seed from documented ranges.",
+)
+@click.option(
     "-o",
     "--out",
     "out_dir",
@@ -630,6 +639,7 @@ def simulate(
     wind_from,
     turbulence,
     length,
+    sensor_errors,
     out_dir,
     name,
     plot,
@@ -650,6 +660,7 @@ def simulate(
       windcli simulate quad-hover --seed 3 -o sim/ --plot
       windcli simulate quad-hover --wind-from 9 270 --turbulence 1.5 --duration 300
       windcli simulate fixedwing-survey --seed 1 -o sim/ && windcli ingest sim/fixedwing_survey.log
+      windcli simulate fixedwing-survey --seed 1000 --sensor-errors realistic -o sim/
     """
     from windcli.sim import scenarios
 
@@ -659,7 +670,13 @@ def simulate(
             raise click.BadParameter("give --wind-mean or --wind-from, not both")
         mean = scenarios._from(*wind_from)
     result = scenarios.run(
-        scenario, seed=seed, duration=duration, wind_mean=mean, turbulence=turbulence, length=length
+        scenario,
+        seed=seed,
+        duration=duration,
+        wind_mean=mean,
+        turbulence=turbulence,
+        length=length,
+        sensor_errors=sensor_errors,
     )
     files = scenarios.write(result, out_dir, name, anemometer=anemometer)
     if plot:

@@ -19,6 +19,7 @@ was simulated). :func:`monte_carlo` returns N seeded flights in memory, using al
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import json
 import os
@@ -120,6 +121,7 @@ def run(
     wind_mean=None,
     turbulence: float | None = None,
     length: float | None = None,
+    sensor_errors=None,
     **options,
 ) -> SimResult:
     """Simulate one flight of scenario ``name``.
@@ -136,13 +138,49 @@ def run(
         Mean wind (N, E, D blowing-to, m/s); the scenario's default when ``None``.
     turbulence, length
         Turbulence intensity (m/s, per component) and length scale (m).
+    sensor_errors
+        ``"ideal"`` (default: the simulator's sensors, exactly the filters' models),
+        ``"realistic"``, a TOML profile or a :class:`windcli.sim.errors.SensorErrors`
+        (:mod:`windcli.sim.errors`; fixed-wing scenarios). The drawn values are in
+        ``meta["sensor_errors"]``.
     **options
         Passed to the vehicle simulator.
     """
     sc = scenario(name)
     mod = importlib.import_module(sc.module)
+    errs, turbulence, length = _errors(sc, seed, sensor_errors, turbulence, length)
     wind = make_wind(sc, seed, duration, mean=wind_mean, sigma=turbulence, length=length)
     result = mod.simulate(seed=seed, wind=wind, **_sim_options(sc, duration, options))
+    return _finish(result, sc, seed, wind, turbulence, length, errs)
+
+
+def _errors(sc: Scenario, seed: int, profile, turbulence, length):
+    """The flight's sensor errors, and the turbulence it flies in (the profile's for a
+    scenario without turbulence of its own, unless the caller gave one)."""
+    if profile is None or profile == "ideal":
+        return None, turbulence, length
+    from windcli.sim import errors
+
+    if sc.module not in ("windcli.sim.fixedwing", "windcli.sim.helix"):
+        raise WindcliError(
+            f"--sensor-errors {profile if isinstance(profile, str) else 'profile'}: only the "
+            f"fixed-wing scenarios simulate sensor errors yet, not {sc.name!r}"
+        )
+    e = errors.draw(profile, seed)
+    if sc.wind.get("sigma"):  # the scenario's own turbulence (the helix's paper-002 field)
+        e = dataclasses.replace(e, turbulence=None, turbulence_length=None)
+    if turbulence is None and e.turbulence:
+        turbulence = e.turbulence
+        if length is None and e.turbulence_length:
+            length = e.turbulence_length
+    return e, turbulence, length
+
+
+def _finish(result, sc, seed, wind, turbulence, length, errs):
+    if errs is not None:
+        from windcli.sim import errors
+
+        errors.apply(result, errs, seed)
     return _label(result, sc, seed, wind, turbulence, length)
 
 
@@ -153,6 +191,7 @@ def run_many(
     wind_mean=None,
     turbulence: float | None = None,
     length: float | None = None,
+    sensor_errors=None,
     **options,
 ) -> list[SimResult]:
     """:func:`run` for each of ``seeds``, in one vectorised time loop where the simulator can.
@@ -179,14 +218,19 @@ def run_many(
     mod = importlib.import_module(sc.module)
     seeds = [int(s) for s in seeds]
     if not hasattr(mod, "simulate_many"):
-        return [run(name, s, duration, wind_mean, turbulence, length, **options) for s in seeds]
+        return [
+            run(name, s, duration, wind_mean, turbulence, length, sensor_errors, **options)
+            for s in seeds
+        ]
+    setup = [_errors(sc, s, sensor_errors, turbulence, length) for s in seeds]
     winds = [
-        make_wind(sc, s, duration, mean=wind_mean, sigma=turbulence, length=length) for s in seeds
+        make_wind(sc, s, duration, mean=wind_mean, sigma=tb, length=ln)
+        for s, (_, tb, ln) in zip(seeds, setup, strict=True)
     ]
     results = mod.simulate_many(seeds, winds=winds, **_sim_options(sc, duration, options))
     return [
-        _label(r, sc, s, w, turbulence, length)
-        for r, s, w in zip(results, seeds, winds, strict=True)
+        _finish(r, sc, s, w, tb, ln, e)
+        for r, s, w, (e, tb, ln) in zip(results, seeds, winds, setup, strict=True)
     ]
 
 
@@ -327,6 +371,7 @@ def write(
                 "seed": result.meta.get("seed"),
                 "utc_epoch": result.meta.get("utc_epoch"),
                 "origin": result.meta.get("origin"),
+                "sensor_errors": result.meta.get("sensor_errors"),
             },
         )
     )
