@@ -26,6 +26,7 @@ from __future__ import annotations
 from windcli.filters import se3wind as _s
 from windcli.filters.runner import Prepared
 from windcli.filters.se3wind import (  # noqa: F401 (the shared model, re-exported for tests)
+    HEALTH_HINTS,
     INPUTS,
     MEAS_DIMS,
     MEASUREMENTS,

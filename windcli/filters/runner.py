@@ -29,6 +29,14 @@ The filter propagates between events with the log's own dt (never a constant).
 up to and including input sample ``i`` (propagated to its time). ``nis_<kind>`` holds the NIS
 of the update(s) applied since the previous row (the last one when several), NaN where none.
 
+**Health** (:mod:`windcli.filters.health`): from the attempted updates (``meas_kind``,
+``nis``, ``accepted`` and the update times) the runner adds a ``health`` bit column (0 =
+healthy; 1 = a kind's gate rejects most updates, 2 = a kind's NIS far above its dimension,
+4 = no accepted GPS position for a while), ``attrs["health"]`` (rates, NIS, episodes, the
+healthy fraction) and one line per episode in ``attrs["warnings"]``, after the warnings of
+``prepare`` (``info["warnings"]``, prefixed with the filter name). A module may declare
+``HEALTH_HINTS = {kind: "what to try"}`` for those lines.
+
 **Divergence**: the kernel stops at the first event leaving a non-finite state or covariance
 (or a singular innovation covariance) and reports it; :func:`run` then raises
 :class:`FilterDiverged` with the time. Nothing non-finite is ever written out silently.
@@ -47,6 +55,8 @@ from typing import Any
 import numpy as np
 
 from windcli.errors import WindcliError
+from windcli.filters import health as _health
+from windcli.filters.health import Settings as HealthSettings
 from windcli.flight import Flight, Stream
 
 #: what a kernel returns, in order
@@ -251,6 +261,7 @@ def run(
     config=None,
     start: float | None = None,
     end: float | None = None,
+    health: HealthSettings | None = None,
 ) -> Stream:
     """Run one filter on a flight; the estimates as a :class:`~windcli.flight.Stream`.
 
@@ -266,14 +277,18 @@ def run(
         The filter's ``Config`` (defaults from the paper when None).
     start, end
         Time range (s, log clock).
+    health
+        Window and thresholds of the health flags (:class:`windcli.filters.health.Settings`).
 
     Returns
     -------
     Stream
         Named ``estimates``: ``t`` (input rate), ``wind_n/e/d`` and ``*_std``, the other
-        states and their ``*_std``, ``nis_<kind>`` (NaN where no update). ``attrs`` carry the
-        filter, config, calibration name, flight sha256 and counts of measurements
-        used / rejected.
+        states and their ``*_std``, ``nis_<kind>`` (NaN where no update), ``health`` (bits,
+        0 = healthy). ``attrs`` carry the filter, config, calibration name, flight sha256,
+        counts of measurements used / rejected, ``health`` (the report of
+        :func:`windcli.filters.health.assess`) and ``warnings`` (list of lines, each
+        starting with the filter name).
     """
     mod = _module(filter_name)
     check_needs(mod, flight, calibration)
@@ -287,6 +302,10 @@ def run(
     if hasattr(mod, "estimate"):  # no loop: the module computes the columns itself
         cols, units = mod.estimate(flight, calibration, config, start, end)
         attrs["measurements"] = {}
+        cols = {**cols, "health": np.zeros(len(cols["t"]), np.int32)}
+        units = {**units, "health": "1"}
+        attrs["health"] = _health.no_updates().report
+        attrs["warnings"] = []
         return Stream("estimates", cols, units=units, attrs=attrs)
     prep = mod.prepare(flight, calibration, config)
     tin = prep.inputs["t"]
@@ -329,6 +348,11 @@ def run(
     for k, v in prep.info.get("derived", {}).items():
         cols[k] = np.asarray(v)[rows]
     attrs["measurements"] = counts
+    h = _health.assess_kernel(mod, prep, out, cols["t"], health)
+    cols["health"] = h.column
+    units["health"] = "1"
+    attrs["health"] = h.report
+    attrs["warnings"] = [f"{mod.NAME}: {w}" for w in prep.info.get("warnings", [])] + h.warnings
     return Stream("estimates", cols, units=units, attrs=attrs)
 
 

@@ -131,6 +131,22 @@ NEEDS = ("imu", "gps", "attitude", "airspeed", "air_angles")
 INPUTS = ("f_a", "m_a")
 MEASUREMENTS = ("gps_pos", "attitude", "airdata", "gyro")
 MEAS_DIMS = (3, 3, 3, 3)
+#: what to try when a kind is flagged (windcli.filters.health): the paper's noise defaults
+#: (sigma_v = 0.01 for every measurement, its simulated 1 cm GPS) are far below real sensors';
+#: on the simulated survey gps_pos_std = [1, 1, 2], vr_std = 1, attitude_std = gyro_std = 0.03
+#: bring every kind's NIS/dim near 1
+HEALTH_HINTS = {
+    "gps_pos": "the GPS noise gps_pos_std (0.01 m by default: the paper's simulated GPS) is far "
+    "below a real receiver's: set it in --config (e.g. gps_pos_std = [1.0, 1.0, 2.0]); else "
+    "GPS latency",
+    "attitude": "the logged attitude is noisier than attitude_std (0.01 rad by default): set a "
+    "larger attitude_std (e.g. 0.03) or use_attitude = false in --config",
+    "airdata": "the probe's air-relative velocity is noisier than vr_std (0.01 m/s by default), "
+    "or the pitot has a scale error or a vane an offset: set a larger vr_std (e.g. 1.0) in "
+    "--config, or use_airdata = false",
+    "gyro": "the gyro is noisier than gyro_std (0.01 rad/s by default) or the moment model "
+    "misses: set a larger gyro_std (e.g. 0.03) in --config",
+}
 STATES = ("pos_n", "pos_e", "pos_d", "roll", "pitch", "yaw", "vr_x", "vr_y", "vr_z") + (
     "omega_x",
     "omega_y",

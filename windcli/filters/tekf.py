@@ -63,6 +63,16 @@ NEEDS = ("attitude", "gps")
 INPUTS = ("R", "thrust")
 MEASUREMENTS = ("gps_pos", "gps_vel")
 MEAS_DIMS = (3, 3)
+#: what to try when a kind is flagged (windcli.filters.health): the GPS is the only aiding,
+#: so its innovations also carry the thrust/drag model's errors
+HEALTH_HINTS = {
+    "gps_pos": "the thrust/drag calibration does not fit this flight, the wind changes faster "
+    "than q_wind allows, or the GPS noise is wrong: re-run windcli calibrate on a hover of this "
+    "vehicle, or try a larger q_wind or gps_pos_std in --config",
+    "gps_vel": "the thrust/drag calibration does not fit this flight, or GPS latency or a wrong "
+    "GPS velocity noise: re-run windcli calibrate, or try a larger gps_vel_std or "
+    "use_gps_vel = false in --config",
+}
 STATES = ("pos_n", "pos_e", "pos_d", "vel_n", "vel_e", "vel_d", "wind_n", "wind_e", "wind_d")
 STATE_UNITS = ("m",) * 3 + ("m/s",) * 6
 NX = 9
