@@ -284,6 +284,18 @@ def test_estimate_on_the_sample_hover(tmp_path):
     assert abs(np.mean(speed) - 8.0) < 1.0
 
 
+def test_estimate_strict_on_the_healthy_sample_hover(tmp_path):
+    """--strict passes a healthy run; the summary gives the healthy fraction, no warning."""
+    r = run("estimate", SAMPLES / "quad_hover.bin", "--calibration", ROOT / "calibration" /
+            "sk8_paper.toml", "--filter", "tekf", "-o", tmp_path / "e", "--strict")  # fmt: skip
+    assert r.exit_code == 0, r.output
+    assert "health: 100.0 % of rows healthy, no flag" in r.stdout
+    assert "windcli: warning" not in r.stderr and "--strict" not in r.stderr
+    est = Flight.read(tmp_path / "e")["tekf"]
+    assert np.all(est["health"] == 0) and est.attrs["health"]["healthy_fraction"] == 1.0
+    assert est.attrs["warnings"] == []
+
+
 def test_estimate_with_an_unknown_filter_is_one_line(tmp_path):
     r = run("estimate", SAMPLES / "quad_hover.bin", "--calibration",
             ROOT / "calibration" / "sk8_paper.toml", "--filter", "ukf", "-o", tmp_path)  # fmt: skip

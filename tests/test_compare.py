@@ -353,6 +353,8 @@ def test_cli_on_the_sample_hover(est_dir, truth, extra):
         assert e["direction_mae_deg"] < 10.0
         assert e["lag"] is not None and e["lag_applied"] == 0.0
     assert rows["tekf"]["vertical"] and not rows["static"]["vertical"]
+    # the health bits (windcli.filters.health): every row healthy; static has nothing to flag
+    assert rows["tekf"]["healthy_fraction"] == 1.0 and rows["static"]["healthy_fraction"] == 1.0
     assert rows["static"]["d_rmse"] is None  # the static map gives no vertical wind
     # the sample's wind: 8 m/s from 300 deg (quad_hover_README.txt)
     assert rows["tekf"]["truth_direction_deg"] == pytest.approx(300.0, abs=5.0)

@@ -25,7 +25,10 @@ def test_demo_runs_the_pipeline(demo_run):
     for p in ("compare_timeseries.png", "compare_error_hist.png", "compare_scatter.png"):
         assert (out / "plots" / "quad_hover" / p).stat().st_size > 10_000
     assert "calibrate on" in r.output and "done" in r.output  # progress
-    assert "speed RMSE" in (out / "report.txt").read_text()
+    report = (out / "report.txt").read_text()
+    assert "speed RMSE" in report
+    assert "health: 100.0 % of rows healthy" in report  # each summary has its health line
+    assert "healthy" in report.split("speed RMSE")[0].splitlines()[-1]  # a compare column
 
 
 def test_demo_rmse_bounds(demo_run):

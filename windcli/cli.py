@@ -359,21 +359,30 @@ def calibrate(
     help="TOML file of filter settings, one table per filter ([iekf] q_wind = 1.0 ...).",
 )
 @click.option("--force", is_flag=True, help="Replace estimates that already exist.")
+@click.option(
+    "--strict",
+    is_flag=True,
+    help="Exit with code 1 when a filter is unhealthy (health != 0) on more than 10 % of its "
+    "rows (the estimates are still written).",
+)
 @guarded
-def estimate(log, calibration_path, filters, start, end, out_dir, config_path, force):
+def estimate(log, calibration_path, filters, start, end, out_dir, config_path, force, strict):
     """Run wind estimators offline on a log and write their estimates.
 
     Each filter's estimates (time, wind_n/e/d and their standard deviations, the other
-    states, NIS per measurement) go to OUT/<filter>.parquet; a summary per filter is printed.
+    states, NIS per measurement, the health bits: 0 = healthy) go to OUT/<filter>.parquet;
+    a summary per filter is printed, its warnings (degraded sensors, health episodes) go to
+    stderr as "windcli: warning: FILTER: ...".
 
     \b
     Examples:
       windcli estimate sample_logs/quad_hover.bin --calibration calibration/sk8_paper.toml
       windcli estimate flights/hover --calibration calibration/sk8.toml --filter iekf,tekf -o est/
       windcli estimate sample_logs/fixedwing_survey.data --filter mekf --config my_noise.toml
+      windcli estimate sample_logs/fixedwing_survey.data --filter mekf --strict
     """
     from windcli.estimate import estimate as do_estimate
-    from windcli.estimate import format_summary
+    from windcli.estimate import format_summary, unhealthy, warnings_of
     from windcli.filters import FILTERS
 
     names = None if filters is None else [f.strip() for f in filters.split(",") if f.strip()]
@@ -393,7 +402,15 @@ def estimate(log, calibration_path, filters, start, end, out_dir, config_path, f
         configs=configs,
     )  # fmt: skip
     click.echo(format_summary(results))
+    for line in warnings_of(results):
+        click.echo(f"windcli: warning: {line}", err=True)
     click.echo(f"wrote {out}/")
+    if strict:
+        bad = unhealthy(results)
+        for line in bad:
+            click.echo(f"windcli: --strict: {line}", err=True)
+        if bad:
+            sys.exit(1)
 
 
 def _lag_option(ctx, param, value):
@@ -481,6 +498,12 @@ def _lag_option(ctx, param, value):
     type=click.Path(dir_okay=False, path_type=Path),
     help="Write the paired samples (estimates at the truth times) to this Parquet file.",
 )
+@click.option(
+    "--healthy-only",
+    is_flag=True,
+    help="Score only the samples where the estimates are healthy (health == 0); estimates "
+    "without a health column count whole (a note says so).",
+)
 @click.option("--force", is_flag=True, help="Replace an existing --aligned file or plots.")
 @guarded
 def compare(
@@ -502,6 +525,7 @@ def compare(
     plot_dir,
     max_rmse,
     aligned_path,
+    healthy_only,
     force,
 ):
     """Compare wind estimates with a ground truth: mean error / RMSE table, plots.
@@ -510,7 +534,9 @@ def compare(
     each filter is one row. The truth is put on the log's clock by the UTC times of both
     and --offset; the lag of each filter behind the truth is estimated by cross-correlation
     and reported (applied with --lag auto). Errors are estimate - truth; directions are
-    meteorological (FROM, degrees clockwise from north).
+    meteorological (FROM, degrees clockwise from north). The healthy column is the share
+    of each filter's rows in the window with health == 0; the filters' warnings are listed
+    under the table.
 
     \b
     Examples:
@@ -520,6 +546,7 @@ def compare(
       windcli compare est/a est/b/tekf.parquet --truth tower.csv --height 45 --json
       windcli compare est/hover --truth anemo.txt --max-rmse 1.5 --aligned paired.parquet
       windcli compare est/flight --against-onboard flight.bin
+      windcli compare est/survey --truth survey_truth.parquet --healthy-only
     """
     from windcli.compare.core import compare as do_compare
     from windcli.compare.plot import plot_comparison, plot_targets
@@ -552,6 +579,7 @@ def compare(
         skip_transient=skip_transient,
         window=window,
         min_speed=min_speed,
+        healthy_only=healthy_only,
     )
     scripted = as_json or as_csv
     if as_json:

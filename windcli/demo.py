@@ -4,7 +4,8 @@ Calibrate the simulated SK8-like quadcopter on its calibration hover (TriSonica 
 estimate the wind of the test hover with every multirotor filter, estimate the fixed-wing
 survey with every fixed-wing filter windcli has, compare each with its truth (the
 anemometer / the simulator's truth file, and the 10 Hz tower as 30 s means), print the tables
-and write the estimates, calibration and plots under one folder.
+(each filter's summary with its healthy fraction, its warnings below it) and write the
+estimates, calibration and plots under one folder.
 """
 
 from __future__ import annotations
@@ -56,7 +57,7 @@ def _survey_report(S: Path, O: Path, est: dict) -> list[str]:
     from windcli.compare import compare
     from windcli.compare.plot import plot_comparison
     from windcli.compare.report import format_table
-    from windcli.estimate import format_summary
+    from windcli.estimate import format_summary, warnings_of
     from windcli.flight import Flight
     from windcli.ingest import load
 
@@ -64,14 +65,19 @@ def _survey_report(S: Path, O: Path, est: dict) -> list[str]:
     for name in est:
         f.add(est[name])
     f.write(O / "fixedwing_survey", force=True)
-    lines = ["# Estimates (fixedwing_survey)", format_summary(est), ""]
+    lines = ["# Estimates (fixedwing_survey)", format_summary(est)]
+    lines += [f"warning: {w}" for w in warnings_of(est)] + [""]  # once, not in each table
     comp = compare(O / "fixedwing_survey", S / SURVEY_TRUTH, airborne=True)
     plots = plot_comparison(comp, O / "plots" / "fixedwing_survey", force=True)
-    lines += ["# Fixed-wing survey vs the simulated truth", format_table(comp)]
+    lines += ["# Fixed-wing survey vs the simulated truth", format_table(comp, warnings=False)]
     lines += [f"wrote {p}" for p in plots] + [""]
     if (S / SURVEY_TOWER).exists():
         comp = compare(O / "fixedwing_survey", S / SURVEY_TOWER, airborne=True, window=30.0)
-        lines += ["# Fixed-wing survey vs the 10 Hz tower (30 s means)", format_table(comp), ""]
+        lines += [
+            "# Fixed-wing survey vs the 10 Hz tower (30 s means)",
+            format_table(comp, warnings=False),
+            "",
+        ]
     return lines
 
 
@@ -98,7 +104,7 @@ def demo(
     from windcli.compare import compare
     from windcli.compare.plot import plot_comparison
     from windcli.compare.report import format_table
-    from windcli.estimate import estimate, format_summary
+    from windcli.estimate import estimate, format_summary, warnings_of
 
     say = progress or (lambda s: None)
     S, O = Path(samples), Path(out)
@@ -149,7 +155,8 @@ def demo(
 
     step(f"estimate {QUAD_HOVER} with every multirotor filter")
     est = estimate(S / QUAD_HOVER, cal, out=O / "quad_hover", force=True)
-    report += ["# Estimates (quad_hover.bin)", format_summary(est), ""]
+    report += ["# Estimates (quad_hover.bin)", format_summary(est)]
+    report += [f"warning: {w}" for w in warnings_of(est)] + [""]
     step(f"compare with {QUAD_HOVER_TRUTH}")
     comp = compare(
         O / "quad_hover",
@@ -159,7 +166,10 @@ def demo(
         window=10.0,
     )
     plots = plot_comparison(comp, O / "plots" / "quad_hover", force=True)
-    report += ["# Quad hover vs the TriSonica capture (first 10 s skipped)", format_table(comp)]
+    report += [
+        "# Quad hover vs the TriSonica capture (first 10 s skipped)",
+        format_table(comp, warnings=False),
+    ]
     report += [f"wrote {p}" for p in plots] + [""]
 
     if fw:

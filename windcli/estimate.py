@@ -6,7 +6,15 @@ through :func:`windcli.filters.runner.run` and, with ``out``, writes one Parquet
 filter (``OUT/<filter>.parquet``, units in each field's metadata, the flight metadata and the
 estimates' attributes under ``windcli.stream``; :meth:`Flight.write` conventions, so
 ``Flight.read(OUT)`` opens them). Each estimates stream gets ``attrs["summary"]``, a few
-lines: mean wind speed and direction FROM, duration, measurements used / rejected.
+lines: mean wind speed and direction FROM, duration, measurements used / rejected, the
+healthy fraction and the health flags raised.
+
+Warnings: each stream's ``attrs["warnings"]`` (written with it) holds the lines of its
+filter, each starting with the filter name: what ``prepare`` degraded (a dead pitot
+dropped, a normalised magnetometer, no GPS velocity...) and one line per health episode
+(:mod:`windcli.filters.health`). :func:`warnings_of` lists them for all filters: the one
+path ``windcli estimate`` (stderr), ``windcli demo`` (its report) and ``windcli compare``
+(its notes) show them through. :func:`unhealthy` is ``--strict``.
 """
 
 from __future__ import annotations
@@ -21,6 +29,7 @@ import numpy as np
 
 from windcli.errors import WindcliError
 from windcli.filters import FILTERS, runner
+from windcli.filters.health import FLAG_NAMES, merge_runs
 from windcli.flight import Flight, Stream
 from windcli.geometry import direction_from
 
@@ -112,7 +121,54 @@ def summarise(est: Stream) -> str:
                 f"{m['dropped_nonfinite']} non-finite dropped; mean NIS {m['mean_nis']:.2f} "
                 f"(expected {m['dim']})"
             )
+    lines.append(health_line(est))
     return "\n".join(lines)
+
+
+def health_line(est: Stream) -> str:
+    """One line: the healthy fraction of the rows and, per bit raised, the kinds and spans."""
+    h = est.attrs.get("health")
+    if not h or "health" not in est:
+        return "  health: not assessed (estimates without a health column)"
+    if not h.get("kinds"):
+        return "  health: nothing to check (no measurement updates)"
+    frac = h["healthy_fraction"]
+    if not h.get("episodes"):
+        return f"  health: {100 * frac:.1f} % of rows healthy, no flag"
+    col = np.asarray(est["health"], np.int64)
+    gap = float(h.get("settings", {}).get("window", 20.0))
+    flags = []
+    for bit in sorted({e["bit"] for e in h["episodes"]}):
+        kinds = ", ".join(dict.fromkeys(e["kind"] for e in h["episodes"] if e["bit"] == bit))
+        runs = merge_runs(est.t, (col & bit) != 0, gap)
+        spans = ", ".join(f"{est.t[a]:.0f}-{est.t[b - 1]:.0f} s" for a, b in runs[:3])
+        more = f" +{len(runs) - 3} more" if len(runs) > 3 else ""
+        flags.append(f"{bit} = {FLAG_NAMES.get(bit, '?')} ({kinds}: {spans}{more})")
+    return f"  health: {100 * frac:.1f} % of rows healthy; flags {'; '.join(flags)}"
+
+
+def warnings_of(results: dict[str, Stream]) -> list[str]:
+    """Every filter's warnings (``attrs["warnings"]``), in filter order, each line naming its
+    filter."""
+    return [w for est in results.values() for w in est.attrs.get("warnings", [])]
+
+
+def unhealthy(results: dict[str, Stream], max_fraction: float = 0.10) -> list[str]:
+    """One line per filter whose ``health`` is non-zero on more than ``max_fraction`` of its
+    rows (``--strict``); empty when all are healthy enough."""
+    out = []
+    for name, est in results.items():
+        if "health" not in est or len(est) == 0:
+            continue
+        bad = float(np.mean(np.asarray(est["health"]) != 0))
+        if bad > max_fraction:
+            bits = int(np.bitwise_or.reduce(np.asarray(est["health"], np.int64)))
+            which = ", ".join(n for b, n in FLAG_NAMES.items() if bits & b)
+            out.append(
+                f"{name} unhealthy on {100 * bad:.1f} % of its rows (more than "
+                f"{100 * max_fraction:g} %; flags: {which})"
+            )
+    return out
 
 
 def airborne_segment(flight: Flight, margin: float = 3.0) -> tuple[float, float] | None:

@@ -22,6 +22,13 @@ the truth (a tower CSV or TriSonica log through :func:`windcli.io.read`, the
    the gaps, and the distance and height difference aircraft to truth sensor where the
    positions are known.
 
+Health: each row reports the healthy fraction of the estimates inside its window (rows with
+``health == 0``, the bits of :mod:`windcli.filters.health`; None for estimates without a
+``health`` column) and carries the estimator's warnings (``attrs["warnings"]``). With
+``healthy_only`` a paired sample counts only where the estimate rows around it are healthy
+(the others are left out of the metrics and NaN in the aligned table); estimates without a
+health column are compared whole, and a note says so.
+
 Lag convention: ``lag`` > 0 s when the estimates come later than the truth (a filter's
 delay): ``est(t) ~ truth(t - lag)``; applying it compares the estimate at ``t + lag`` with
 the truth at ``t``.
@@ -373,6 +380,8 @@ class Row:
     segment: str = ""
     flight_sha256: str = ""
     notes: list[str] = field(default_factory=list)
+    healthy_fraction: float | None = None
+    warnings: list[str] = field(default_factory=list)
 
     def record(self, flat: bool = True) -> dict[str, Any]:
         """A JSON-ready dict (NaN as None) of this row's figures.
@@ -395,6 +404,7 @@ class Row:
             "lag_correlation": self.lag.correlation if self.lag else None,
             "lag_applied": self.lag_applied,
             "vertical": self.vertical,
+            "healthy_fraction": self.healthy_fraction,
             **self.metrics,
             "gap_count": self.gaps["count"],
             "gap_total": self.gaps["total"],
@@ -440,6 +450,16 @@ def _gaps(t: np.ndarray, missing: np.ndarray) -> dict[str, float]:
     lengths = [t[e - 1] - t[s] + dt for s, e in zip(starts, ends, strict=True)]
     out.update(count=len(starts), total=float(np.sum(lengths)), longest=float(np.max(lengths)))
     return out
+
+
+def _unhealthy_at(t: np.ndarray, health: np.ndarray, tq: np.ndarray) -> np.ndarray:
+    """Whether an estimate row next to each time ``tq`` (the rows it is interpolated from)
+    has ``health != 0``."""
+    bad = np.asarray(health) != 0
+    i = np.searchsorted(t, tq, side="right")
+    lo = np.clip(i - 1, 0, len(t) - 1)
+    hi = np.clip(i, 0, len(t) - 1)
+    return bad[lo] | (bad[hi] & (t[lo] != tq))
 
 
 def _geodetic(meta: FlightMeta, n, e, d):
@@ -535,6 +555,7 @@ def compare_one(
     window: float | None = None,
     min_speed: float = DIRECTION_MIN_SPEED,
     max_lag: float = 5.0,
+    healthy_only: bool = False,
 ) -> Row:
     """One estimator against the truth; the arguments are those of :func:`compare`."""
     notes: list[str] = []
@@ -622,6 +643,24 @@ def compare_one(
             f"{gaps['count']} gap(s) in the estimates, {gaps['total']:.1f} s (longest "
             f"{gaps['longest']:.1f} s): those truth samples not compared"
         )
+    healthy = None
+    if "health" in s:
+        h = np.asarray(s["health"])[in_est]
+        healthy = float(np.mean(h == 0)) if h.size else None
+    if healthy_only and "health" in s:
+        bad = _unhealthy_at(s.t, s["health"], t_est) & truth_ok & ~est_missing
+        e_at[bad] = np.nan
+        paired = int((truth_ok & ~est_missing).sum())
+        notes.append(
+            f"--healthy-only: {int(bad.sum())} of {paired} paired samples left out (health != 0)"
+        )
+        if bad.sum() == paired:
+            notes.append("--healthy-only: no healthy sample left: nothing scored")
+    elif healthy_only:
+        notes.append(
+            "--healthy-only: these estimates have no health column (written before windcli "
+            "had health flags): every row counts"
+        )
     metrics = wind_metrics(e_at, w_at, t_est, min_speed)
     win = windowed_metrics(t_est, e_at, w_at, window, min_speed) if window else None
     if win is not None and win["windows"] < 2:
@@ -665,6 +704,8 @@ def compare_one(
         segment=str(s.attrs.get("segment", "")),
         flight_sha256=str(s.attrs.get("flight_sha256", "")),
         notes=notes,
+        healthy_fraction=healthy,
+        warnings=[str(w) for w in s.attrs.get("warnings", [])],
     )
 
 
@@ -701,7 +742,10 @@ class Comparison:
         return {
             "truth": {"path": self.truth_path, "format": self.truth_format},
             "options": {k: _clean(v) for k, v in self.options.items()},
-            "estimators": [{**r.record(flat=False), "notes": list(r.notes)} for r in self.rows],
+            "estimators": [
+                {**r.record(flat=False), "notes": list(r.notes), "warnings": list(r.warnings)}
+                for r in self.rows
+            ],
             "warnings": list(self.warnings),
         }
 
@@ -721,6 +765,7 @@ def compare(
     window: float | None = None,
     min_speed: float = DIRECTION_MIN_SPEED,
     max_lag: float = 5.0,
+    healthy_only: bool = False,
 ) -> Comparison:
     """Compare wind estimates with a ground truth; one :class:`Row` per estimator.
 
@@ -756,6 +801,9 @@ def compare(
         Truth horizontal speed (m/s) above which samples count for the direction error.
     max_lag
         Largest lag searched, s (less on short comparisons).
+    healthy_only
+        Score only the paired samples whose estimate rows have ``health == 0`` (estimates
+        without a health column: all, with a note).
 
     Height difference: with positions on both sides (the simulator's truth file), the mean
     aircraft height minus sensor height on the common frame; with a tower level's height
@@ -814,6 +862,7 @@ def compare(
             window=window,
             min_speed=min_speed,
             max_lag=max_lag,
+            healthy_only=healthy_only,
         )
         for e in ests
     ]
@@ -828,5 +877,6 @@ def compare(
         "skip_transient": skip_transient,
         "window": window,
         "min_speed": min_speed,
+        "healthy_only": healthy_only,
     }
     return Comparison(rows, tname, tr.meta.format or truth_format, options, warnings)

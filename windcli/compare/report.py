@@ -35,11 +35,17 @@ def _lag(r: Row) -> str:
     return f"{r.lag.lag:+.2f}{mark}"
 
 
+def _healthy(r: Row) -> str:
+    """The healthy percentage of the estimates in the window; '-' without a health column."""
+    return "-" if r.healthy_fraction is None else f"{100 * r.healthy_fraction:.1f}"
+
+
 #: (header, unit, cell) of the table's columns
 _COLUMNS = (
     ("estimator", "", lambda r: r.label),
     ("samples", "", lambda r: str(r.metrics["samples"])),
     ("duration", "s", lambda r: _f(r.metrics["duration"], ".1f")),
+    ("healthy", "%", lambda r: _healthy(r)),
     ("lag", "s", _lag),
     ("speed ME", "m/s", lambda r: _f(r.metrics["speed_mean_error"], "+.3f")),
     ("speed RMSE", "m/s", lambda r: _f(r.metrics["speed_rmse"], ".3f")),
@@ -93,8 +99,9 @@ def _windowed_cells(r: Row) -> list[str]:
     ]
 
 
-def format_table(comp: Comparison) -> str:
-    """The readable report: header lines, one row per estimator, windowed table, notes."""
+def format_table(comp: Comparison, warnings: bool = True) -> str:
+    """The readable report: header lines, one row per estimator, windowed table, notes and
+    (with ``warnings``) each estimator's warnings."""
     lines = [f"truth: {comp.truth_path} ({comp.truth_format})"]
     r0 = comp.rows[0] if comp.rows else None
     if r0 is not None:
@@ -137,6 +144,8 @@ def format_table(comp: Comparison) -> str:
             extra.append(f"height above it {r.height_difference:+.1f} m")
         lines.append(f"{r.label}: " + "; ".join(extra))
         lines += [f"  {n}" for n in r.notes]
+        if warnings:
+            lines += [f"  warning: {w}" for w in r.warnings]
     lines += [f"warning: {w}" for w in comp.warnings]
     return "\n".join(lines)
 

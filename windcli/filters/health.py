@@ -85,8 +85,8 @@ GENERIC_HINTS = {
     "beta_std or use_beta = false in --config",
     "gps_pos": "GPS latency or a wrong GPS noise: check the GPS time stamps, try a larger "
     "gps_pos_std in --config",
-    "gps_vel": "GPS latency or a wrong GPS noise (or a pitot/vane error the GPS velocity "
-    "contradicts): check the GPS time stamps, try a larger gps_vel_std in --config",
+    "gps_vel": "GPS latency or a wrong GPS noise: check the GPS time stamps, try a larger "
+    "gps_vel_std in --config",
     "mag": "magnetic interference (motor currents) or an uncalibrated magnetometer: calibrate "
     "it, or try a larger mag_std or use_mag = false in --config",
     "baro": "a barometer drift (temperature, dynamic pressure at speed): try a larger baro_std "
