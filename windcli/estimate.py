@@ -204,6 +204,7 @@ def estimate(
     out: str | os.PathLike | None = None,
     configs: dict | None = None,
     force: bool = False,
+    health: runner.HealthSettings | None = None,
 ) -> dict[str, Stream]:
     """Run ``filters`` on a log; dict filter name -> estimates :class:`Stream`.
 
@@ -226,6 +227,9 @@ def estimate(
     configs
         Filter name -> its Config (defaults otherwise), or a TOML file of them
         (:func:`read_configs`).
+    health
+        Window and thresholds of the health flags
+        (:class:`windcli.filters.health.Settings`; its defaults when None).
     """
     if out is not None and Path(out).exists() and not force:
         raise WindcliError(f"{out} exists; use --force to replace it")  # before any work
@@ -296,7 +300,7 @@ def estimate(
             segment = "whole log (no GPS height to find the airborne part)"
     results: dict[str, Stream] = {}
     for name in filters:
-        est = runner.run(name, flight, cal, configs.get(name), start, end)
+        est = runner.run(name, flight, cal, configs.get(name), start, end, health)
         est.name = name
         est.attrs["segment"] = segment
         est.attrs["summary"] = summarise(est)
