@@ -5,8 +5,8 @@ measurement array (hence its time), its normalised innovation squared (NIS) and 
 gate accepted it (``KERNEL_OUTPUTS`` of :mod:`windcli.filters.runner`). :func:`assess` turns
 those into a ``health`` bit column at the output rows, a report for
 ``attrs["health"]`` and one warning line per episode. It is the runner's job, the same for every
-filter (:func:`windcli.filters.runner.run` calls :func:`assess_kernel`); a filter module only
-may declare ``HEALTH_HINTS = {kind: "what to try"}`` for its warnings.
+filter (:func:`windcli.filters.runner.run` calls :func:`assess_kernel`); a filter module
+may only declare ``HEALTH_HINTS = {kind: "what to try"}`` for its warnings.
 
 Statistics, per measurement kind over a centred sliding window of ``window`` s (20 s) around
 each output row (offline: the rows before and after count alike, so a step from good to bad
@@ -36,14 +36,14 @@ chi2(n d): the window mean of NIS/dim is chi2(n d) / (n d), mean 1, standard dev
 sqrt(2 / (n d)). With at least ``min_updates`` = 10 updates *and* ``min_dof`` = 30 degrees of
 freedom (n d >= 30) in the window, P(chi2(30)/30 > 3) = 6.6e-8, and at typical rates far less
 (1 Hz GPS, d = 3: n d = 60 in 20 s, 6.4e-14; 2 Hz: 8e-26; a 20 Hz scalar: 400 dof, ~1e-80), so
-3 is astronomically unlikely under consistency yet is crossed at once by a real fault (an
-innovation sqrt(3) = 1.7 times larger than the filter believes, a 25 % scale error on a
-15 m/s pitot with 0.3 m/s noise is ~12 sigma). Capping each NIS/dim at 10 only lowers the mean,
-so the bound still holds; real innovations are heavier-tailed and correlated in time than
-the ideal (the margin of 3 against 1 covers that). The gates reject a consistent update with
-probability 1e-4 (fixed-wing) or 1e-6 (multirotor); even a realistic 1 % gives P(> 50 % of
->= 10 updates rejected) = 2e-10. A GPS fix every 0.2-1 s makes 5 s without an accepted
-position (5-25 missed fixes) an outage or a locked-out gate, never chance.
+3 is astronomically unlikely under consistency, yet a real fault crosses it: innovations
+sqrt(3) = 1.7 times larger than the filter believes (a pitot reading 25 % low drives the
+MEKF's GPS velocity NIS/dim to hundreds, tests/test_health.py). Capping each NIS/dim at 10
+only lowers the mean, so the bound still holds; real innovations are heavier-tailed than the
+ideal and correlated in time (the margin of 3 against 1 covers that). The gates reject a
+consistent update with probability 1e-4 (fixed-wing) or 1e-6 (multirotor); even a realistic
+1 % gives P(> 50 % of >= 10 updates rejected) = 2e-10. A GPS fix every 0.2-1 s makes 5 s
+without an accepted position (5-25 missed fixes) an outage or a locked-out gate, never chance.
 
 Episodes: each (kind, bit) stretch of flagged rows; stretches less than ``merge_gap`` s
 (default: the window) apart are merged into one episode and the rows between them flagged too,
