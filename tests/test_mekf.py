@@ -18,8 +18,8 @@ from windcli.sim import scenarios
 KINDS = dict(enumerate(mekf.MEASUREMENTS, start=1))
 
 
-def _params(form="quadratic", **kw):
-    cfg = mekf.Config(beta_form=form, **kw)
+def _params(form="quadratic", model="paper", **kw):
+    cfg = mekf.Config(beta_form=form, model=model, **kw)
     return mekf.params_array(cfg, b_ref=(2.39e-5, 0.4e-6, 3.96e-5))
 
 
@@ -30,9 +30,10 @@ def _random_state(seed):
     R = quat_to_rotmat(q)
     wind = rng.normal(0, 3, 3)
     va = np.array([15.0, 0.0, 1.0]) + rng.normal(0, 1.0, 3)
+    turb = rng.normal(0, 1.0, 3)
     xs = np.concatenate(
-        [q, R @ va + wind, rng.normal(0, 50, 3), rng.normal(0, 0.01, 3), rng.normal(0, 0.2, 3)]
-        + [wind]
+        [q, R @ va + wind + turb, rng.normal(0, 50, 3), rng.normal(0, 0.01, 3)]
+        + [rng.normal(0, 0.2, 3), wind, [rng.uniform(0.7, 1.1)], rng.normal(0, 0.03, 2), turb]
     )
     gyro = rng.normal(0, 0.3, 3)
     accel = np.array([0.0, 0.0, -9.8]) + rng.normal(0, 2.0, 3)
@@ -50,7 +51,7 @@ def _error(xs, xh):
 
 def _flow(xs, gyro, accel, p, h, noise=None):
     """The nonlinear model (eqs. 1-6) over +-h, first order in h with the exact rotation."""
-    r = mekf.model_rates(xs, gyro, accel, np.zeros(15) if noise is None else noise, p)
+    r = mekf.model_rates(xs, gyro, accel, np.zeros(mekf.N_NOISE) if noise is None else noise, p)
     out = xs.copy()
     out[4:] += h * r[3:]
     q = (Rotation.from_quat(np.r_[xs[1:4], xs[0]]) * Rotation.from_rotvec(h * r[0:3])).as_quat()
@@ -70,7 +71,7 @@ def _fd(f, n, eps):
 # ----------------------------------------------------------------------------- Jacobians
 def test_retract_inverts_error():
     xh, _, _ = _random_state(3)
-    xi = np.random.default_rng(1).normal(0, 0.1, 18)
+    xi = np.random.default_rng(1).normal(0, 0.1, mekf.NE)
     np.testing.assert_allclose(_error(mekf.retract(xh, xi), xh), xi, atol=1e-12)
 
 
@@ -88,8 +89,8 @@ def test_error_dynamics_jacobian_vs_central_differences(seed):
         return (ep - em) / (2 * h)
 
     A = mekf.error_jacobian(xh, gyro, accel, p)
-    np.testing.assert_allclose(A, _fd(rate, 18, 1e-4), rtol=1e-4, atol=2e-5)
-    np.testing.assert_allclose(rate(np.zeros(18)), 0.0, atol=1e-8)
+    np.testing.assert_allclose(A, _fd(rate, mekf.NE, 1e-4), rtol=1e-4, atol=2e-5)
+    np.testing.assert_allclose(rate(np.zeros(mekf.NE)), 0.0, atol=1e-8)
     # the attitude / gyro-bias block is -R_hat (eq. 41), not the +R_hat printed in eq. 47
     np.testing.assert_allclose(A[0:3, 9:12], -_R(xh), atol=1e-12)
 
@@ -106,7 +107,7 @@ def test_noise_jacobian_vs_central_differences(seed):
         em = _error(_flow(xh, gyro, accel, p, -h, n), _flow(xh, gyro, accel, p, -h))
         return (ep - em) / (2 * h)
 
-    np.testing.assert_allclose(mekf.noise_jacobian(xh), _fd(rate, 15, 1e-3), atol=2e-6)
+    np.testing.assert_allclose(mekf.noise_jacobian(xh), _fd(rate, mekf.N_NOISE, 1e-3), atol=2e-6)
 
 
 CASES = [(k, "quadratic") for k in KINDS] + [(7, "linear")]
@@ -115,21 +116,66 @@ ANGLES = [(6, "quadratic"), (7, "quadratic"), (7, "linear")]
 ANGLE_IDS = ["alpha", "beta", "beta-linear"]
 
 
-@pytest.mark.parametrize("kind,form", CASES, ids=CASE_IDS)
-def test_measurement_jacobian_vs_central_differences(kind, form):
-    """H of every kind (eq. 31, the angle rows with the measured angle in C and B)."""
-    p = _params(form)
+@pytest.mark.parametrize(
+    "kind,form,model",
+    [(k, f, "paper") for k, f in CASES] + [(k, "linear", "realistic") for k in (5, 6, 7)],
+    ids=CASE_IDS + ["pitot-factor", "alpha-normalised-offset", "beta-normalised-offset"],
+)
+def test_measurement_jacobian_vs_central_differences(kind, form, model):
+    """H of every kind (eq. 31, the angle rows with the measured angle in C and B); with the
+    realistic model the pitot u_a / k (airspeed factor column) and the normalised angle rows
+    sin(y - b - angle) (vane offset columns)."""
+    p = _params(form, model=model)
     xh, _, _ = _random_state(20 + kind)
-    y = 0.07 if kind == 6 else 0.05  # measured angle (rad), near the state's own
+    # measured angle (rad), near the state's own; the pitot reading (m/s) for the airspeed
+    # factor's pseudo-measurement
+    y = 0.07 if kind == 6 else (14.0 if kind == 5 else 0.05)
     h0 = mekf.meas_model(kind, xh, y, p)
 
     def z(xi):
         return mekf.meas_model(kind, mekf.retract(xh, xi), y, p) - h0
 
     H = mekf.meas_jacobian(kind, xh, y, p)
-    Hn = _fd(z, 18, 1e-6)
+    Hn = _fd(z, mekf.NE, 1e-6)
     np.testing.assert_allclose(H, Hn, rtol=1e-6, atol=1e-6 * max(1.0, np.abs(Hn).max()))
     assert np.abs(H).max() > 0.0
+    if model == "realistic":  # the new columns are there (the test can fail)
+        col = {5: mekf.E_S, 6: mekf.E_BA, 7: mekf.E_BB}[kind]
+        assert abs(H[0, col]) > 1e-3 and np.abs(H[0, 21:24]).max() > 1e-3
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_error_dynamics_jacobian_realistic_model(seed):
+    """A with the turbulence (Gauss-Markov, tau_t) and random-walk states, against the model."""
+    p = _params("linear", model="realistic")
+    xh, gyro, accel = _random_state(40 + seed)
+    h = 1e-5
+
+    def rate(xi):
+        xs = mekf.retract(xh, xi)
+        ep = _error(_flow(xs, gyro, accel, p, h), _flow(xh, gyro, accel, p, h))
+        em = _error(_flow(xs, gyro, accel, p, -h), _flow(xh, gyro, accel, p, -h))
+        return (ep - em) / (2 * h)
+
+    A = mekf.error_jacobian(xh, gyro, accel, p)
+    np.testing.assert_allclose(A, _fd(rate, mekf.NE, 1e-4), rtol=1e-4, atol=2e-5)
+    np.testing.assert_allclose(np.diag(A)[21:24], -1.0 / p[mekf.P_TAUT])
+
+
+def test_normalised_angle_is_scale_invariant():
+    """sin(y - b - angle) does not change when v_a is scaled: the direction (dk, dw) that
+    scales the air velocity with the airspeed factor is in the null space of its row (the
+    homogeneous forms of eqs. 23 and 25 would pull the airspeed towards zero)."""
+    p = _params("linear", model="realistic")
+    xh, _, _ = _random_state(70)
+    d = np.zeros(mekf.NE)
+    d[15:18] = -(xh[4:7] - xh[16:19] - xh[22:25])  # dw: v~ grows by itself
+    for kind in (6, 7):
+        H = mekf.meas_jacobian(kind, xh, 0.05, p)
+        assert abs(H[0] @ d) < 1e-9 * np.abs(H[0]).max() * 15
+    H = mekf.meas_jacobian(5, xh, 0.0, p)
+    d[mekf.E_S] = xh[mekf.X_S]  # ... and k with it: the pitot u_a / k is unchanged too
+    assert abs(H[0] @ d) < 1e-9
 
 
 @pytest.mark.parametrize("bias_correction", [False, True])
@@ -144,7 +190,7 @@ def test_kernel_measurement_path_matches_model(kind, form, bias_correction):
     y = np.array([0.3, -0.2, 0.1]) if kind <= 3 else np.array([0.04, 0.0, 0.0])
     if kind == 3:
         y = y * 1e-5
-    H, z, Rm = np.zeros((3, 18)), np.zeros(3), np.zeros((3, 3))
+    H, z, Rm = np.zeros((3, mekf.NE)), np.zeros(3), np.zeros((3, 3))
     m = mekf._measure(kind, xh, P, y, p, np.empty((3, 3)), H, z, Rm, np.zeros(12))
     assert m == mekf.MEAS_DIMS[kind - 1]
     np.testing.assert_array_equal(H[:m], mekf.meas_jacobian(kind, xh, y[0], p)[:m])
@@ -195,17 +241,18 @@ def test_euler_jacobian_vs_central_differences():
 
 
 # ----------------------------------------------------------------------------- propagation
-def test_propagation_matches_numpy_reference_and_A():
-    p = _params()
+@pytest.mark.parametrize("model", ["paper", "realistic"])
+def test_propagation_matches_numpy_reference_and_A(model):
+    p = _params("linear", model=model)
     xs, gyro, accel = _random_state(5)
     rng = np.random.default_rng(2)
-    L = rng.normal(0, 0.05, (18, 18))
-    P = L @ L.T + 1e-3 * np.eye(18)
+    L = rng.normal(0, 0.05, (mekf.NE, mekf.NE))
+    P = L @ L.T + 1e-3 * np.eye(mekf.NE)
     dt = 0.01
     xn, Pn = mekf.step_numpy(xs, P, gyro, accel, p, dt)
     # numba kernel step
     x2, P2 = xs.copy(), P.copy()
-    w = [np.empty((3, 3)) for _ in range(3)] + [np.empty((18, 18)) for _ in range(2)]
+    w = [np.empty((3, 3)) for _ in range(3)] + [np.empty((mekf.NE, mekf.NE)) for _ in range(2)]
     mekf._propagate(x2, P2, gyro, accel, p, dt, True, *w)
     np.testing.assert_allclose(x2, xn, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(P2, Pn, rtol=1e-10, atol=1e-14)
@@ -214,8 +261,14 @@ def test_propagation_matches_numpy_reference_and_A():
     # exp(-dt / tau): a 1e-10 relative difference)
     A = mekf.error_jacobian(xs, gyro, accel, p)
     An = mekf.noise_jacobian(xs)
-    Q = np.diag(np.repeat(p[[mekf.P_SG, mekf.P_SA, mekf.P_SBG, mekf.P_SBA, mekf.P_SW]] ** 2, 3))
-    Phi = np.eye(18) + A * dt
+    q = np.repeat(p[[mekf.P_SG, mekf.P_SA, mekf.P_SBG, mekf.P_SBA, mekf.P_SW]] ** 2, 3)
+    qx = p[[mekf.P_QS, mekf.P_QBA, mekf.P_QBB]] ** 2
+    # the turbulence (tau_t = 5 s): its exact discrete drive and transition, as the kernel
+    et = math.exp(-dt / p[mekf.P_TAUT])
+    qt = np.full(3, p[mekf.P_SIGT] ** 2 * (1.0 - et * et) / dt)
+    Q = np.diag(np.concatenate([q, qx, qt]))
+    Phi = np.eye(mekf.NE) + A * dt
+    Phi[21:24, 21:24] = np.eye(3) * et
     np.testing.assert_allclose(P2, Phi @ P @ Phi.T + An @ Q @ An.T * dt, rtol=1e-8, atol=1e-14)
 
 
@@ -226,7 +279,7 @@ def test_state_step_exact_for_a_held_sample():
     xs, gyro, accel = _random_state(6)
     gyro = np.array([0.4, -0.3, 0.8])
     dt, n = 0.2, 20000
-    x1, _ = mekf.step_numpy(xs, np.eye(18), gyro, accel, p, dt)
+    x1, _ = mekf.step_numpy(xs, np.eye(mekf.NE), gyro, accel, p, dt)
     R0 = _R(xs)
     om, f = gyro - xs[10:13], accel - xs[13:16]
     s = (np.arange(n) + 0.5) * dt / n
@@ -249,7 +302,11 @@ def test_kernel_integrates_a_ramping_rate(interpolate):
     x0 = np.zeros(mekf.NX)
     x0[0] = 1.0
     prep = runner.Prepared(
-        {"t": t, "gyro": gyro, "accel": accel}, {}, x0, np.eye(18) * 1e-4, mekf.params_array(cfg)
+        {"t": t, "gyro": gyro, "accel": accel},
+        {},
+        x0,
+        np.eye(mekf.NE) * 1e-4,
+        mekf.params_array(cfg),
     )
     out = runner.execute(mekf, prep, runner.build_schedule(t, {}, mekf.MEASUREMENTS))
     yaw = out["X"][-1, 2]
@@ -265,8 +322,11 @@ def _mc_state(seed, att_std=0.05):
     """A state and a covariance with strong attitude / velocity / wind cross-correlations."""
     xh, _, _ = _random_state(seed)
     rng = np.random.default_rng(seed + 100)
-    L = np.zeros((18, 18))
-    L[np.diag_indices(18)] = np.r_[[att_std] * 3, [0.5] * 3, [1.0] * 3, [0.005] * 6, [0.8] * 3]
+    L = np.zeros((mekf.NE, mekf.NE))
+    L[np.diag_indices(mekf.NE)] = np.r_[
+        [att_std] * 3, [0.5] * 3, [1.0] * 3, [0.005] * 6, [0.8] * 3, [0.05, 0, 0], [0.5] * 3
+    ]
+    L[21:24, 3:6] = rng.normal(0, 0.2, (3, 3))  # turbulence correlated with v
     L[3:6, 0:3] = rng.normal(0, 0.3, (3, 3))  # v correlated with attitude
     L[15:18, 0:3] = rng.normal(0, 0.3, (3, 3))  # wind correlated with attitude
     L[15:18, 3:6] = rng.normal(0, 0.3, (3, 3))
@@ -276,7 +336,7 @@ def _mc_state(seed, att_std=0.05):
 def _va_samples(xh, E):
     """v_a = R^T (v - w) for z = z_hat (+) e, vectorised over the rows of E."""
     R = Rotation.from_rotvec(E[:, 0:3]).as_matrix() @ _R(xh)
-    vt = xh[4:7] + E[:, 3:6] - xh[16:19] - E[:, 15:18]
+    vt = xh[4:7] + E[:, 3:6] - xh[16:19] - E[:, 15:18] - xh[22:25] - E[:, 21:24]
     return np.einsum("nji,nj->ni", R, vt)
 
 
@@ -296,10 +356,11 @@ def test_state_bias_correction_vs_monte_carlo(kind, form):
     xh, P = _mc_state(7)
     rng = np.random.default_rng(3)
     n = 200_000
-    E = rng.multivariate_normal(np.zeros(18), P, n)
+    E = rng.multivariate_normal(np.zeros(mekf.NE), P, n)
     E = np.concatenate([E, -E])  # antithetic: first-order terms cancel pair by pair
     y = 0.12
-    c = _c(kind, form, _va_samples(xh, E), y)
+    # the filter takes the estimated vane offset off the reading (exact: no offset variance)
+    c = _c(kind, form, _va_samples(xh, E), y - xh[20 if kind == 6 else 21])
     c0 = mekf.meas_model(kind, xh, y, p)[0]
     mc = c.mean() - c0
     pair = 0.5 * (c[:n] + c[n:]) - c0
@@ -311,7 +372,7 @@ def test_state_bias_correction_vs_monte_carlo(kind, form):
     ma = mekf.mean_air_velocity(xh, P)
     vs = _va_samples(xh, E)
     np.testing.assert_allclose(ma, vs.mean(axis=0), atol=5e-4)
-    va0 = _R(xh).T @ (xh[4:7] - xh[16:19])
+    va0 = _R(xh).T @ (xh[4:7] - xh[16:19] - xh[22:25])
     assert np.abs(vs.mean(axis=0) - va0).max() > 5e-3
 
 
@@ -326,10 +387,11 @@ def test_noise_bias_and_variance_vs_monte_carlo(kind, form, sigma):
     rng = np.random.default_rng(4)
     for seed in range(2):
         xh, _, _ = _random_state(50 + seed)
-        va = _R(xh).T @ (xh[4:7] - xh[16:19])
+        xh[20:22] = 0.0  # no vane offsets: ang is the reading
+        va = _R(xh).T @ (xh[4:7] - xh[16:19] - xh[22:25])
         ang = math.atan2(va[2], va[0]) if kind == 6 else math.atan2(va[1], va[0])
         c = _c(kind, form, va[None, :], ang + rng.normal(0, sigma, 1_000_000))
-        _, bias, var = mekf.angle_corrections(kind, xh, np.zeros((18, 18)), ang, p)
+        _, bias, var = mekf.angle_corrections(kind, xh, np.zeros((mekf.NE, mekf.NE)), ang, p)
         se = c.std() / 1000.0
         assert bias == pytest.approx(c.mean(), abs=5 * se)
         assert var == pytest.approx(c.var(), rel=0.02)
@@ -360,7 +422,7 @@ def _truth_error(tr, X, i):
             + (("accel_bias", "xyz"), ("wind", "ned"))
         ]
     )
-    e = truth - X[i]
+    e = truth - X[i, :18]
     Rt = quat_to_rotmat(np.array([tr[f"q{c}"][i] for c in "wxyz"]))
     e[0:3] = rotmat_to_rotvec(Rt @ euler_to_rotmat(X[i, 0], X[i, 1], X[i, 2])[0].T)
     return e
@@ -381,6 +443,7 @@ def _run_sim(seed, cfg, every=100):
         i = j * every
         if t[i] > 30.0:
             e = _truth_error(tr, X, i)
+            C = C[:18, :18]  # the paper's 18 states (the others frozen at zero variance)
             nees.append(e @ np.linalg.solve(C, e))
             nees_w.append(e[15:] @ np.linalg.solve(C[15:, 15:], e[15:]))
     return {
@@ -395,7 +458,7 @@ def _run_sim(seed, cfg, every=100):
 
 @pytest.fixture(scope="module")
 def survey():
-    return {s: _run_sim(s, mekf.Config()) for s in SEEDS}
+    return {s: _run_sim(s, mekf.Config(model="paper")) for s in SEEDS}
 
 
 def test_survey_wind_and_attitude_rmse(survey):
@@ -429,7 +492,8 @@ def test_survey_wind_nees():
     4.4, 0.7, 7.3, 1.3: the error is nearly constant over a run, one draw per seed). With
     Table 2's 1e-2 the filter is conservative (mean 2.1 < 3 on seeds 1-3), never
     overconfident."""
-    N = np.stack([_run_sim(s, mekf.Config(sigma_wind=1e-3))["nees_wind"] for s in range(1, 9)])
+    cfg = mekf.Config(model="paper", sigma_wind=1e-3)
+    N = np.stack([_run_sim(s, cfg)["nees_wind"] for s in range(1, 9)])
     M = N.shape[0]
     lo, hi = chi2.ppf([0.025, 0.975], 3 * M) / M
     inside = np.mean((N.mean(axis=0) > lo) & (N.mean(axis=0) < hi))
@@ -450,7 +514,7 @@ def registered(monkeypatch):
 
 def test_runner_columns_and_counts(registered):
     f = scenarios.run("fixedwing-survey", seed=4, duration=40).to_flight()
-    est = runner.run("mekf", f, None, mekf.Config())
+    est = runner.run("mekf", f, None, mekf.Config(model="paper"))
     for c in mekf.STATES:
         assert c in est and c + "_std" in est and np.all(np.isfinite(est[c]))
     assert np.all(est["roll_std"] > 0) and np.all(est["wind_n_std"] > 0)
@@ -582,3 +646,56 @@ def test_bias_correction_keeps_beta_consistent(survey):
     mean_nees = np.mean([r["nees"].mean() for r in survey.values()])
     plain = np.mean([_run_sim(s, mekf.Config(bias_correction=False))["nees"].mean() for s in SEEDS])
     assert plain > mean_nees + 2.0, (plain, mean_nees)
+
+
+# ----------------------------------------------------------------------------- real sensors
+def test_presets():
+    paper, real = mekf.Config(model="paper"), mekf.Config(model="realistic")
+    assert not paper.airspeed_scale and paper.beta_form == "quadratic"
+    assert paper.gps_pos_std == (1.0, 1.0, 1.0) and paper.turbulence_sigma == 0.0
+    assert real.airspeed_scale and real.beta_form == "linear" and real.gps_latency == "auto"
+    # a field set by the user wins over the preset
+    assert mekf.Config(model="realistic", turbulence_sigma=0.3).turbulence_sigma == 0.3
+    with pytest.raises(runner.FilterError, match="model must be one of"):
+        mekf.Config(model="best")
+    with pytest.raises(runner.FilterError, match="normalise_angles needs"):
+        mekf.Config(model="realistic", beta_form="quadratic")
+
+
+@pytest.mark.parametrize("latency", [0.0, 0.2])
+def test_gps_latency_estimate(latency):
+    """The lag of |dv_gps/dt - g| behind |accel| (fixedwing.estimate_gps_latency): within
+    0.05 s of the simulated latency (measured on seeds 1000-1003: errors 0.00-0.03 s)."""
+    from windcli.filters import fixedwing as fw
+
+    r = scenarios.run("fixedwing-survey", seed=1001, sensor_errors={"gps_latency": latency})
+    prep = fw.prepare_streams(r.to_flight(), fw.FixedWingConfig(gps_latency="auto"), 19, 18)
+    est = prep.info["gps_latency_estimate"]
+    assert est["warning"] is None and est["correlation"] > 0.9
+    assert est["latency"] == pytest.approx(latency, abs=0.05)
+    assert prep.info["gps_latency"] == est["latency"]
+    # the GPS rows are re-stamped by it
+    raw = fw.prepare_streams(r.to_flight(), fw.FixedWingConfig(), 19, 18)
+    d = raw.measurements["gps_vel"][:, 0] - prep.measurements["gps_vel"][:, 0]
+    np.testing.assert_allclose(d, est["latency"])
+
+
+def test_realistic_model_on_a_pitot_reading_low():
+    """A survey with a pitot 20 % low, a 1.5 deg alpha vane offset and 1 m/s turbulence
+    (seed 2, tuning range): the paper's MEKF is off by the missing 3 m/s of airspeed along
+    each leg; the realistic model recovers the scale within 2 % and cuts the wind error at
+    least by half. Measured: paper 1.3 m/s, realistic 0.3-0.5 m/s."""
+    errs = {"pitot_scale": 0.8, "alpha_offset_deg": 1.5, "turbulence": 1.0}
+    r = scenarios.run("fixedwing-survey", seed=2, sensor_errors=errs)
+    f, tr = r.to_flight(), r.truth_stream()
+    out = {}
+    for model in ("paper", "realistic"):
+        est = runner.run("mekf", f, None, mekf.Config(model=model))
+        m = est["t"] > 30
+        e = np.stack([est[f"wind_{c}"][m] - np.interp(est["t"][m], tr.t, tr[f"wind_{c}"])
+                      for c in "ned"])  # fmt: skip
+        out[model] = (float(np.sqrt(np.mean(e**2))), est)
+    assert out["paper"][0] > 0.8, out["paper"][0]
+    assert out["realistic"][0] < 0.5 * out["paper"][0], (out["realistic"][0], out["paper"][0])
+    s = out["realistic"][1]["airspeed_scale"]
+    assert s[-1] == pytest.approx(0.8, rel=0.02)

@@ -201,7 +201,6 @@ from windcli.filters.fixedwing import (  # noqa: F401  (re-exported: the MEKF's 
     rotvec_to_rotmat,
     skew,
 )
-from windcli.filters.fixedwing import air_into as _air_into
 from windcli.filters.fixedwing import noise_jacobian_w as _noise_jacobian_w
 from windcli.filters.fixedwing import propagate_state as _propagate_state
 from windcli.filters.fixedwing import row_into as _row_into
@@ -217,20 +216,126 @@ STATES = (
     ("roll", "pitch", "yaw", "vel_n", "vel_e", "vel_d", "pos_n", "pos_e", "pos_d")
     + ("gyro_bias_x", "gyro_bias_y", "gyro_bias_z", "accel_bias_x", "accel_bias_y")
     + ("accel_bias_z", "wind_n", "wind_e", "wind_d")
+    + ("airspeed_scale", "alpha_offset", "beta_offset", "wind_mean_n", "wind_mean_e")
+    + ("wind_mean_d",)
 )
 STATE_UNITS = (
     ("rad",) * 3 + ("m/s",) * 3 + ("m",) * 3 + ("rad/s",) * 3 + ("m/s^2",) * 3 + ("m/s",) * 3
-)
+) + ("1", "rad", "rad", "m/s", "m/s", "m/s")
 G = fw.G  # m/s^2, as the simulator
-NX = 19  # internal state: q (4), v, x, w_b, a_b, w
-NE = 18  # error state: eps_q, dv, dx, dw_b, da_b, dw
+#: internal state: q (4), v, x, w_b, a_b, w (the mean wind), s, b_alpha, b_beta, w_t
+NX = 25
+#: error state: eps_q, dv, dx, dw_b, da_b, dw, ds, db_alpha, db_beta, dw_t
+NE = 24
+X_S, X_BA, X_BB, X_WT = 19, 20, 21, 22  # internal offsets of the real-sensor states
+E_S, E_BA, E_BB, E_WT = 18, 19, 20, 21  # their error offsets
+#: the MEKF's own parameters after the shared ones (densities per sqrt(s); tau s; sigma m/s)
+P_QS, P_QBA, P_QBB, P_TAUT, P_SIGT, P_NORM, P_SCALEON = (fw.N_PARAMS + i for i in range(7))
+N_MEKF_PARAMS = fw.N_PARAMS + 7
+#: the noises of the model, in the order of :func:`noise_jacobian`: eq. 7's 15, then the
+#: random walks of s, b_alpha, b_beta and the turbulence's 3 drives
+N_NOISE = 21
+
+
+#: the two models: the paper's MEKF-Wind (Table 2 noise, no real-sensor states) and the
+#: default for real aircraft (airspeed scale, vane offsets, turbulence, GPS latency). The
+#: values are those of the fields left as None; chosen on the realistic Monte-Carlo
+#: campaign (benchmarks/fw_campaign.py --sensor-errors realistic, seeds 0-99 for tuning).
+PRESETS: dict[str, dict] = {
+    "paper": {
+        "airspeed_scale": False,
+        "normalise_angles": False,
+        "beta_form": "quadratic",
+        "alpha_offset": False,
+        "beta_offset": False,
+        "turbulence_sigma": 0.0,
+        "gps_latency": 0.0,
+        "sigma_wind": 1e-2,
+        "gps_pos_std": (1.0, 1.0, 1.0),
+        "gps_vel_std": (0.1, 0.1, 0.1),
+    },
+    "realistic": {
+        "airspeed_scale": True,
+        "normalise_angles": True,
+        "beta_form": "linear",
+        "alpha_offset": True,
+        "beta_offset": True,
+        "turbulence_sigma": 1.0,
+        "gps_latency": "auto",
+        "sigma_wind": 1e-2,
+        "gps_pos_std": (1.5, 1.5, 3.0),
+        "gps_vel_std": (0.15, 0.15, 0.15),
+    },
+}
 
 
 @dataclass
 class Config(FixedWingConfig):
-    """MEKF-Wind settings: those of every fixed-wing filter, defaults from paper 000 Table 2
-    (:class:`windcli.filters.fixedwing.FixedWingConfig`, where each attribute is described).
+    """MEKF-Wind settings: those of every fixed-wing filter
+    (:class:`windcli.filters.fixedwing.FixedWingConfig`, where each is described), and the
+    states for real sensors (module docstring, "Real sensors").
+
+    Attributes
+    ----------
+    model : str
+        ``"realistic"`` (default) or ``"paper"``: the defaults of every field below left as
+        None (:data:`PRESETS`). ``"paper"`` is paper 000's MEKF-Wind with Table 2's noise.
+    airspeed_scale : bool
+        Estimate the pitot's scale factor ``s`` (pitot = ``s u_a``), a random walk.
+    airspeed_scale0, airspeed_scale_std : float
+        Its prior mean and std (1 +- 0.3: pitots read up to 30 % low).
+    sigma_airspeed_scale : float
+        Its random-walk density, 1/sqrt(s).
+    normalise_angles : bool
+        Divide the alpha and (linear) beta pseudo-measurements of eqs. 23 and 25 by the
+        airspeed in their plane (module docstring, "Real sensors"): needed with the airspeed
+        scale state, which the homogeneous forms would drive up.
+    beta_form : str
+        As for every fixed-wing filter (``"linear"`` with the realistic model).
+    alpha_offset, beta_offset : bool
+        Estimate a constant offset of the alpha / beta vane (vane = angle + offset).
+    vane_offset_std : float
+        Prior std of the offsets, rad. sigma_vane_offset : random-walk density, rad/sqrt(s).
+    turbulence_sigma, turbulence_tau : float
+        The wind is a slowly varying mean (the random walk of ``sigma_wind``) plus a
+        first-order Gauss-Markov turbulence of this stationary std (m/s per axis; 0: none)
+        and time constant (s). ``wind_*`` are their sum, ``wind_mean_*`` the mean alone.
+    sigma_wind, gps_pos_std, gps_vel_std, gps_latency
+        As for every fixed-wing filter, with the model's defaults.
     """
+
+    model: str = "paper"
+    airspeed_scale: bool | None = None
+    airspeed_scale0: float = 1.0
+    airspeed_scale_std: float = 0.3
+    sigma_airspeed_scale: float = 1e-3
+    normalise_angles: bool | None = None
+    beta_form: str | None = None  # type: ignore[assignment]
+    alpha_offset: bool | None = None
+    beta_offset: bool | None = None
+    vane_offset_std: float = math.radians(2.0)
+    sigma_vane_offset: float = 1e-4
+    turbulence_sigma: float | None = None
+    turbulence_tau: float = 5.0
+    sigma_wind: float | None = None  # type: ignore[assignment]
+    gps_pos_std: tuple[float, float, float] | None = None  # type: ignore[assignment]
+    gps_vel_std: tuple[float, float, float] | None = None  # type: ignore[assignment]
+    gps_latency: float | str | None = None  # type: ignore[assignment]
+
+    def __post_init__(self):
+        if self.model not in PRESETS:
+            raise fw.FilterError(
+                f"[mekf] model must be one of {', '.join(PRESETS)}, not {self.model!r}"
+            )
+        for k, v in PRESETS[self.model].items():
+            if getattr(self, k) is None:
+                setattr(self, k, v)
+        if not self.turbulence_tau > 0:
+            raise fw.FilterError("[mekf] turbulence_tau must be > 0 s")
+        if not self.airspeed_scale0 > 0:
+            raise fw.FilterError("[mekf] airspeed_scale0 must be > 0")
+        if self.normalise_angles and self.beta_form != "linear":
+            raise fw.FilterError('[mekf] normalise_angles needs beta_form = "linear"')
 
 
 def needs(calibration) -> tuple[str, ...]:
@@ -241,7 +346,15 @@ def needs(calibration) -> tuple[str, ...]:
 # ----------------------------------------------------------------------------- prepare
 def params_array(config: Config, b_ref=(2.4e-5, 0.0, 4.0e-5), has_pitot=True) -> np.ndarray:
     """The flat float64 parameter array of the kernel (layout: the ``P_*`` offsets)."""
-    return fw.params_array(config, b_ref, has_pitot)
+    config = config if config is not None else Config()
+    p = fw.params_array(config, b_ref, has_pitot, n_params=N_MEKF_PARAMS)
+    p[P_QS] = config.sigma_airspeed_scale if config.airspeed_scale else 0.0
+    p[P_QBA] = config.sigma_vane_offset if config.alpha_offset else 0.0
+    p[P_QBB] = config.sigma_vane_offset if config.beta_offset else 0.0
+    p[P_TAUT], p[P_SIGT] = config.turbulence_tau, max(float(config.turbulence_sigma), 0.0)
+    p[P_NORM] = 1.0 if config.normalise_angles else 0.0
+    p[P_SCALEON] = 1.0 if config.airspeed_scale else 0.0
+    return p
 
 
 def prepare(flight, calibration, config: Config) -> Prepared:
@@ -288,21 +401,64 @@ def initial_state(prep: Prepared, t0: float, config: Config) -> np.ndarray:
         diagonal in the error coordinates (the left NED attitude error per axis).
     """
     config = config if config is not None else Config()
-    x0, var, b = fw.initial_navigation(prep, t0, config)
-    prep.params = params_array(config, b, has_pitot="pitot" in prep.measurements)
-    prep.P0 = np.diag(var)
+    x19, var, b = fw.initial_navigation(prep, t0, config)
+    meas = prep.measurements
+    has_pitot = "pitot" in meas
+    scale = bool(config.airspeed_scale) and has_pitot
+    cfg = config
+    if scale != bool(config.airspeed_scale) or (
+        (config.alpha_offset and "alpha" not in meas) or (config.beta_offset and "beta" not in meas)
+    ):
+        import dataclasses
+
+        # a state without its sensor is unobservable: frozen (no prior, no drive)
+        cfg = dataclasses.replace(
+            config,
+            airspeed_scale=scale,
+            alpha_offset=bool(config.alpha_offset) and "alpha" in meas,
+            beta_offset=bool(config.beta_offset) and "beta" in meas,
+        )
+    prep.params = params_array(cfg, b, has_pitot=has_pitot)
+    x0 = np.zeros(NX)
+    x0[:19] = x19
+    # the state is the airspeed factor k = 1 / s (module docstring, "Real sensors")
+    x0[X_S] = 1.0 / cfg.airspeed_scale0 if scale else 1.0
+    if scale and config.wind0 is None and x0[X_S] != 1.0 and np.any(x19[16:19] != 0.0):
+        # the direct method read the pitot as the airspeed; with the prior factor k0 the
+        # airspeed is k0 pitot: w0 = v0 - k0 (v0 - w0)
+        x0[16:19] = x19[4:7] - (x19[4:7] - x19[16:19]) * x0[X_S]
+    P0 = np.zeros((NE, NE))
+    P0[:18, :18] = np.diag(var)
+    if scale:
+        k2 = (cfg.airspeed_scale_std / cfg.airspeed_scale0**2) ** 2  # std of k = 1 / s
+        P0[E_S, E_S] = k2
+        if config.wind0 is None and np.any(x19[16:19] != 0.0):
+            # the direct-method wind w0 = v - R v_a(k pitot) moves with k:
+            # d w0 / d k = -R v_a / k = -(v0 - w0) / k, so the prior correlates them
+            J = -(x0[4:7] - x0[16:19]) / x0[X_S]
+            P0[15:18, 15:18] += np.outer(J, J) * k2
+            P0[15:18, E_S] = P0[E_S, 15:18] = J * k2
+    for on, e in ((cfg.alpha_offset, E_BA), (cfg.beta_offset, E_BB)):
+        if on:
+            P0[e, e] = cfg.vane_offset_std**2
+    sig_t = max(float(cfg.turbulence_sigma), 0.0)
+    for i in range(3):
+        P0[E_WT + i, E_WT + i] = sig_t**2
+    prep.P0 = P0
     return x0
 
 
 # ----------------------------------------------------------------------------- numba model
 @njit(cache=True, error_model="numpy")
 def model_rates(xs, gyro, accel, noise, p):
-    """Rates of the nonlinear model (eqs. 1-6) at ``xs`` with the 15 noises of eq. 7.
+    """Rates of the nonlinear model (eqs. 1-6 and the real-sensor states) at ``xs`` with the
+    :data:`N_NOISE` noises (eq. 7's 15, the random walks of s, b_alpha, b_beta, the
+    turbulence drives).
 
-    Returns 18 values: the body angular rate (q_dot = 1/2 q * omega), v_dot, x_dot,
-    w_b_dot, a_b_dot, w_dot."""
+    Returns 24 values: the body angular rate (q_dot = 1/2 q * omega), v_dot, x_dot,
+    w_b_dot, a_b_dot, w_dot, s_dot, b_alpha_dot, b_beta_dot, w_t_dot."""
     R = quat_rot(xs[0:4])
-    out = np.empty(18)
+    out = np.empty(NE)
     f = np.empty(3)
     for i in range(3):
         out[i] = gyro[i] - xs[10 + i] + noise[i]
@@ -313,6 +469,8 @@ def model_rates(xs, gyro, accel, noise, p):
         out[9 + i] = -xs[10 + i] / p[P_TAUG] + noise[6 + i]
         out[12 + i] = -xs[13 + i] / p[P_TAUA] + noise[9 + i]
         out[15 + i] = noise[12 + i]
+        out[E_S + i] = noise[15 + i]  # s, b_alpha, b_beta: random walks
+        out[E_WT + i] = -xs[X_WT + i] / p[P_TAUT] + noise[18 + i]
     out[5] += p[P_GRAV]
     return out
 
@@ -338,8 +496,9 @@ def _jacobian_into(F, R, xs, accel, p, dt, discrete):
     _skew_into(F, 3, 0, n0, n1, n2, -dt)  # dv / eps_q = -S(R f)
     if discrete:
         eg, ea = math.expm1(-dt / p[P_TAUG]), math.expm1(-dt / p[P_TAUA])
+        et = math.expm1(-dt / p[P_TAUT])
     else:
-        eg, ea = -dt / p[P_TAUG], -dt / p[P_TAUA]
+        eg, ea, et = -dt / p[P_TAUG], -dt / p[P_TAUA], -dt / p[P_TAUT]
     for i in range(3):
         for j in range(3):
             F[i, 9 + j] = -R[i, j] * dt  # eps_q / dw_b = -R   (eq. 41; eq. 47 prints +R)
@@ -347,11 +506,12 @@ def _jacobian_into(F, R, xs, accel, p, dt, discrete):
         F[6 + i, 3 + i] = dt  # dx / dv = I
         F[9 + i, 9 + i] = eg
         F[12 + i, 12 + i] = ea
+        F[E_WT + i, E_WT + i] = et  # dw_t / dw_t = -1 / tau_t (Gauss-Markov turbulence)
 
 
 @njit(cache=True, error_model="numpy")
 def error_jacobian(xs, gyro, accel, p):
-    """A (18 x 18) of the linearised error dynamics (module docstring, eqs. 41-47)."""
+    """A (24 x 24) of the linearised error dynamics (module docstring, eqs. 41-47)."""
     F = np.zeros((NE, NE))
     _jacobian_into(F, quat_rot(xs[0:4]), xs, accel, p, 1.0, False)
     return F
@@ -359,9 +519,10 @@ def error_jacobian(xs, gyro, accel, p):
 
 @njit(cache=True, error_model="numpy")
 def noise_jacobian(xs):
-    """A_n (18 x 15) of eq. 48 (noise order of eq. 7)."""
+    """A_n (24 x 21) of eq. 48 (noise order of eq. 7), then identity for the six noises of
+    the real-sensor states (:func:`model_rates`)."""
     R = quat_rot(xs[0:4])
-    An = np.zeros((NE, 15))
+    An = np.zeros((NE, N_NOISE))
     for i in range(3):
         for j in range(3):
             An[i, j] = R[i, j]
@@ -369,15 +530,18 @@ def noise_jacobian(xs):
         An[9 + i, 6 + i] = 1.0
         An[12 + i, 9 + i] = 1.0
         An[15 + i, 12 + i] = 1.0
+        An[E_S + i, 15 + i] = 1.0
+        An[E_WT + i, 18 + i] = 1.0
     return An
 
 
 @njit(cache=True, error_model="numpy")
-def _f_times(G, In, Rdt, B, dt, eg, ea):
+def _f_times(G, In, Rdt, B, dt, eg, ea, et):
     """G = F In with F = A dt on its structure (module docstring): ``Rdt = R dt`` (the -R
     blocks of eps_q / dw_b and dv / da_b), ``B = -S(R f) dt`` (dv / eps_q), ``dt`` (dx / dv),
-    ``eg, ea = exp(-dt / tau) - 1`` on the bias diagonals; the wind rows are zero. 33
-    structural non-zeros instead of 324."""
+    ``eg, ea, et = exp(-dt / tau) - 1`` on the bias and turbulence diagonals; the rows of the
+    mean wind, s and the vane offsets (random walks) are zero. 36 structural non-zeros
+    instead of 576."""
     for k in range(NE):
         for i in range(3):
             G[i, k] = -(Rdt[i, 0] * In[9, k] + Rdt[i, 1] * In[10, k] + Rdt[i, 2] * In[11, k])
@@ -391,13 +555,15 @@ def _f_times(G, In, Rdt, B, dt, eg, ea):
             G[9 + i, k] = eg * In[9 + i, k]
             G[12 + i, k] = ea * In[12 + i, k]
             G[15 + i, k] = 0.0
+            G[E_S + i, k] = 0.0
+            G[E_WT + i, k] = et * In[E_WT + i, k]
 
 
 @njit(cache=True, error_model="numpy")
 def _propagate(xs, P, gyro, accel, p, dt, wind_on, R, Rdt, B, G, M):
     """One step: state (exact, :func:`_propagate_state`) and P <- Phi P Phi^T + Q dt.
 
-    R, Rdt, B (3 x 3), G, M (18 x 18) are work arrays. With Phi = I + F (F = A dt, 33
+    R, Rdt, B (3 x 3), G, M (24 x 24) are work arrays. With Phi = I + F (F = A dt, 36
     non-zeros), ``Phi P Phi^T = P + G + G^T + F G^T`` with ``G = F P`` (:func:`_f_times`
     twice: ``F G^T = (F (F P)^T)`` is symmetric), upper triangle formed, then mirrored."""
     quat_rot_into(xs[0:4], R)
@@ -411,7 +577,9 @@ def _propagate(xs, P, gyro, accel, p, dt, wind_on, R, Rdt, B, G, M):
     _skew_into(B, 0, 0, n0, n1, n2, -dt)  # dv / eps_q = -S(R f) dt
     eg1, ea1 = math.exp(-dt / p[P_TAUG]), math.exp(-dt / p[P_TAUA])
     eg, ea = eg1 - 1.0, ea1 - 1.0
-    _f_times(G, P, Rdt, B, dt, eg, ea)  # G = F P
+    et1 = math.exp(-dt / p[P_TAUT])
+    et = et1 - 1.0
+    _f_times(G, P, Rdt, B, dt, eg, ea, et)  # G = F P
     # M = F G^T: M[i, k] = sum_j F[i, j] G[k, j] (symmetric: F P F^T)
     for k in range(NE):
         for i in range(3):
@@ -426,6 +594,8 @@ def _propagate(xs, P, gyro, accel, p, dt, wind_on, R, Rdt, B, G, M):
             M[9 + i, k] = eg * G[k, 9 + i]
             M[12 + i, k] = ea * G[k, 12 + i]
             M[15 + i, k] = 0.0
+            M[E_S + i, k] = 0.0
+            M[E_WT + i, k] = et * G[k, E_WT + i]
     for i in range(NE):
         for k in range(i, NE):
             s = P[i, k] + G[i, k] + G[k, i] + 0.5 * (M[i, k] + M[k, i])
@@ -435,17 +605,61 @@ def _propagate(xs, P, gyro, accel, p, dt, wind_on, R, Rdt, B, G, M):
     qg, qa = p[P_SG] ** 2 * dt, p[P_SA] ** 2 * dt
     qbg, qba = p[P_SBG] ** 2 * dt, p[P_SBA] ** 2 * dt
     qw = p[P_SW] ** 2 * dt if wind_on else 0.0
+    # turbulence: the exact discrete drive of a stationary Gauss-Markov process (always on:
+    # its variance stays sigma_t^2 before the flight is established)
+    qt = p[P_SIGT] ** 2 * (-math.expm1(-2.0 * dt / p[P_TAUT]))
     for i in range(3):
         P[i, i] += qg
         P[3 + i, 3 + i] += qa
         P[9 + i, 9 + i] += qbg
         P[12 + i, 12 + i] += qba
         P[15 + i, 15 + i] += qw
+        P[E_WT + i, E_WT + i] += qt
+    if wind_on:  # the scale and offsets drift only once the air data are used
+        P[E_S, E_S] += p[P_QS] ** 2 * dt
+        P[E_BA, E_BA] += p[P_QBA] ** 2 * dt
+        P[E_BB, E_BB] += p[P_QBB] ** 2 * dt
     _propagate_state(xs, R, gyro, accel, p, dt, eg1, ea1)
+    for i in range(3):
+        xs[X_WT + i] *= et1
 
 
 # ----------------------------------------------------------------------------- measurements
-# Work vector W (length 12): :mod:`windcli.filters.fixedwing` (air data section).
+# Work vector W (length 12): :mod:`windcli.filters.fixedwing` (air data section), with the
+# wind the total w + w_t (mean plus turbulence).
+
+
+@njit(cache=True, error_model="numpy")
+def _air_total_into(W, xs, R):
+    """W[0:3] = v~ = v - (w + w_t) (NED), W[3:6] = v_a = R^T v~ (body, eqs. 19 and 22)."""
+    for i in range(3):
+        W[i] = xs[4 + i] - xs[16 + i] - xs[X_WT + i]
+    for i in range(3):
+        W[3 + i] = R[0, i] * W[0] + R[1, i] * W[1] + R[2, i] * W[2]
+
+
+@njit(cache=True, error_model="numpy")
+def _normalise_row(W, k, h):
+    """The angle row divided by the airspeed in its plane: ``h / rho`` with ``rho = |(u_a,
+    w_a)|`` (alpha) or ``|(u_a, v_a)|`` (linear beta), ``h / rho = sin(y - angle)``; the body
+    row W[6:9] becomes ``(c - h a / rho^2) / rho``, ``a = (u_a, 0, w_a)`` or ``(u_a, v_a,
+    0)`` (the gradient of rho times rho). Returns (h / rho, rho)."""
+    u, v, w = W[3], W[4], W[5]
+    a1 = 0.0 if k == 6 else v
+    a2 = w if k == 6 else 0.0
+    r2 = u * u + a1 * a1 + a2 * a2
+    rho = math.sqrt(r2)
+    f = h / r2
+    W[6] = (W[6] - f * u) / rho
+    W[7] = (W[7] - f * a1) / rho
+    W[8] = (W[8] - f * a2) / rho
+    return h / rho, rho
+
+
+@njit(cache=True, error_model="numpy")
+def vane_angle(k, xs, y):
+    """The measured angle of kind k (6 alpha, 7 beta) less the estimated vane offset, rad."""
+    return y - (xs[X_BA] if k == 6 else xs[X_BB])
 
 
 @njit(cache=True, error_model="numpy")
@@ -472,24 +686,40 @@ def _jacobian_rows(k, xs, R, y_angle, p, H, W):
     if k == 4:
         H[0, 8] = 1.0
         return 1
-    _air_into(W, xs, R)
-    _row_into(W, k, y_angle, p)
-    # g = R c; d(c^T v_a) = g^T (S(v~) eps_q + dv - dw), g^T S(v~) = (g x v~)^T
-    g0 = R[0, 0] * W[6] + R[0, 1] * W[7] + R[0, 2] * W[8]
-    g1 = R[1, 0] * W[6] + R[1, 1] * W[7] + R[1, 2] * W[8]
-    g2 = R[2, 0] * W[6] + R[2, 1] * W[7] + R[2, 2] * W[8]
+    _air_total_into(W, xs, R)
+    ya = vane_angle(k, xs, y_angle)
+    hv = _row_into(W, k, ya, p)
+    rho = 1.0
+    if k >= 6 and p[P_NORM] != 0.0:
+        rho = _normalise_row(W, k, hv)[1]
+    # g = R c; d(c^T v_a) = g^T (S(v~) eps_q + dv - dw - dw_t), g^T S(v~) = (g x v~)^T;
+    # with the airspeed factor k the pitot reads u_a / k: its row is that of u_a over k, and
+    # -u_a / k^2 on dk
+    sc = 1.0 / xs[X_S] if k == 5 and p[P_SCALEON] != 0.0 else 1.0
+    g0 = sc * (R[0, 0] * W[6] + R[0, 1] * W[7] + R[0, 2] * W[8])
+    g1 = sc * (R[1, 0] * W[6] + R[1, 1] * W[7] + R[1, 2] * W[8])
+    g2 = sc * (R[2, 0] * W[6] + R[2, 1] * W[7] + R[2, 2] * W[8])
     H[0, 0] = g1 * W[2] - g2 * W[1]
     H[0, 1] = g2 * W[0] - g0 * W[2]
     H[0, 2] = g0 * W[1] - g1 * W[0]
     H[0, 3], H[0, 4], H[0, 5] = g0, g1, g2
     H[0, 15], H[0, 16], H[0, 17] = -g0, -g1, -g2
+    H[0, E_WT], H[0, E_WT + 1], H[0, E_WT + 2] = -g0, -g1, -g2
+    if k == 5:
+        if p[P_SCALEON] != 0.0:
+            H[0, E_S] = -W[3] / xs[X_S] ** 2
+    else:
+        # c(z, y - b): d/db = -dc/dy = the noise Jacobian (eqs. 33-34) at y - b
+        H[0, E_BA if k == 6 else E_BB] = _noise_jacobian_w(W, k, ya, p) / rho
     return 1
 
 
 @njit(cache=True, error_model="numpy")
 def meas_model(k, xs, y_angle, p):
-    """h(z) of kind k (1..7, MEASUREMENTS order) as 3 values (scalar kinds in [0]); for alpha
-    and beta the transformed measurement c(z, y_angle) of eqs. 23-24 (its target is 0)."""
+    """h(z) of kind k (1..7, MEASUREMENTS order) as 3 values (scalar kinds in [0]): the pitot
+    ``u_a`` (eq. 22), ``u_a / k`` with the airspeed factor k; for alpha and beta the
+    transformed measurement c(z, y_angle - b) of eqs. 23-24 with the vane offset b taken off
+    (its target is 0), divided by the airspeed in its plane when normalised."""
     R = quat_rot(xs[0:4])
     h = np.zeros(3)
     if k == 1:
@@ -505,14 +735,18 @@ def meas_model(k, xs, y_angle, p):
         h[0] = xs[9]
     else:
         W = np.zeros(12)
-        _air_into(W, xs, R)
-        h[0] = _row_into(W, k, y_angle, p)
+        _air_total_into(W, xs, R)
+        h[0] = _row_into(W, k, vane_angle(k, xs, y_angle), p)
+        if k == 5 and p[P_SCALEON] != 0.0:
+            h[0] /= xs[X_S]
+        elif k >= 6 and p[P_NORM] != 0.0:
+            h[0] = _normalise_row(W, k, h[0])[0]
     return h
 
 
 @njit(cache=True, error_model="numpy")
 def meas_jacobian(k, xs, y_angle, p):
-    """H (3 x 18; scalar kinds in row 0) of kind k in the error coordinates (eq. 31)."""
+    """H (3 x 24; scalar kinds in row 0) of kind k in the error coordinates (eq. 31)."""
     H = np.zeros((3, NE))
     _jacobian_rows(k, xs, quat_rot(xs[0:4]), y_angle, p, H, np.zeros(12))
     return H
@@ -520,21 +754,26 @@ def meas_jacobian(k, xs, y_angle, p):
 
 @njit(cache=True, error_model="numpy")
 def angle_noise_jacobian(k, xs, y, p):
-    """d c(z, y - n) / d n at n = 0 for alpha (6) and beta (7): eqs. 33-34, corrected."""
+    """d c(z, y - b - n) / d n at n = 0 for alpha (6) and beta (7): eqs. 33-34, corrected."""
     W = np.zeros(12)
-    _air_into(W, xs, quat_rot(xs[0:4]))
-    return _noise_jacobian_w(W, k, y, p)
+    _air_total_into(W, xs, quat_rot(xs[0:4]))
+    nj = _noise_jacobian_w(W, k, vane_angle(k, xs, y), p)
+    if p[P_NORM] != 0.0:
+        nj /= math.sqrt(W[3] ** 2 + (W[5] if k == 6 else W[4]) ** 2)
+    return nj
 
 
 @njit(cache=True, error_model="numpy")
 def _mean_air_into(W, P, R):
     """W[9:12] = E[v_a] to second order in P for z = z_hat (+) e, e ~ N(0, P) (Appendix C,
     eqs. 58-61 completed): v_a_hat + R^T (1/2 (P_qq - tr(P_qq) I) v~ - vee(C^T - C)),
-    C = P_q,v~ = P_qv - P_qw, E[eps_q x e_v~] = vee(C^T - C). Needs W[0:6] (``_air_into``)."""
+    C = P_q,v~ = P_qv - P_qw - P_qw_t, E[eps_q x e_v~] = vee(C^T - C). Needs W[0:6]
+    (``_air_total_into``)."""
     tr = P[0, 0] + P[1, 1] + P[2, 2]
-    cr0 = (P[1, 5] - P[1, 17]) - (P[2, 4] - P[2, 16])
-    cr1 = (P[2, 3] - P[2, 15]) - (P[0, 5] - P[0, 17])
-    cr2 = (P[0, 4] - P[0, 16]) - (P[1, 3] - P[1, 15])
+    t = E_WT
+    cr0 = (P[1, 5] - P[1, 17] - P[1, t + 2]) - (P[2, 4] - P[2, 16] - P[2, t + 1])
+    cr1 = (P[2, 3] - P[2, 15] - P[2, t]) - (P[0, 5] - P[0, 17] - P[0, t + 2])
+    cr2 = (P[0, 4] - P[0, 16] - P[0, t + 1]) - (P[1, 3] - P[1, 15] - P[1, t])
     d0 = 0.5 * (P[0, 0] * W[0] + P[0, 1] * W[1] + P[0, 2] * W[2] - tr * W[0]) - cr0
     d1 = 0.5 * (P[1, 0] * W[0] + P[1, 1] * W[1] + P[1, 2] * W[2] - tr * W[1]) - cr1
     d2 = 0.5 * (P[2, 0] * W[0] + P[2, 1] * W[1] + P[2, 2] * W[2] - tr * W[2]) - cr2
@@ -547,7 +786,7 @@ def mean_air_velocity(xs, P):
     """E[v_a] (3,) to second order in P (:func:`_mean_air_into`)."""
     R = quat_rot(xs[0:4])
     W = np.zeros(12)
-    _air_into(W, xs, R)
+    _air_total_into(W, xs, R)
     _mean_air_into(W, P, R)
     return W[9:12].copy()
 
@@ -575,8 +814,10 @@ def _angle_corrections_w(W, k, P, y, p, R):
         j0 = r1 * W[2] - r2 * W[1]
         j1 = r2 * W[0] - r0 * W[2]
         j2 = r0 * W[1] - r1 * W[0]
-        # j^T P j over the blocks eps_q (0:3), v (3:6), w (15:18); jv = (r, -r)
+        # j^T P j over the blocks eps_q (0:3), v (3:6), w (15:18), w_t (21:24); jv = (r,
+        # -r, -r): the velocity part is the variance of dv - dw - dw_t
         acc = 0.0
+        t = E_WT
         for a in range(3):
             ja = j0 if a == 0 else (j1 if a == 1 else j2)
             ra = r0 if a == 0 else (r1 if a == 1 else r2)
@@ -584,8 +825,10 @@ def _angle_corrections_w(W, k, P, y, p, R):
                 jb = j0 if b == 0 else (j1 if b == 1 else j2)
                 rb = r0 if b == 0 else (r1 if b == 1 else r2)
                 acc += ja * jb * P[a, b]
-                acc += 2.0 * ja * rb * (P[a, 3 + b] - P[a, 15 + b])
-                acc += ra * rb * (P[3 + a, 3 + b] - 2.0 * P[3 + a, 15 + b] + P[15 + a, 15 + b])
+                acc += 2.0 * ja * rb * (P[a, 3 + b] - P[a, 15 + b] - P[a, t + b])
+                vv = P[3 + a, 3 + b] - 2.0 * P[3 + a, 15 + b] + P[15 + a, 15 + b]
+                vv += -2.0 * P[3 + a, t + b] + 2.0 * P[15 + a, t + b] + P[t + a, t + b]
+                acc += ra * rb * vv
         state += (b0 if i == 0 else b1) * acc
     bias, var = fw.angle_noise_moments(k, u, v, p)
     return state, bias, var
@@ -593,15 +836,16 @@ def _angle_corrections_w(W, k, P, y, p, R):
 
 @njit(cache=True, error_model="numpy")
 def angle_corrections(k, xs, P, y, p):
-    """Appendix C quantities of an angle kind (6 alpha, 7 beta), module docstring.
+    """Appendix C quantities of an angle kind (6 alpha, 7 beta), module docstring, at the
+    measured angle y less the estimated vane offset.
 
     Returns (state_term, noise_bias, noise_var): ``E_z[c(z, y)] - c(z_hat, y)`` (second
     order in P), the mean ``b_n`` of ``c(z, angle(z) + n)`` over the vane noise at z_hat, and
     its variance."""
     R = quat_rot(xs[0:4])
     W = np.zeros(12)
-    _air_into(W, xs, R)
-    return _angle_corrections_w(W, k, P, y, p, R)
+    _air_total_into(W, xs, R)
+    return _angle_corrections_w(W, k, P, vane_angle(k, xs, y), p, R)
 
 
 # ----------------------------------------------------------------------------- update
@@ -620,7 +864,7 @@ def _inject(xs, dx):
     q3 = c * a3 + e1 * a2 - e2 * a1 + e3 * a0
     n = 1.0 / math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
     xs[0], xs[1], xs[2], xs[3] = q0 * n, q1 * n, q2 * n, q3 * n
-    for i in range(15):
+    for i in range(NE - 3):
         xs[4 + i] += dx[3 + i]
 
 
@@ -748,18 +992,35 @@ def _measure(k, xs, P, y, p, R, H, z, Rm, W):
         z[0] = y[0] - xs[9]
         Rm[0, 0] = p[P_RB] ** 2
     elif k == 5:
-        z[0] = y[0] - W[3]
+        if p[P_SCALEON] != 0.0:
+            kf = xs[X_S]
+            hp = W[3] / kf
+            z[0] = y[0] - hp
+        else:
+            z[0] = y[0] - W[3]
         Rm[0, 0] = p[P_RP] ** 2
     else:
-        hv = _row_into(W, k, y[0], p)
-        if p[P_BIASCORR] != 0.0:
-            st, bn, var = _angle_corrections_w(W, k, P, y[0], p, R)
+        ya = vane_angle(k, xs, y[0])
+        hv = _row_into(W, k, ya, p)
+        if p[P_NORM] != 0.0:
+            # sin(y - angle): zero mean at the true state, variance (1 - e^{-2 s^2}) / 2
+            # exactly (the state term of Appendix C is left out: second order, and the
+            # normalised form is nearly linear in the angle)
+            hn, rho = _normalise_row(W, k, hv)
+            z[0] = -hn
+            sig = p[P_RAL] if k == 6 else p[P_RBE]
+            if p[P_BIASCORR] != 0.0:
+                Rm[0, 0] = 0.5 * (-math.expm1(-2.0 * sig * sig))
+            else:
+                Rm[0, 0] = (_noise_jacobian_w(W, k, ya, p) / rho * sig) ** 2
+        elif p[P_BIASCORR] != 0.0:
+            st, bn, var = _angle_corrections_w(W, k, P, ya, p, R)
             z[0] = -(hv + st - bn)  # the pseudo-measurement is 0 (eqs. 27-29)
             Rm[0, 0] = var
         else:
             z[0] = -hv
             sig = p[P_RAL] if k == 6 else p[P_RBE]
-            Rm[0, 0] = (_noise_jacobian_w(W, k, y[0], p) * sig) ** 2
+            Rm[0, 0] = (_noise_jacobian_w(W, k, ya, p) * sig) ** 2
     return m
 
 
@@ -786,16 +1047,28 @@ def euler_jacobian(q):
 
 @njit(cache=True, error_model="numpy")
 def _record(xs, P, Xo, So, R):
-    """One output row: Euler angles (ZYX) and the other states; std of the Euler angles from
-    the error-angle covariance mapped by :func:`euler_jacobian` (R: a 3 x 3 work array)."""
+    """One output row (:data:`STATES`): Euler angles (ZYX), v, x, the biases, the wind (mean
+    plus turbulence), s, the vane offsets, the mean wind; std of the Euler angles from the
+    error-angle covariance mapped by :func:`euler_jacobian` (R: a 3 x 3 work array), of the
+    wind from ``P_ww + P_tt + 2 P_wt``."""
     quat_rot_into(xs[0:4], R)
     roll = math.atan2(R[2, 1], R[2, 2])
     pitch = math.asin(max(-1.0, min(1.0, -R[2, 0])))
     Xo[0], Xo[1], Xo[2] = roll, pitch, math.atan2(R[1, 0], R[0, 0])
-    for i in range(15):
+    for i in range(12):
         Xo[3 + i] = xs[4 + i]
+    for i in range(3):
+        Xo[15 + i] = xs[16 + i] + xs[X_WT + i]
+        Xo[E_S + i] = xs[X_S + i]
+        Xo[E_WT + i] = xs[16 + i]
+    Xo[E_S] = 1.0 / xs[X_S]  # the scale s = 1 / k
     for i in range(3, NE):
         So[i] = math.sqrt(P[i, i]) if P[i, i] >= 0.0 else math.nan
+    for i in range(3):
+        s = P[15 + i, 15 + i] + P[E_WT + i, E_WT + i] + 2.0 * P[15 + i, E_WT + i]
+        So[15 + i] = math.sqrt(s) if s >= 0.0 else math.nan
+        So[E_WT + i] = math.sqrt(P[15 + i, 15 + i]) if P[15 + i, 15 + i] >= 0.0 else math.nan
+    So[E_S] *= Xo[E_S] * Xo[E_S]  # std of 1 / k: std(k) / k^2
     sr, cr = math.sin(roll), math.cos(roll)
     cp = math.cos(pitch)
     tp = sr * math.tan(pitch), cr * math.tan(pitch)
@@ -897,7 +1170,7 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
             if not has_pitot:  # no pitot: the estimated airspeed decides (Section IV)
                 s = 0.0
                 for i in range(3):
-                    s += (xs[4 + i] - xs[16 + i]) ** 2
+                    s += (xs[4 + i] - xs[16 + i] - xs[X_WT + i]) ** 2
                 est = math.sqrt(s) > vmin
             _record(xs, P, X[cur], STD[cur], R)
             if every > 0 and cur % every == 0:
@@ -1015,7 +1288,7 @@ def step_numpy(xs, P, gyro, accel, params, dt, wind_on=True):
 
     Parameters
     ----------
-    xs : (19,) state, P : (18, 18) covariance, gyro (rad/s), accel (m/s^2) : (3,) samples,
+    xs : (25,) state, P : (24, 24) covariance, gyro (rad/s), accel (m/s^2) : (3,) samples,
     params : the kernel's parameter array, dt : s, wind_on : wind process noise on.
 
     Returns
@@ -1042,15 +1315,17 @@ def step_numpy(xs, P, gyro, accel, params, dt, wind_on=True):
     Phi[6:9, 3:6] = np.eye(3) * dt
     Phi[9:12, 9:12] = np.eye(3) * math.exp(-dt / p[P_TAUG])
     Phi[12:15, 12:15] = np.eye(3) * math.exp(-dt / p[P_TAUA])
-    An = np.zeros((NE, 15))
+    Phi[21:24, 21:24] = np.eye(3) * math.exp(-dt / p[P_TAUT])
+    An = np.zeros((NE, N_NOISE))
     An[0:3, 0:3] = R
     An[3:6, 3:6] = R
     An[9:12, 6:9] = An[12:15, 9:12] = An[15:18, 12:15] = np.eye(3)
-    Q = np.diag(
-        np.repeat(
-            [p[P_SG] ** 2, p[P_SA] ** 2, p[P_SBG] ** 2, p[P_SBA] ** 2, p[P_SW] ** 2 * wind_on], 3
-        )
-    )
+    An[18:24, 15:21] = np.eye(6)
+    qd = [p[P_SG] ** 2, p[P_SA] ** 2, p[P_SBG] ** 2, p[P_SBA] ** 2, p[P_SW] ** 2 * wind_on]
+    qx = np.array([p[P_QS], p[P_QBA], p[P_QBB]]) ** 2 * wind_on
+    # the turbulence's exact discrete drive, as a density over dt
+    qt = p[P_SIGT] ** 2 * (-math.expm1(-2.0 * dt / p[P_TAUT])) / dt
+    Q = np.diag(np.concatenate([np.repeat(qd, 3), qx, np.full(3, qt)]))
     Pn = Phi @ P @ Phi.T + An @ Q @ An.T * dt
     Pn = 0.5 * (Pn + Pn.T)
     # state: exact for the held sample
@@ -1067,6 +1342,7 @@ def step_numpy(xs, P, gyro, accel, params, dt, wind_on=True):
     out[4:7] = xs[4:7] + R @ (J @ f) * dt + gv * dt
     out[10:13] = xs[10:13] * math.exp(-dt / p[P_TAUG])
     out[13:16] = xs[13:16] * math.exp(-dt / p[P_TAUA])
+    out[22:25] = xs[22:25] * math.exp(-dt / p[P_TAUT])
     half = 0.5 * th
     dq = np.concatenate([[math.cos(half)], (math.sin(half) / th if th > 0 else 0.5) * phi])
     a, b = q, dq
