@@ -1,6 +1,15 @@
 """Monte-Carlo campaign of paper 000 Section V on simulated box surveys: the shape of Table 3.
 
     python benchmarks/fw_campaign.py [-n 200] [--duration 150] [--workers N] [--skip 0]
+                                     [--sensor-errors ideal|realistic|FILE.toml] [--seed0 S]
+
+Seeds: tune on 0-99, report on 1000 and up (``--seed0 1000``); the printout says which.
+``--sensor-errors realistic`` draws each flight's pitot scale, vane offsets, IMU
+misalignment, GPS latency and coloured error, magnetometer iron and turbulence
+(:mod:`windcli.sim.errors`); the filters never see the draws. Beside the paper's three
+filters it runs ``mekf-realistic`` (``[mekf] model = "realistic"``: airspeed scale, vane
+offsets, turbulence, GPS latency) and scores the wind also against the 30 s running mean of
+the true wind (``w30``: the filter's ``wind_mean_*`` when it has them).
 
 For each of ``n`` seeded ``fixedwing-survey`` flights (150 s, 300 m x 200 m box at 15 m/s,
 constant wind (4 cos 30 deg, 4 sin 30 deg, 0.5) m/s, Table 2 noise on every sensor; simulated
@@ -31,12 +40,16 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-FILTERS = ("mekf", "v-ukf", "va-ukf")
+FILTERS = ("mekf", "v-ukf", "va-ukf", "mekf-realistic")
+PAPER_FILTERS = FILTERS[:3]  #: the paper's three (Table 3)
 MODULES = {
     "mekf": "windcli.filters.mekf",
     "v-ukf": "windcli.filters.v_ukf",
     "va-ukf": "windcli.filters.va_ukf",
+    "mekf-realistic": "windcli.filters.mekf",
 }
+#: Config keyword arguments per campaign filter (the paper's defaults otherwise)
+CONFIGS = {"mekf-realistic": {"model": "realistic"}}
 #: state group -> (filter state columns, truth columns); ``None``: not in that filter's state
 GROUPS = {
     "euler": (("roll", "pitch", "yaw"), ("roll", "pitch", "yaw")),
@@ -46,7 +59,16 @@ GROUPS = {
     "a_b": (("accel_bias_x", "accel_bias_y", "accel_bias_z"),) * 2,
     "w": (("wind_n", "wind_e", "wind_d"),) * 2,
 }
-UNITS = {"euler": "deg", "v": "m/s", "x": "m", "w_b": "rad/s", "a_b": "m/s^2", "w": "m/s"}
+RUNNING_MEAN_S = 30.0
+UNITS = {
+    "euler": "deg",
+    "v": "m/s",
+    "x": "m",
+    "w_b": "rad/s",
+    "a_b": "m/s^2",
+    "w": "m/s",
+    "w30": "m/s",
+}
 #: paper 000 Table 3: group -> (RMSE mekf, v-ukf, va-ukf), (est. std mekf, v-ukf, va-ukf)
 PAPER = {
     "euler": ((2.0, 5.5, 6.0), (2.5, 1.7, 1.7)),
@@ -73,7 +95,7 @@ def run_flight(flight, truth, skip=0.0, filters=FILTERS):
     out = {}
     for name in filters:
         mod = importlib.import_module(MODULES[name])
-        prep = mod.prepare(flight, None, mod.Config())
+        prep = mod.prepare(flight, None, mod.Config(**CONFIGS.get(name, {})))
         sched = runner.build_schedule(
             prep.inputs["t"], {k: v[:, 0] for k, v in prep.measurements.items()},
             mod.MEASUREMENTS,
@@ -108,27 +130,67 @@ def run_flight(flight, truth, skip=0.0, filters=FILTERS):
             ok_g = np.isin(np.clip(np.searchsorted(t, grid), 0, len(t) - 1), gi)
             nees[ok_g] = np.sum((e[gi] / s[gi]) ** 2, axis=1)
             groups[g] = (float(np.sum(e[sel] ** 2)), int(sel.sum() * 3), float(s[sel].sum()), nees)
+        # the wind against the 30 s running mean of the true wind (the filter's mean wind
+        # when it separates it from the turbulence)
+        wc = [f"wind_mean_{c}" if f"wind_mean_{c}" in col else f"wind_{c}" for c in "ned"]
+        k = max(1, int(round(RUNNING_MEAN_S / np.median(np.diff(tt)))))
+        ker = np.ones(k) / k
+        sel30 = sel & (t >= tt[0] + RUNNING_MEAN_S / 2) & (t <= tt[-1] - RUNNING_MEAN_S / 2)
+        e30 = np.stack(
+            [
+                X[:, col[c]] - np.interp(t, tt, np.convolve(truth[f"wind_{a}"], ker, "same"))
+                for c, a in zip(wc, "ned", strict=True)
+            ],
+            -1,
+        )
+        s30 = np.stack([S[:, col[c]] for c in wc], -1)
+        n30 = np.full(len(grid), np.nan)
+        groups["w30"] = (
+            float(np.sum(e30[sel30] ** 2)),
+            int(sel30.sum() * 3),
+            float(s30[sel30].sum()),
+            n30,
+        )
+        if "airspeed_scale" in col and "sensor_errors" in flight.meta.info:
+            groups["_scale_err"] = float(
+                X[-1, col["airspeed_scale"]] / flight.meta.info["sensor_errors"]["pitot_scale"]
+                - 1.0
+            )
         groups["_diverged"] = bool(res["status"][0] != 0)
         out[name] = groups
     return out
 
 
 def _job(args):
-    seeds, duration, skip = args
+    seeds, duration, skip, errors, filters = args
     from windcli.sim.scenarios import run
 
     res = []
     for s in seeds:
-        r = run("fixedwing-survey", seed=s, duration=duration)
-        res.append(run_flight(r.to_flight(), r.truth_stream(), skip))
+        r = run("fixedwing-survey", seed=s, duration=duration, sensor_errors=errors)
+        f = r.to_flight()
+        if "sensor_errors" in r.meta:  # for the scoring only: the filters never read it
+            f.meta.info["sensor_errors"] = r.meta["sensor_errors"]
+        res.append(run_flight(f, r.truth_stream(), skip, filters))
     return res
 
 
-def campaign(n=200, duration=150.0, workers=None, skip=0.0, progress=None, first_seed=0):
+def campaign(
+    n=200,
+    duration=150.0,
+    workers=None,
+    skip=0.0,
+    progress=None,
+    first_seed=0,
+    sensor_errors="ideal",
+    filters=FILTERS,
+):
     """Run the campaign; list (one per run, seed order) of :func:`run_flight` dicts."""
     workers = workers or os.cpu_count() or 1
     seeds = list(range(first_seed, first_seed + n))
-    jobs = [(seeds[i : i + 4], duration, skip) for i in range(0, n, 4)]
+    jobs = [
+        (seeds[i : i + 4], duration, skip, sensor_errors, tuple(filters)) for i in range(0, n, 4)
+    ]
     runs = []
     if workers == 1:
         for j in jobs:
@@ -155,7 +217,10 @@ def summarise(runs) -> dict:
         ok = [r[name] for r in runs if not r[name]["_diverged"]]
         m = len(ok)
         out[name] = {"_runs": len(runs), "_diverged": len(runs) - m}
-        for g in GROUPS:
+        sc = [r["_scale_err"] for r in ok if "_scale_err" in r]
+        if sc:
+            out[name]["_scale_err"] = float(np.sqrt(np.mean(np.square(sc))))
+        for g in (*GROUPS, "w30"):
             if not ok or g not in ok[0]:
                 continue
             sse = sum(r[g][0] for r in ok)
@@ -163,13 +228,16 @@ def summarise(runs) -> dict:
             sst = sum(r[g][2] for r in ok)
             k = min(len(r[g][3]) for r in ok)
             N = np.stack([r[g][3][:k] for r in ok])
-            mean_t = np.nanmean(N, axis=0)
+            with np.errstate(all="ignore"):
+                mean_t = np.nanmean(N, axis=0) if np.isfinite(N).any() else np.full(k, np.nan)
             lo, hi = chi2.ppf([0.025, 0.975], 3 * m) / m
             scale = np.degrees(1.0) if g == "euler" else 1.0
+            with np.errstate(all="ignore"):
+                nees = float(np.nanmean(mean_t)) if np.isfinite(mean_t).any() else float("nan")
             out[name][g] = {
                 "rmse": float(np.sqrt(sse / cnt)) * scale,
                 "std": float(sst / cnt) * scale,
-                "nees": float(np.nanmean(mean_t)),
+                "nees": nees,
                 "in_band": float(np.mean((mean_t > lo) & (mean_t < hi))),
                 "band": (float(lo), float(hi)),
             }
@@ -189,11 +257,12 @@ def format_table(summary) -> str:
     for half, key in ((0, "rmse"), (1, "std")):
         if half == 1:
             lines += ["", f"{'Estimated STD':14}", head]
-        for g in GROUPS:
+        for g in (*GROUPS, "w30"):
             row = f"{g + ' (' + UNITS[g] + ')':14}"
             for j, n in enumerate(names):
                 ours = summary[n].get(g, {}).get(key)
-                paper = PAPER[g][half][FILTERS.index(n)]
+                i = FILTERS.index(n)
+                paper = PAPER[g][half][i] if g in PAPER and i < 3 else None
                 row += f" {_f(ours)} [{_f(paper).strip():>6}]"
                 del j
             lines.append(row)
@@ -211,6 +280,11 @@ def format_table(summary) -> str:
                 band = s["band"]
         lines.append(row)
     div = ", ".join(f"{n} {summary[n]['_diverged']}" for n in names)
+    sc = ", ".join(
+        f"{n} {summary[n]['_scale_err']:.1%}" for n in names if "_scale_err" in summary[n]
+    )
+    if sc:
+        lines.append(f"  airspeed scale at the end vs the drawn one (RMS relative error): {sc}")
     runs = summary[names[0]]["_runs"]
     if band:
         lines.append(
@@ -226,17 +300,25 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=150.0)
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--skip", type=float, default=0.0, help="score rows after this time, s")
+    ap.add_argument("--sensor-errors", default="ideal", help="ideal | realistic | FILE.toml")
+    ap.add_argument(
+        "--seed0", type=int, default=0, help="first seed (tune on 0-99, report on 1000 and up)"
+    )
+    ap.add_argument("--filters", default=",".join(FILTERS), help="comma-separated subset")
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
 
     def progress(i, n):
         print(f"\r  {i}/{n} flights", end="", file=sys.stderr, flush=True)
 
-    runs = campaign(a.n, a.duration, a.workers, a.skip, progress)
+    filters = tuple(f for f in a.filters.split(",") if f)
+    runs = campaign(a.n, a.duration, a.workers, a.skip, progress, a.seed0, a.sensor_errors, filters)
     print(file=sys.stderr)
     print(format_table(summarise(runs)))
+    kind = "tuning" if a.seed0 + a.n <= 100 else ("report" if a.seed0 >= 1000 else "mixed")
     print(
-        f"({a.n} flights of {a.duration:g} s, scored after {a.skip:g} s, "
+        f"({a.n} flights of {a.duration:g} s, seeds {a.seed0}-{a.seed0 + a.n - 1} ({kind} "
+        f"seeds), sensor errors {a.sensor_errors}, scored after {a.skip:g} s, "
         f"{time.perf_counter() - t0:.0f} s on {a.workers or os.cpu_count()} workers)"
     )
     return 0

@@ -13,7 +13,7 @@ import fw_campaign  # noqa: E402
 
 
 def _check_common(s, wind_max, euler_max):
-    for name in fw_campaign.FILTERS:
+    for name in fw_campaign.PAPER_FILTERS:
         assert s[name]["_diverged"] == 0, name
         for g, v in s[name].items():
             if g.startswith("_"):
@@ -26,7 +26,9 @@ def _check_common(s, wind_max, euler_max):
 
 
 def test_fast_campaign_and_table():
-    runs = fw_campaign.campaign(n=2, duration=60.0, workers=1, first_seed=50)
+    runs = fw_campaign.campaign(
+        n=2, duration=60.0, workers=1, first_seed=50, filters=fw_campaign.PAPER_FILTERS
+    )
     s = fw_campaign.summarise(runs)
     _check_common(s, wind_max=0.3, euler_max=3.0)
     text = fw_campaign.format_table(s)
@@ -37,7 +39,8 @@ def test_fast_campaign_and_table():
 
 @pytest.fixture(scope="module")
 def full():
-    return fw_campaign.summarise(fw_campaign.campaign(n=200, duration=150.0))
+    runs = fw_campaign.campaign(n=200, duration=150.0, filters=fw_campaign.PAPER_FILTERS)
+    return fw_campaign.summarise(runs)
 
 
 @pytest.mark.slow
@@ -47,7 +50,7 @@ def test_full_campaign_targets(full):
     and 2.0 / 5.5 / 6.0); wind NEES 1.9 (< 3: Table 2's random walk on a constant wind)."""
     _check_common(full, wind_max=0.18, euler_max=2.0)
     assert full["mekf"]["w"]["rmse"] < full["v-ukf"]["w"]["rmse"]
-    for name in fw_campaign.FILTERS:
+    for name in fw_campaign.PAPER_FILTERS:
         assert full[name]["w"]["nees"] < full[name]["w"]["band"][1], name  # not overconfident
 
 
@@ -60,3 +63,22 @@ def test_full_campaign_targets(full):
 )
 def test_full_campaign_paper_ranking_v_ukf_beats_va_ukf(full):
     assert full["v-ukf"]["w"]["rmse"] < full["va-ukf"]["w"]["rmse"]
+
+
+def test_fast_realistic_campaign():
+    """Two realistic-profile flights (tuning seeds 10-11): the paper's MEKF is far off and
+    overconfident; the realistic model is several times better against the 30 s running mean
+    of the true wind, its wind NEES far lower, its airspeed scale close to the drawn one.
+    Measured on seeds 1000-1019 (report): w 1.64 vs 1.03 m/s, w30 1.50 vs 0.56 m/s, wind NEES
+    2275 vs 9.2, scale error 16.6 % vs 4.4 % (RMS)."""
+    runs = fw_campaign.campaign(
+        n=2, duration=150.0, workers=1, first_seed=10, sensor_errors="realistic",
+        filters=("mekf", "mekf-realistic"),
+    )  # fmt: skip
+    s = fw_campaign.summarise(runs)
+    paper, real = s["mekf"], s["mekf-realistic"]
+    assert paper["_diverged"] == 0 and real["_diverged"] == 0
+    assert real["w30"]["rmse"] < 0.6 * paper["w30"]["rmse"], (real["w30"], paper["w30"])
+    assert real["w"]["nees"] < 0.1 * paper["w"]["nees"], (real["w"]["nees"], paper["w"]["nees"])
+    assert real["_scale_err"] < 0.1 and real["_scale_err"] < paper["_scale_err"]
+    assert "airspeed scale at the end" in fw_campaign.format_table(s)

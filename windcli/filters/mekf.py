@@ -119,6 +119,45 @@ The simulator's sideslip is the aerodynamic ``asin(v_a / |v_a|)``; eqs. 10 and 2
 angle ``asin(v_a / sqrt(u_a^2 + v_a^2))``; they differ by a factor ``cos(alpha)`` on ``sin``
 (0.25 % at 4 deg of alpha), far below the vane noise.
 
+Real sensors (``Config.model = "realistic"``; windcli's, not the paper's)
+------------------------------------------------------------------------
+Six more states, frozen at zero variance under ``model = "paper"`` (which then is exactly
+the paper's filter): the internal state is ``[q, v, x, w_b, a_b, w, k, b_alpha, b_beta,
+w_t]`` (25), the error ``[eps_q, dv, dx, dw_b, da_b, dw, dk, db_alpha, db_beta, dw_t]`` (24).
+
+* **Airspeed factor** ``k = 1 / s`` (the pitot reads ``s u_a``, so ``u_a = k y``): a random
+  walk, prior ``1 / airspeed_scale0`` with std ``airspeed_scale_std / airspeed_scale0^2``.
+  The pitot becomes ``y = u_a / k`` with the row of ``u_a`` over k and ``-u_a / k^2`` on dk.
+  Why k and not s: on a straight leg the scale is unobservable (it trades against the wind
+  along the track); with ``y = s u_a`` the EKF's null direction ``(ds, dw) = (1, R v_a / s)``
+  moves with the estimate of s, the filter then gains false information and drifted s by
+  10-30 % within seconds on ideal flights; with ``u_a / k`` the null direction is ``(1, -u_a /
+  k R e1)``, ``u_a / k`` being the predicted reading, nearly fixed. The initial direct-method
+  wind is correlated with k in P0 (``d w0 / d k = -(v0 - w0) / k``). The output
+  ``airspeed_scale`` is ``1 / k`` (std ``std(k) / k^2``).
+* **Vane offsets** ``b_alpha``, ``b_beta`` (the vane reads angle + b): random walks; the
+  angle rows use ``y - b`` and ``d/db = -dc/dy``, the noise Jacobian of eqs. 33-34.
+* **Normalised angle pseudo-measurements**: eqs. 23 and 25 are homogeneous in ``v_a`` (``0 =
+  C v_a`` holds at ``v_a = 0``); once the airspeed magnitude is a state they pull it towards
+  zero (the update along the scaling direction is ``-h / |v_a|`` times an innovation ``-h``:
+  always the same sign). Divided by the airspeed in their plane, ``sin(y - b - alpha) = C
+  v_a / |(u_a, w_a)|`` (and the linear beta likewise) are scale-invariant; their noise is
+  ``(1 - e^{-2 s^2}) / 2`` exactly at the true state (the Appendix C state term is left out).
+* **Turbulence**: the wind is ``w + w_t``, ``w`` the slowly varying mean (the random walk of
+  ``sigma_wind``), ``w_t`` a first-order Gauss-Markov process (``turbulence_sigma``,
+  ``turbulence_tau``; exact discrete transition and drive). The airspeed kinds see the sum
+  (their rows carry ``-g`` on dw_t too, and the bias corrections its covariance); ``wind_*``
+  is the sum (std from ``P_ww + P_tt + 2 P_wt``), ``wind_mean_*`` the mean alone.
+* **GPS latency**: the GPS rows are re-stamped ``t - gps_latency`` in prepare (offline,
+  nothing is causal); ``"auto"`` estimates it (:func:`windcli.filters.fixedwing.
+  estimate_gps_latency`).
+
+Status (2026-12-17, seeds 0-5 of the realistic profile, tuning): wind RMSE 0.4-0.9 m/s
+against the paper model's 1.8-2.5 and the airspeed scale within 3 % of the drawn one; but on
+ideal flights the model is worse than the paper's (0.9 m/s): the turbulence states let the
+scale drift on the first straight leg (1 -> 0.6 in 10 s, then 0.92 +- 0.01 for the rest of
+the flight), which is why it is not the default yet.
+
 Flight establishment (Section IV)
 ---------------------------------
 The pitot, alpha and beta updates run only while the flight is established: the pitot
