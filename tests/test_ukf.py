@@ -173,12 +173,23 @@ def test_prediction_matches_numpy_reference(mod):
     xs = np.concatenate([euler_to_quat(*x[0:3]), x[3:]])
     if mod is va_ukf:
         xs[4:7] = euler_to_rotmat(*x[0:3])[0] @ va + x[15:18]
-    xm, _ = mekf.step_numpy(xs, np.eye(18), gyro, accel, p, 0.01)
+    xm, _ = mekf.step_numpy(_mx(xs), np.eye(mekf.NE), gyro, accel, _mp(p), 0.01)
     Rn = mekf.quat_rot(xm[0:4])
     np.testing.assert_allclose(euler_to_rotmat(*xk[0:3])[0], Rn, atol=1e-9)
     v = xm[4:7] if mod is v_ukf else Rn.T @ (xm[4:7] - xm[16:19])
     np.testing.assert_allclose(xk[3:6], v, atol=1e-9)
-    np.testing.assert_allclose(xk[6:], xm[7:], atol=1e-9)
+    np.testing.assert_allclose(xk[6:], xm[7:19], atol=1e-9)
+
+
+def _mx(xs):
+    """A UKF-comparable MEKF state: the paper's 19 entries, then the real-sensor states
+    neutral (airspeed factor 1, no vane offsets, no turbulence)."""
+    return np.concatenate([xs[:19], [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]])
+
+
+def _mp(p):
+    """The MEKF parameter array of the shared entries of a UKF one (the paper's model)."""
+    return np.concatenate([p[: fw.N_PARAMS], mekf.params_array(mekf.Config())[fw.N_PARAMS :]])
 
 
 @pytest.mark.parametrize("kind", range(1, 8), ids=mekf.MEASUREMENTS)
@@ -190,7 +201,9 @@ def test_v_ukf_measurements_match_mekf(kind):
         xs = np.concatenate([euler_to_quat(*x[0:3]), x[3:]])
         y = 0.07 if kind == 6 else 0.03
         np.testing.assert_allclose(
-            v_ukf.meas_model(kind, x, y, p), mekf.meas_model(kind, xs, y, p), atol=1e-12
+            v_ukf.meas_model(kind, x, y, p),
+            mekf.meas_model(kind, _mx(xs), y, _mp(p)),
+            atol=1e-12,
         )
 
 
@@ -224,9 +237,9 @@ def test_va_initial_prior_is_the_mekf_prior_mapped():
         x2 = mekf.retract(xs, d)
         return mekf.quat_rot(x2[0:4]).T @ (x2[4:7] - x2[16:19])
 
-    J = np.zeros((3, 18))
-    for j in range(18):
-        e = np.zeros(18)
+    J = np.zeros((3, mekf.NE))
+    for j in range(mekf.NE):
+        e = np.zeros(mekf.NE)
         e[j] = 1e-6
         J[:, j] = (va_of(e) - va_of(-e)) / 2e-6
     np.testing.assert_allclose(pa.P0[3:6, 3:6], J @ pm.P0 @ J.T, rtol=1e-5, atol=1e-9)
