@@ -12,7 +12,11 @@ first) and "x real time" (log seconds per wall second); then, on the first
 ``baseline_seconds`` of IMU samples with no measurement, the kernel's propagation against
 the plain-numpy step of the same equations (``step_numpy`` of each module: dense matrices,
 numpy/scipy vectorised over the sigma points for the UKFs), with the zero-order hold both
-use there; the two final states are checked to agree.
+use there; the two final states are checked to agree. The UKFs run with their default
+discretisation (``ukf_scheme = "interval"``: the numpy side draws all 37 sigma points when
+the kernel does, ``v_ukf.hold_blocks``, and integrates every one of them, where the kernel
+integrates 13 and carries the rest as linear deviations) and, rows ``.../sample``, with the
+earlier per-sample one (re-drawn at every IMU sample).
 """
 
 from __future__ import annotations
@@ -27,10 +31,13 @@ import numpy as np
 from windcli.filters import runner
 from windcli.flight import Flight, Stream
 
+#: label -> (module, Config overrides)
 FILTERS = {
-    "mekf": "windcli.filters.mekf",
-    "v-ukf": "windcli.filters.v_ukf",
-    "va-ukf": "windcli.filters.va_ukf",
+    "mekf": ("windcli.filters.mekf", {}),
+    "v-ukf": ("windcli.filters.v_ukf", {}),
+    "va-ukf": ("windcli.filters.va_ukf", {}),
+    "v-ukf/sample": ("windcli.filters.v_ukf", {"ukf_scheme": "sample"}),
+    "va-ukf/sample": ("windcli.filters.va_ukf", {"ukf_scheme": "sample"}),
 }
 STREAMS = ("imu", "gps", "mag", "baro", "airspeed", "air_angles", "attitude")
 
@@ -58,14 +65,14 @@ def tiled_flight(hours: float, seed: int = 0, span: float = 600.0) -> Flight:
 
 
 def _prepared(mod, flight, **cfg):
-    config = mod.Config(gate_probability=0.0, **cfg)
+    config = mod.Config(**{"gate_probability": 0.0, **cfg})
     prep = mod.prepare(flight, None, config)
     return prep, config
 
 
-def time_kernel(mod, flight, end=None):
+def time_kernel(mod, flight, end=None, **cfg):
     """Wall time (s) of the whole loop and the log seconds covered."""
-    prep, _ = _prepared(mod, flight)
+    prep, _ = _prepared(mod, flight, **cfg)
     mt = {k: v[:, 0] for k, v in prep.measurements.items()}
     sched = runner.build_schedule(prep.inputs["t"], mt, mod.MEASUREMENTS, None, end)
     t0 = time.perf_counter()
@@ -84,10 +91,10 @@ def _euler_of(mod, x):
     return x[0:3], x[3:]
 
 
-def baseline(mod, flight, seconds):
+def baseline(mod, flight, seconds, **cfg):
     """(kernel s per step, numpy s per step, max abs difference of the final state) over the
     first ``seconds`` of IMU samples, propagation only."""
-    prep, _ = _prepared(mod, flight, interpolate_inputs=False)
+    prep, _ = _prepared(mod, flight, interpolate_inputs=False, **cfg)
     tin = prep.inputs["t"]
     n = int(np.searchsorted(tin, tin[0] + seconds))
     sched = runner.build_schedule(tin[:n], {}, mod.MEASUREMENTS)
@@ -100,9 +107,19 @@ def baseline(mod, flight, seconds):
     k_wall = time.perf_counter() - t0
     g, a = prep.inputs["gyro"], prep.inputs["accel"]
     x, P = prep.x0.copy(), prep.P0.copy()
+    dts = np.diff(tin[:n])
+    blocks = None
+    if mod.NAME != "mekf":  # the samples each draw of the sigma points is held over
+        from windcli.filters.v_ukf import hold_blocks
+
+        blocks = hold_blocks(dts, prep.params)
     t0 = time.perf_counter()
-    for i in range(n - 1):
-        x, P = mod.step_numpy(x, P, g[i], a[i], prep.params, tin[i + 1] - tin[i], wind_on=False)
+    if blocks is None:
+        for i in range(n - 1):
+            x, P = mod.step_numpy(x, P, g[i], a[i], prep.params, dts[i], wind_on=False)
+    else:
+        for i, j in blocks:
+            x, P = mod.step_numpy(x, P, g[i:j], a[i:j], prep.params, dts[i:j], wind_on=False)
     n_wall = time.perf_counter() - t0
     e_np, r_np = _euler_of(mod, x)
     xk = out["X"][n - 1]
@@ -127,14 +144,14 @@ def bench(hours: float = 1.0, baseline_seconds: float = 60.0) -> list[str]:
         f"fixed-wing filters on {hours:g} h of 200 Hz IMU input "
         f"({len(flight['imu'].t)} IMU samples; built in {time.perf_counter() - t0:.0f} s)"
     ]
-    for name, path in FILTERS.items():
+    for name, (path, cfg) in FILTERS.items():
         mod = importlib.import_module(path)
-        time_kernel(mod, flight, end=float(flight["imu"].t[0]) + 5.0)  # compile / load cache
-        wall, span = time_kernel(mod, flight)
-        k_step, n_step, diff = baseline(mod, flight, baseline_seconds)
+        time_kernel(mod, flight, end=float(flight["imu"].t[0]) + 5.0, **cfg)  # compile / cache
+        wall, span = time_kernel(mod, flight, **cfg)
+        k_step, n_step, diff = baseline(mod, flight, baseline_seconds, **cfg)
         ok = "agree" if diff < 1e-6 else f"DISAGREE by {diff:.2e}"
         lines.append(
-            f"  {name:7} {wall:7.2f} s  {span / wall:8.0f} x real time; propagation "
+            f"  {name:13} {wall:7.2f} s  {span / wall:8.0f} x real time; propagation "
             f"{k_step * 1e6:7.2f} us/step vs numpy {n_step * 1e6:8.1f} us/step: "
             f"{n_step / k_step:6.0f} x ({baseline_seconds:g} s slice, {ok}, max diff {diff:.1e})"
         )

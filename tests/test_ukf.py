@@ -1,15 +1,25 @@
 """The UKF baselines of paper 000 Section V (``v-ukf``, ``va-ukf``): the unscented core
 (sigma points, wrapped angle means, the UKF update equal to the Kalman update on a linear
 measurement), the prediction against its numpy reference, the measurement functions against
-mekf's and eqs. 9-10, accuracy on the simulated box survey, missing sensors and NaN rows."""
+mekf's and eqs. 9-10, accuracy on the simulated box survey, missing sensors and NaN rows.
 
+The two discretisations (``Config.ukf_scheme``): ``"sample"`` reproduces the earlier
+implementation bit for bit (a stored short log, tests/data/ukf_sample_reference.npz);
+``"interval"``'s split transform equals the full 37-point transform with the same square
+root to rounding (prediction held over several samples, every nonlinear update), and its
+accuracy matches (the survey and the campaign)."""
+
+import hashlib
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from windcli.filters import fixedwing as fw
 from windcli.filters import mekf, runner, v_ukf, va_ukf
+from windcli.filters import unscented as us
 from windcli.geometry import euler_to_quat, euler_to_rotmat
 from windcli.sim import scenarios
 
@@ -38,12 +48,19 @@ def _params(**kw):
 
 def _sigma(x, P, cfg=None):
     cfg = cfg or v_ukf.Config()
-    Wm, Wc, gamma = fw.ukf_weights(N, cfg.ukf_alpha, cfg.ukf_beta, cfg.ukf_kappa)
+    Wm, Wc, gamma = us.ukf_weights(N, cfg.ukf_alpha, cfg.ukf_beta, cfg.ukf_kappa)
     L = np.zeros((N, N))
-    assert fw.cholesky_into(L, P, N)
+    assert us.cholesky_into(L, P, N)
     X = np.zeros((2 * N + 1, N))
-    fw.sigma_points_into(X, x, L, gamma, N)
+    us.sigma_points_into(X, x, L, gamma, N)
     return X, Wm, Wc
+
+
+def _sigma_along(x, P, perm, gamma):
+    """The 37 points along the Cholesky factor of P in the order ``perm`` (numpy)."""
+    L = np.empty((N, N))
+    L[perm] = np.linalg.cholesky(P[np.ix_(perm, perm)])
+    return np.concatenate([x[None], x + gamma * L.T, x - gamma * L.T])
 
 
 # ----------------------------------------------------------------------------- unscented core
@@ -55,9 +72,9 @@ def test_sigma_points_reproduce_mean_and_covariance(alpha, beta, kappa):
     cfg = v_ukf.Config(ukf_alpha=alpha, ukf_beta=beta, ukf_kappa=kappa)
     X, Wm, Wc = _sigma(x, P, cfg)
     xm, Pm = np.zeros(N), np.zeros((N, N))
-    fw.ut_mean_into(xm, X, Wm, N, 3)
+    us.ut_mean_into(xm, X, Wm, N, 3)
     # the covariance weights include 1 - a^2 + b on the centre, which is at the mean: no effect
-    fw.ut_cov_into(Pm, X, xm, Wc, N, 3, np.zeros_like(X))
+    us.ut_cov_into(Pm, X, xm, Wc, N, 3, np.zeros_like(X))
     np.testing.assert_allclose(xm, x, atol=1e-12)
     np.testing.assert_allclose(Pm, P, atol=1e-12)
 
@@ -74,8 +91,8 @@ def test_angle_mean_and_covariance_wrap_across_pi():
     X[:, 0:3] = np.vectorize(fw.wrap_angle)(X[:, 0:3])  # as the propagation returns them
     assert X[:, 2].min() < 0 < X[:, 2].max()
     xm, Pm = np.zeros(N), np.zeros((N, N))
-    fw.ut_mean_into(xm, X, Wm, N, 3)
-    fw.ut_cov_into(Pm, X, xm, Wc, N, 3, np.zeros_like(X))
+    us.ut_mean_into(xm, X, Wm, N, 3)
+    us.ut_cov_into(Pm, X, xm, Wc, N, 3, np.zeros_like(X))
     assert fw.wrap_angle(xm[2] - x[2]) == pytest.approx(0.0, abs=1e-12)
     np.testing.assert_allclose(Pm, P, atol=1e-12)
     for a in (-7.0, -math.pi, 0.3, math.pi, 10.0):
@@ -108,9 +125,9 @@ def test_ukf_update_equals_kalman_on_a_linear_measurement(m):
     R3, y3 = np.zeros((3, 3)), np.zeros(3)
     R3[:m, :m], y3[:m] = Rm, y
     xu, Pu, inn = x.copy(), P.copy(), np.zeros(3)
-    nis, acc, ok = fw.ukf_update(
+    nis, acc, ok = us.ukf_update(
         xu, Pu, X, Z, m, y3, np.zeros(3), R3, np.zeros(3, np.bool_), Wm, Wc, 1e9, inn, N, 3,
-        fw.ukf_work(N),
+        us.ukf_work(N),
     )  # fmt: skip
     assert ok and acc == 1 and nis == pytest.approx(nis_e, rel=1e-9)
     np.testing.assert_allclose(xu, xe, atol=1e-10)
@@ -124,7 +141,7 @@ def test_ukf_update_equals_kalman_on_a_linear_measurement(m):
     idx3 = np.zeros(3, np.int64)
     idx3[:m] = idx
     xk, Pk = x.copy(), P.copy()
-    nis, acc, ok = fw.kf_select_update(xk, Pk, idx3, m, y3, R3, 1e9, inn, N, 3, fw.ukf_work(N))
+    nis, acc, ok = us.kf_select_update(xk, Pk, idx3, m, y3, R3, 1e9, inn, N, 3, us.ukf_work(N))
     assert ok and acc == 1 and nis == pytest.approx(nis_e, rel=1e-9)
     np.testing.assert_allclose(xk, xe, atol=1e-10)
     np.testing.assert_allclose(Pk, Pe, atol=1e-10)
@@ -139,8 +156,8 @@ def test_gate_rejects_and_leaves_state():
     y3[:3] = x[6:9] + 100.0
     xk, Pk = x.copy(), P.copy()
     idx = np.array([6, 7, 8])
-    nis, acc, ok = fw.kf_select_update(xk, Pk, idx, 3, y3, R3, 16.0, np.zeros(3), N, 3,
-                                       fw.ukf_work(N))  # fmt: skip
+    nis, acc, ok = us.kf_select_update(xk, Pk, idx, 3, y3, R3, 16.0, np.zeros(3), N, 3,
+                                       us.ukf_work(N))  # fmt: skip
     assert ok and acc == 0 and nis > 1e3
     np.testing.assert_array_equal(xk, x)
     np.testing.assert_array_equal(Pk, P)
@@ -154,12 +171,12 @@ def test_prediction_matches_numpy_reference(mod):
     if mod is va_ukf:
         x[3:6] = va
     P = _spd(rng, scale=0.02)
-    p = _params()
+    p = _params(ukf_scheme="sample")  # _predict: the per-sample step (state-ordered factor)
     gyro, accel = rng.normal(0, 0.3, 3), np.array([0.3, 0.2, -9.8])
     xe, Pe = mod.step_numpy(x, P, gyro, accel, p, 0.01)
     xk, Pk = x.copy(), P.copy()
     work = [np.zeros((N, N)), np.zeros((2 * N + 1, N)), np.zeros((2 * N + 1, N)), np.zeros(19)]
-    Wm, Wc, gamma = fw.ukf_weights(N, 1.0, 2.0, 0.0)
+    Wm, Wc, gamma = us.ukf_weights(N, 1.0, 2.0, 0.0)
     extra = (np.zeros((3, 3)),) if mod is va_ukf else ()
     assert mod._predict(xk, Pk, gyro, accel, p, 0.01, True, Wm, Wc, gamma, *work,
                         np.zeros((3, 3)), *extra)  # fmt: skip
@@ -190,6 +207,174 @@ def _mx(xs):
 def _mp(p):
     """The MEKF parameter array of the shared entries of a UKF one (the paper's model)."""
     return np.concatenate([p[: fw.N_PARAMS], mekf.params_array(mekf.Config())[fw.N_PARAMS :]])
+
+
+def _held(mod, x, P, gyros, accels, dts, p, wind_on=True):
+    """The "interval" prediction of the kernel's pieces: one draw held over the samples."""
+    va = mod is va_ukf
+    Wm, Wc, gamma = us.ukf_weights(N, p[v_ukf.P_UKF_ALPHA], p[v_ukf.P_UKF_BETA],
+                                   p[v_ukf.P_UKF_KAPPA])  # fmt: skip
+    H = v_ukf.hold_work()
+    xk = x.copy()
+    assert v_ukf.hold_draw(xk, P, H, gamma, va)
+    R, Wi = np.zeros((3, 3)), np.zeros((3, 3))
+    var, Pk = np.zeros(N), np.zeros((N, N))
+    for g, a, dt in zip(gyros, accels, dts, strict=True):
+        v_ukf.hold_step(xk, H, g, a, p, dt, Wm, va)
+        if va:
+            mod.add_process_noise(H[v_ukf.HQ], xk, p, dt, wind_on, R, Wi)
+        else:
+            mod.add_process_noise(H[v_ukf.HQ], xk, p, dt, wind_on, R)
+    v_ukf.hold_moments(xk, H, Wc, va, False, Pk, var)
+    v_ukf.hold_moments(xk, H, Wc, va, True, Pk, var)
+    np.testing.assert_allclose(var, np.diag(Pk), rtol=1e-13, atol=0)
+    return xk, Pk
+
+
+@pytest.mark.parametrize("case", ["1 sample", "4 samples", "fast turn", "wide yaw"])
+@pytest.mark.parametrize("mod", [v_ukf, va_ukf], ids=["v-ukf", "va-ukf"])
+def test_held_prediction_equals_the_full_transform(mod, case):
+    """ "interval": 13 points integrated and 12 deviations carried linearly (the split) equal
+    the 37-point transform along the same factor (PERM_PRED order), every point integrated
+    through every sample (step_numpy), to rounding; also past the series' ranges (a turn
+    of th >= 0.1 per step, a yaw spread beyond the atan series)."""
+    rng = np.random.default_rng(11)
+    x, va = _state(7)
+    if mod is va_ukf:
+        x[3:6] = va
+    P = _spd(rng, scale=0.02)
+    k, dt = (1, 0.01) if case == "1 sample" else (4, 0.005)
+    gyros = rng.normal(0, 0.3, (k, 3))
+    if case == "fast turn":
+        gyros[:, 2] = 30.0  # th = 0.15 rad per step
+    if case == "wide yaw":
+        P[2, :] *= 30.0
+        P[:, 2] *= 30.0  # yaw std ~0.6 rad: sigma deviations past the series (|t| > 0.1)
+    accels = np.array([[0.3, 0.2, -9.8]] * k) + rng.normal(0, 0.5, (k, 3))
+    dts = np.full(k, dt)
+    p = _params()
+    xe, Pe = mod.step_numpy(x, P, gyros, accels, p, dts)
+    xk, Pk = _held(mod, x, P, gyros, accels, dts, p)
+    np.testing.assert_allclose(xk, xe, rtol=0, atol=1e-12 * max(1.0, np.abs(xe).max()))
+    np.testing.assert_allclose(Pk, Pe, rtol=0, atol=1e-13 * np.abs(Pe).max())
+    np.testing.assert_array_equal(Pk, Pk.T)
+
+
+def _update_case(mod, k, seed):
+    """A state, covariance and measurement of the nonlinear kind k."""
+    rng = np.random.default_rng(seed)
+    x, va = _state(seed)
+    if mod is va_ukf:
+        x[3:6] = va
+    P = _spd(rng, scale=0.02)
+    p = _params()
+    y = np.zeros(3)
+    if mod is v_ukf:
+        y[0] = 0.07 if k == 6 else 0.03
+        if k in (3, 5):
+            y[:] = v_ukf.meas_model(k, x, 0.0, p) + rng.normal(0, 3e-6 if k == 3 else 0.3, 3)
+    else:
+        m = 3 if k <= 3 else 1
+        y[:m] = va_ukf.meas_model(k, x, p)[:m] + rng.normal(0, 3e-6 if k == 3 else 0.05, m)
+    return x, P, p, y
+
+
+@pytest.mark.parametrize(
+    "mod,k", [(v_ukf, 3), (v_ukf, 5), (v_ukf, 6), (v_ukf, 7), (va_ukf, 1), (va_ukf, 3),
+              (va_ukf, 6), (va_ukf, 7)],
+    ids=lambda v: getattr(v, "NAME", str(v)),
+)  # fmt: skip
+def test_split_update_equals_the_full_transform(mod, k):
+    """ "interval": the update from the 2 na + 1 points that differ (the states the kind's h
+    depends on first) equals the 37-point UKF update (unscented.ukf_update) along the same
+    factor (UPD_PERM order), to rounding; every nonlinear kind of both filters."""
+    for seed in range(3):
+        x, P, p, y = _update_case(mod, k, seed)
+        Wm, Wc, gamma = us.ukf_weights(N, 1.0, 2.0, 0.0)
+        m = 3 if k in (1, 3) else 1
+        # the kernel's split update
+        x1, P1, inn = x.copy(), P.copy(), np.zeros((1, 3))
+        work = (np.zeros((2 * N + 1, N)), np.zeros(N), np.zeros((2 * N + 1, 3)),
+                np.zeros((3, 3)), np.zeros((3, 3)), np.zeros(6))  # fmt: skip
+        zoff, Rm, mang = np.zeros(3), np.zeros((3, 3)), np.zeros(3, np.bool_)
+        extra = (np.zeros(12),) if mod is v_ukf else ()
+        nis1, acc1, ok1 = mod.update_split(k, x1, P1, y.copy(), zoff, Rm, mang, p, Wm, Wc,
+                                           gamma, 1e9, inn, 0, *work, *extra,
+                                           us.split_work(N))  # fmt: skip
+        # the 37 points along the same factor, the full update
+        X = _sigma_along(x, P, mod.UPD_PERM[k], gamma)
+        y2, zoff2, Rm2, mang2 = y.copy(), np.zeros(3), np.zeros((3, 3)), np.zeros(3, np.bool_)
+        if mod is v_ukf:
+            Z = np.array([v_ukf.meas_model(k, s, y[0], p) for s in X])
+            v_ukf.meas_noise(k, x, y[0], p, np.zeros((3, 3)), np.zeros(12), y2, zoff2, Rm2)
+        else:
+            Z = np.array([va_ukf.meas_model(k, s, p) for s in X])
+            va_ukf.meas_noise(k, p, Rm2, mang2)
+        x2, P2 = x.copy(), P.copy()
+        nis2, acc2, ok2 = us.ukf_update(x2, P2, X, Z, m, y2, zoff2, Rm2, mang2, Wm, Wc, 1e9,
+                                        np.zeros(3), N, 3, us.ukf_work(N))  # fmt: skip
+        assert ok1 and ok2 and acc1 == acc2 == 1
+        assert nis1 == pytest.approx(nis2, rel=1e-9)
+        np.testing.assert_allclose(x1, x2, rtol=0, atol=1e-12 * max(1.0, np.abs(x2).max()))
+        np.testing.assert_allclose(P1, P2, rtol=0, atol=1e-12 * np.abs(P).max())
+        np.testing.assert_array_equal(P1, P1.T)
+
+
+def test_kf_select_fast_equals_the_joseph_form():
+    """The "interval" linear update (P -= K C^T) is the Joseph form's, to rounding."""
+    rng = np.random.default_rng(3)
+    x, _ = _state(3)
+    P = _spd(rng)
+    for m, idx in ((1, [8, 0, 0]), (3, [3, 4, 5]), (3, [6, 7, 8])):
+        Rm = np.diag(rng.uniform(0.1, 0.5, 3))
+        y = x[idx] + rng.normal(0, 0.3, 3)
+        idx = np.array(idx)
+        xa, Pa, xb, Pb = x.copy(), P.copy(), x.copy(), P.copy()
+        ra = us.kf_select_update(xa, Pa, idx, m, y, Rm, 1e9, np.zeros(3), N, 3, us.ukf_work(N))
+        rb = us.kf_select_fast(xb, Pb, idx, m, y, Rm, 1e9, np.zeros((1, 3)), 0, N, 3,
+                               us.split_work(N))  # fmt: skip
+        assert ra[1:] == rb[1:] and ra[0] == pytest.approx(rb[0], rel=1e-12)
+        np.testing.assert_allclose(xb, xa, atol=1e-12)
+        np.testing.assert_allclose(Pb, Pa, atol=1e-12)
+        np.testing.assert_array_equal(Pb, Pb.T)
+
+
+def test_cholesky_variants():
+    """cholesky_t_into (the draw's) and chol_block_into (the updates') against numpy, and a
+    covariance that is not positive definite refused."""
+    rng = np.random.default_rng(4)
+    P = _spd(rng)
+    L, LT = np.zeros((N, N)), np.zeros((N, N))
+    assert us.cholesky_t_into(LT, P, N, L)
+    np.testing.assert_allclose(L, np.linalg.cholesky(P), atol=1e-13)
+    np.testing.assert_array_equal(LT, L.T)
+    A = v_ukf.UPD_PERM
+    for k in (3, 5):
+        na = v_ukf.UPD_NA[k]
+        a = A[k, :na]
+        Lb = np.zeros((2 * N + 1, N))
+        assert us.chol_block_into(Lb, P, A, k, na)
+        np.testing.assert_allclose(Lb[:na, :na], np.linalg.cholesky(P[np.ix_(a, a)]), atol=1e-13)
+    P[5, 5] = -1.0
+    assert not us.cholesky_t_into(LT, P, N, L)
+    assert not us.chol_block_into(Lb, P, A, 5, v_ukf.UPD_NA[5])
+
+
+def test_hold_blocks_rule():
+    """The runs of IMU samples one draw covers with no measurement (what the kernel does)."""
+    p = _params(ukf_hold=0.02)
+    assert v_ukf.hold_blocks(np.full(10, 0.005), p) == [(0, 4), (4, 8), (8, 10)]
+    assert v_ukf.hold_blocks(np.full(3, 0.005), _params(ukf_hold=0.0)) == [(0, 1), (1, 2),
+                                                                            (2, 3)]  # fmt: skip
+    assert v_ukf.hold_blocks(np.full(3, 0.005), _params(ukf_scheme="sample")) == [
+        (0, 1), (1, 2), (2, 3)]  # fmt: skip
+    assert v_ukf.hold_blocks(np.array([0.05, 0.001]), p) == [(0, 1), (1, 2)]
+
+
+def test_config_validation():
+    for bad in ({"ukf_scheme": "bogus"}, {"ukf_hold": -1.0}, {"ukf_hold": float("nan")}):
+        with pytest.raises(runner.FilterError, match="ukf_"):
+            _params(**bad)
 
 
 @pytest.mark.parametrize("kind", range(1, 8), ids=mekf.MEASUREMENTS)
@@ -245,12 +430,134 @@ def test_va_initial_prior_is_the_mekf_prior_mapped():
     np.testing.assert_allclose(pa.P0[3:6, 3:6], J @ pm.P0 @ J.T, rtol=1e-5, atol=1e-9)
 
 
+# ----------------------------------------------------------------------------- schemes
+REFERENCE = Path(__file__).parent / "data" / "ukf_sample_reference.npz"
+KINDS = fw.MEASUREMENTS
+#: the reference's settings: the defaults, and a variant through the other code paths
+#: (linear beta, no bias correction, held samples, subdivided steps, a tight gate, other
+#: sigma-point parameters); each with and without the pitot
+REF_CASES = {
+    "default": {},
+    "variant": dict(bias_correction=False, beta_form="linear", interpolate_inputs=False,
+                    max_step=0.002, gate_probability=0.01, ukf_alpha=0.5, ukf_kappa=1.0),
+}  # fmt: skip
+
+
+def _digest(outs):
+    h = hashlib.sha256()
+    for a in outs:
+        h.update(np.ascontiguousarray(a).tobytes())
+    return h.hexdigest()
+
+
+def _reference_run(d, mod, case, pitot, **cfg):
+    """The kernel on the stored log (inputs as stored: float32-exact values)."""
+    params = mod.params_array(mod.Config(**REF_CASES[case], **cfg), d["b_ref"], pitot)
+    meas = [
+        np.column_stack([d["mt_" + k], d["mv_" + k].astype(np.float64)])
+        if (k != "pitot" or pitot) else np.zeros((0, 2))
+        for k in KINDS
+    ]  # fmt: skip
+    t, kind, index = d["t"], d["kind"], d["index"]
+    if not pitot:
+        keep = kind != KINDS.index("pitot") + 1
+        t, kind, index = t[keep], kind[keep], index[keep]
+    g, a = d["gyro"].astype(np.float64), d["accel"].astype(np.float64)
+    return mod.kernel(t, kind, index, g, a, *meas, d[mod.NAME + "_x0"], d[mod.NAME + "_P0"],
+                      params)  # fmt: skip
+
+
+def write_reference(path=REFERENCE):
+    """Store the log and the "sample" outputs' digests (how tests/data/ukf_sample_reference.npz
+    was made, with the implementation before the "interval" scheme, commit cd86cdb, which
+    had no ``ukf_scheme``): a 6 s simulated survey, seed 21, 200 Hz, its inputs rounded to
+    float32 (stored exactly), the schedule, both filters' initial states."""
+    f = scenarios.run("fixedwing-survey", seed=21, duration=6.0, imu_hz=200.0).to_flight()
+    prep = v_ukf.prepare(f, None, v_ukf.Config())
+    d = {"t_in": prep.inputs["t"], "b_ref": prep.params[fw.P_B : fw.P_B + 3]}
+    d["gyro"] = prep.inputs["gyro"].astype(np.float32)
+    d["accel"] = prep.inputs["accel"].astype(np.float32)
+    for k in KINDS:
+        m = prep.measurements.get(k, np.zeros((0, 2)))
+        d["mt_" + k], d["mv_" + k] = m[:, 0], m[:, 1:].astype(np.float32)
+    for mod in (v_ukf, va_ukf):
+        pr = mod.prepare(f, None, mod.Config())
+        d[mod.NAME + "_x0"], d[mod.NAME + "_P0"] = pr.x0, pr.P0
+    s = runner.build_schedule(d["t_in"], {k: d["mt_" + k] for k in KINDS}, KINDS)
+    d["t"], d["kind"], d["index"] = s.t, s.kind, s.index
+    for mod in (v_ukf, va_ukf):
+        for case in REF_CASES:
+            for pitot in (True, False):
+                outs = _reference_run(d, mod, case, pitot, ukf_scheme="sample")
+                key = f"{mod.NAME}|{case}|{'pitot' if pitot else 'nopitot'}"
+                d["sha|" + key] = np.array(_digest(outs))
+                d["X|" + key] = outs[0][::100]
+    np.savez_compressed(path, **d)
+
+
+@pytest.fixture(scope="module")
+def reference():
+    return dict(np.load(REFERENCE))
+
+
+@pytest.mark.parametrize("pitot", [True, False], ids=["pitot", "no-pitot"])
+@pytest.mark.parametrize("case", list(REF_CASES))
+@pytest.mark.parametrize("mod", [v_ukf, va_ukf], ids=["v-ukf", "va-ukf"])
+def test_sample_scheme_is_the_previous_implementation(reference, mod, case, pitot):
+    """``ukf_scheme = "sample"`` gives the outputs of the implementation before the
+    "interval" scheme bit for bit (every kernel output; stored digests of that code's run)."""
+    outs = _reference_run(reference, mod, case, pitot, ukf_scheme="sample")
+    key = f"{mod.NAME}|{case}|{'pitot' if pitot else 'nopitot'}"
+    assert outs[8][0] == 0  # not diverged
+    assert _digest(outs) == str(reference["sha|" + key]), np.nanmax(
+        np.abs(outs[0][::100] - reference["X|" + key])
+    )
+
+
+@pytest.mark.parametrize("mod", [v_ukf, va_ukf], ids=["v-ukf", "va-ukf"])
+def test_interval_scheme_close_to_sample_on_the_reference_log(reference, mod):
+    """The two discretisations on the same 6 s log: every state within 5 % of its std once
+    the first second is past (measured: 0.4 % v-ukf, 0.7 % va-ukf), the stds within 1 %
+    (0.1 %, 0.2 %), the same measurements accepted."""
+    a = _reference_run(reference, mod, "default", True)
+    b = _reference_run(reference, mod, "default", True, ukf_scheme="sample")
+    rows = reference["t_in"] > reference["t_in"][0] + 1.0
+    d = np.abs(a[0] - b[0])
+    d[:, :3] = np.abs(np.angle(np.exp(1j * (a[0][:, :3] - b[0][:, :3]))))
+    assert np.max(d[rows] / b[1][rows]) < 0.05
+    np.testing.assert_allclose(a[1][rows], b[1][rows], rtol=0.01)
+    np.testing.assert_array_equal(a[6], b[6])
+
+
+@pytest.mark.parametrize("mod", [v_ukf, va_ukf], ids=["v-ukf", "va-ukf"])
+def test_interval_kernel_propagation_equals_numpy(reference, mod):
+    """IMU samples only (no measurement): the kernel's held points, re-drawn every ukf_hold,
+    against step_numpy (all 37 points) over the same runs (hold_blocks), 1.5 s."""
+    d = reference
+    cfg = mod.Config(interpolate_inputs=False, ukf_hold=0.05)
+    params = mod.params_array(cfg, d["b_ref"], True)
+    n = 300
+    tin, g, a = d["t_in"][:n], d["gyro"][:n].astype(np.float64), d["accel"][:n].astype(float)
+    s = runner.build_schedule(tin, {}, KINDS)
+    empty = [np.zeros((0, 4 if k in ("gps_vel", "gps_pos", "mag") else 2)) for k in KINDS]
+    x0, P0 = d[mod.NAME + "_x0"], d[mod.NAME + "_P0"]
+    out = mod.kernel(s.t, s.kind, s.index, g, a, *empty, x0, P0, params)
+    x, P = x0.copy(), P0.copy()
+    dts = np.diff(tin)
+    blocks = v_ukf.hold_blocks(dts, params)
+    assert len(blocks) == 30
+    for i, j in blocks:
+        x, P = mod.step_numpy(x, P, g[i:j], a[i:j], params, dts[i:j], wind_on=False)
+    np.testing.assert_allclose(out[0][n - 1], x, rtol=0, atol=1e-9 * np.abs(x).max())
+    np.testing.assert_allclose(out[1][n - 1], np.sqrt(np.diag(P)), rtol=1e-9)
+
+
 # ----------------------------------------------------------------------------- simulation
-def _scores(mod, seed, f=None, tr=None):
+def _scores(mod, seed, f=None, tr=None, config=None):
     r = scenarios.run("fixedwing-survey", seed=seed, duration=150) if f is None else None
     f = r.to_flight() if f is None else f
     tr = r.truth_stream() if tr is None else tr
-    est = runner.run(mod.NAME, f, None)
+    est = runner.run(mod.NAME, f, None, config)
     t = est["t"]
     m = t > 30
     ew = np.stack([est[f"wind_{c}"][m] - np.interp(t[m], tr.t, tr[f"wind_{c}"]) for c in "ned"])
@@ -270,11 +577,13 @@ def survey():
     return r.to_flight(), r.truth_stream()
 
 
+@pytest.mark.parametrize("scheme", v_ukf.SCHEMES)
 @pytest.mark.parametrize("mod", [v_ukf, va_ukf], ids=["v-ukf", "va-ukf"])
-def test_survey_accuracy_and_consistency(mod, survey):
-    """Seed 11, t > 30 s. Measured: v-UKF wind 0.04 m/s, Euler 0.5 deg; va-UKF alike (paper
-    Table 3: 0.22 / 0.27 m/s and 5.5 / 6.0 deg with its own simulator, see the campaign)."""
-    est, w, eul, sw = _scores(mod, 11, *survey)
+def test_survey_accuracy_and_consistency(mod, scheme, survey):
+    """Seed 11, t > 30 s, both discretisations. Measured: v-UKF wind 0.04 m/s, Euler 0.5
+    deg; va-UKF alike (paper Table 3: 0.22 / 0.27 m/s and 5.5 / 6.0 deg with its own
+    simulator, see the campaign)."""
+    est, w, eul, sw = _scores(mod, 11, *survey, config=mod.Config(ukf_scheme=scheme))
     assert w < 0.1, w
     assert eul < 1.0, eul
     assert 0.3 < w / np.sqrt(np.mean(sw**2)) < 3.0  # the std speaks of the error
@@ -323,3 +632,7 @@ def test_nan_rows_dropped_and_counted(mod):
     for c in mod.STATES:
         assert np.all(np.isfinite(est[c])), c
     assert est.attrs["measurements"]["beta"]["dropped_nonfinite"] == bad["beta"]
+
+
+if __name__ == "__main__" and sys.argv[1:] == ["--write-reference"]:
+    write_reference()

@@ -11,10 +11,10 @@ additive errors, wrapped) and the filter (unscented instead of linearised) diffe
 
 Propagation (continuous-discrete, the log's own dt between events, as mekf)
 ---------------------------------------------------------------------------
-Each of the 2n + 1 = 37 sigma points (:mod:`windcli.filters.fixedwing`, unscented core) is
-integrated exactly for the IMU sample held over the step (interpolated at the step's midpoint
-like mekf): its Euler angles turned into a quaternion, ``q+ = q * exp((omega - w_b) dt)``,
-``v+ = v + R J((omega - w_b) dt)(a - a_b) dt + g e3 dt``, ``x+`` and the biases as mekf
+Each sigma point (:mod:`windcli.filters.unscented`) is integrated exactly for the IMU sample
+held over the step (interpolated at the step's midpoint like mekf): its Euler angles turned
+into a quaternion, ``q+ = q * exp((omega - w_b) dt)``, ``v+ = v + R J((omega - w_b) dt)(a -
+a_b) dt + g e3 dt``, ``x+`` and the biases as mekf
 (:func:`windcli.filters.fixedwing.propagate_state`), back to Euler angles. Mean and covariance
 are those of the propagated points (angle deviations wrapped) plus the process noise ``Q dt``
 of eq. 7 mapped at the mean: the gyro noise enters the Euler rates through ``W^-1(roll,
@@ -22,12 +22,42 @@ pitch)`` (``d euler / dt = W^-1 omega``), so ``Q_euler = sigma_omega^2 W^-1 W^-T
 accelerometer noise enters v through R (``R R^T = I``: ``sigma_a^2 I dt``); the biases and the
 wind get their densities squared times dt (the wind's only once the flight is established).
 
+Two discretisations of that (``Config.ukf_scheme``):
+
+* ``"interval"`` (the default): the sigma points are drawn once after each measurement update
+  and propagated through every IMU sample up to the next measurement event (re-drawn before
+  a step that would hold them longer than ``Config.ukf_hold``, 0.1 s: logs with sparse
+  measurements); the ``Q dt`` of those samples (each at the mean of its sample) are summed
+  and added to the points' covariance at the end of the interval: the additive-noise UKF
+  over the interval. **A departure** from the per-sample UKF: the noise of an interval's
+  first samples is not carried through the dynamics of its later ones (over the 20 ms
+  between 50 Hz air-data samples, cross terms of order ``g sigma_omega^2 T^2``, far below
+  the covariance itself). The rows between two measurement events are the mean and std of
+  the held points (plus the noise so far).
+  The points lie along the Cholesky factor of the covariance ordered with the nonlinear
+  sub-state first, roll, pitch, yaw and w_b (:data:`PERM_PRED`): the 24 points along the other
+  12 columns (v, x, a_b, w) then share the centre's attitude and gyro bias, the model is
+  affine in what they change (v, x, a_b, w), so they are carried as 12 deviations propagated
+  linearly along the centre; only the centre and the 12 points of the nonlinear columns are
+  integrated (:func:`hold_draw`, :func:`hold_step`). That equals the 37-point transform with
+  that square root to rounding (tests/test_ukf.py). Another square root than the state-ordered
+  one is another, equally valid, unscented transform: results differ from ``"sample"`` at the
+  transform's order of approximation, well inside Monte-Carlo noise (tests/test_ukf.py, the
+  campaign of benchmarks/fw_campaign.py). Implementation: the held points are one structure
+  of arrays (the loops over them vectorise); the step's rotation coefficients and the angle
+  deviations from the centre come from their series while small (every term to 1e-22 kept:
+  the same values to rounding), libm beyond.
+* ``"sample"``: the earlier implementation, bit for bit (tests/test_ukf.py): re-drawn from the
+  state-ordered Cholesky factor at every IMU sample, all 2n + 1 = 37 points integrated, ``Q
+  dt`` added each sample (about 5x slower).
+
 Measurements (kinds in code order, as mekf)
 -------------------------------------------
 * ``gps_vel`` ``y = v`` (eq. 11), ``gps_pos`` ``y = x`` (eq. 12), ``baro`` ``y = x_d`` (eq. 14):
   linear in the state, so the unscented update equals the Kalman update exactly (the sigma
   points carry the mean and covariance exactly through a linear map); the kernel takes that
-  cheaper path (:func:`windcli.filters.fixedwing.kf_select_update`, Joseph form).
+  cheaper path (:func:`windcli.filters.unscented.kf_select_update`, Joseph form; with
+  ``"interval"`` ``P -= K C^T``, :func:`windcli.filters.unscented.kf_select_fast`).
 * ``mag`` ``y = R^T b`` (eq. 13), ``pitot`` ``y = e_1^T R^T (v - w)`` (eq. 22): unscented.
 * ``alpha`` ``0 = C(y_alpha) v_a`` and ``beta`` ``0 = v_a^T B(y_beta) v_a`` (or the linear
   form, ``Config.beta_form``): the transformed pseudo-measurements of eqs. 23-28, unscented.
@@ -36,6 +66,15 @@ Measurements (kinds in code order, as mekf)
   with ``bias_correction`` (default) the noise bias ``b_n`` and the exact noise variance of
   :func:`windcli.filters.fixedwing.angle_noise_moments` at the mean airspeed complete it;
   without, ``b_n = 0`` and the linearised noise ``(dc/dn sigma)^2`` (eqs. 33-34 corrected).
+
+With ``"interval"`` the unscented updates draw along the Cholesky factor ordered with the
+states the measurement depends on first (:data:`UPD_PERM`: the angles for ``mag``; the
+angles, v and w for the air data), and only the ``2 na + 1`` points that differ are
+evaluated (:func:`windcli.filters.unscented.split_update`; 7 and 19 points instead of 37;
+the same as the 37-point update along that factor to rounding): for ``mag`` that is the
+state-ordered factor's transform itself (its first three columns, the others leave the
+angles alone), for the air data again another square root. With ``"sample"`` all 37 points
+of the state-ordered factor.
 
 Flight establishment, dead sensors, NaN rows, the initial state (mapped to Euler angles: the
 attitude covariance ``M P_eps M^T`` with ``M = d euler / d eps_q``) and the chi-square gate:
@@ -52,16 +91,18 @@ import numpy as np
 from numba import njit
 
 from windcli.filters import fixedwing as fw
+from windcli.filters import unscented as us
 from windcli.filters.common import finite, kernel_outputs, quat_rot_into
 from windcli.filters.fixedwing import (
     INPUTS,
     MEAS_DIMS,
     MEASUREMENTS,
-    N_UKF_PARAMS,
     NEEDS,
     P_B,
+    P_BFORM,
     P_BIASCORR,
     P_GATE,
+    P_GRAV,
     P_HASPITOT,
     P_INTERP,
     P_LPTAU,
@@ -80,12 +121,9 @@ from windcli.filters.fixedwing import (
     P_SW,
     P_TAUA,
     P_TAUG,
-    P_UKF_ALPHA,
-    P_UKF_BETA,
-    P_UKF_KAPPA,
     P_VMIN,
 )
-from windcli.filters.runner import KERNEL_OUTPUTS, Prepared
+from windcli.filters.runner import KERNEL_OUTPUTS, FilterError, Prepared
 
 __all__ = ["INPUTS", "KERNEL_OUTPUTS", "MEASUREMENTS", "MEAS_DIMS", "NEEDS"]
 
@@ -107,11 +145,53 @@ N = 18  # state dimension
 NS = 2 * N + 1  # sigma points
 NANG = 3  # the Euler angles (wrapped)
 
+#: the two UKFs' own parameter entries, after the shared ones (``fixedwing.N_PARAMS``)
+P_UKF_ALPHA = fw.N_PARAMS
+P_UKF_BETA = fw.N_PARAMS + 1
+P_UKF_KAPPA = fw.N_PARAMS + 2
+P_UKF_SCHEME = fw.N_PARAMS + 3  # index into SCHEMES
+P_UKF_HOLD = fw.N_PARAMS + 4
+N_UKF_PARAMS = fw.N_PARAMS + 5
+SCHEMES = ("sample", "interval")
+
+
+def _first(states) -> np.ndarray:
+    """A permutation of the state indices: ``states`` first, then the rest in state order."""
+    return np.array(list(states) + [i for i in range(N) if i not in states], dtype=np.int64)
+
+
+#: the prediction's square-root order ("interval"): the nonlinear sub-state (Euler angles,
+#: gyro bias) first, then v, x, a_b, w (in which the model is affine given the former)
+PERM_PRED = _first((0, 1, 2, 9, 10, 11))
+NZ = 6  # nonlinear sub-state
+NF = 2 * NZ + 1  # points integrated: the centre and those of the nonlinear columns
+NL = N - NZ  # deviations propagated linearly (the other columns)
+#: per nonlinear kind (row = kind code), the states its h depends on first; UPD_NA their count
+UPD_PERM = np.tile(np.arange(N, dtype=np.int64), (8, 1))
+UPD_NA = np.zeros(8, dtype=np.int64)
+_AIR = (0, 1, 2, 3, 4, 5, 15, 16, 17)  # pitot, alpha, beta: the angles, v and w
+for _k, _a in ((3, (0, 1, 2)), (5, _AIR), (6, _AIR), (7, _AIR)):
+    UPD_PERM[_k], UPD_NA[_k] = _first(_a), len(_a)
+
 
 @dataclass
 class Config(fw.UKFConfig):
-    """v-UKF settings: the fixed-wing ones (Table 2, :class:`fixedwing.FixedWingConfig`) and
-    the sigma-point parameters (:class:`fixedwing.UKFConfig`)."""
+    """v-UKF settings: the fixed-wing ones (Table 2, :class:`fixedwing.FixedWingConfig`), the
+    sigma-point parameters (:class:`fixedwing.UKFConfig`) and the discretisation.
+
+    Attributes
+    ----------
+    ukf_scheme : str
+        ``"interval"``: sigma points drawn after each measurement update and held through the
+        IMU samples up to the next one, the split square root (module docstring); ``"sample"``:
+        re-drawn at every IMU sample, all 37 points (the earlier implementation, bit for bit).
+    ukf_hold : float
+        ``"interval"``: the longest time (s) the points are held before a re-draw when no
+        measurement comes (0: re-drawn at every IMU sample, with the split square root).
+    """
+
+    ukf_scheme: str = "interval"
+    ukf_hold: float = 0.1
 
 
 def needs(calibration) -> tuple[str, ...]:
@@ -121,10 +201,16 @@ def needs(calibration) -> tuple[str, ...]:
 
 def params_array(config, b_ref=(2.4e-5, 0.0, 4.0e-5), has_pitot=True) -> np.ndarray:
     """The kernel's parameter array: the shared layout plus ``P_UKF_*``."""
+    if config.ukf_scheme not in SCHEMES:
+        raise FilterError(f"ukf_scheme must be one of {SCHEMES}, not {config.ukf_scheme!r}")
+    if not (math.isfinite(config.ukf_hold) and config.ukf_hold >= 0.0):
+        raise FilterError(f"ukf_hold must be >= 0 s, not {config.ukf_hold!r}")
     p = fw.params_array(config, b_ref, has_pitot, n_params=N_UKF_PARAMS)
     p[P_UKF_ALPHA], p[P_UKF_BETA] = config.ukf_alpha, config.ukf_beta
     p[P_UKF_KAPPA] = config.ukf_kappa
-    fw.ukf_weights(N, config.ukf_alpha, config.ukf_beta, config.ukf_kappa)  # validates
+    p[P_UKF_SCHEME] = SCHEMES.index(config.ukf_scheme)
+    p[P_UKF_HOLD] = config.ukf_hold
+    us.ukf_weights(N, config.ukf_alpha, config.ukf_beta, config.ukf_kappa)  # validates
     return p
 
 
@@ -202,14 +288,14 @@ def add_process_noise(P, x, p, dt, wind_on, Wi):
 @njit(cache=True, error_model="numpy")
 def _predict(x, P, gyro, accel, p, dt, wind_on, Wm, Wc, gamma, L, X, D, xs, R):
     """The unscented prediction over dt; False when P is not positive definite."""
-    if not fw.cholesky_into(L, P, N):
+    if not us.cholesky_into(L, P, N):
         return False
-    fw.sigma_points_into(X, x, L, gamma, N)
+    us.sigma_points_into(X, x, L, gamma, N)
     eg, ea = math.exp(-dt / p[P_TAUG]), math.exp(-dt / p[P_TAUA])
     for i in range(NS):
         propagate_sigma(X[i], gyro, accel, p, dt, eg, ea, xs, R)
-    fw.ut_mean_into(x, X, Wm, N, NANG)
-    fw.ut_cov_into(P, X, x, Wc, N, NANG, D)
+    us.ut_mean_into(x, X, Wm, N, NANG)
+    us.ut_cov_into(P, X, x, Wc, N, NANG, D)
     add_process_noise(P, x, p, dt, wind_on, R)
     return True
 
@@ -244,13 +330,567 @@ def meas_model(k, s, y_angle, p):
     return z
 
 
+# ----------------------------------------------------------------------------- "interval"
+# The held sigma points (module docstring). Shared with va-ukf: ``va`` True when the velocity
+# states are the body airspeed (``v = R v_a + w``); the integration is in NED ground speed.
+# One flat structure of arrays S, row k of point i at ``S[k * NP + i]`` (compile-time
+# offsets: the loops over the points vectorise): rows SX.. (19) point i as ``[q, v (NED),
+# x, w_b, a_b, w]`` (the layout of fixedwing.propagate_state), SR.. (9) its rotation
+# (row-major), SE.. (6) its first six filter coordinates (for the centre, i = 0, its Euler
+# angles, for the others their deviations from the centre's: small, kept unwrapped; then
+# the velocity states, v or v_a), SW.. (6) work. Points 1 + c and 1 + NZ + c lie along + and
+# - column c of the factor (c < NZ); points NF .. NP - 1 pad (copies of the centre).
+NP = 16
+SX, SR, SE, SW = 0, 19, 28, 34
+NROWS = 40
+HQ = 4  # Qacc's place in the hold_work tuple
+
+
+@njit(cache=True, error_model="numpy")
+def hold_work():
+    """Work arrays of the held points (allocated once per run): Pp, LT (the permuted
+    covariance, its Cholesky factor's columns as rows), S (the points, module comment), Dl
+    (NL x NL: the linear deviations ``[dv (NED), dx, da_b, dw]``), Qacc (the process noise
+    so far), then work arrays."""
+    return (
+        np.zeros((N, N)),
+        np.zeros((N, N)),
+        np.zeros(NROWS * NP),
+        np.zeros((NL, NL)),
+        np.zeros((N, N)),
+        np.zeros((NF, N)),
+        np.zeros((NL, NL)),
+        np.zeros((6, 3)),
+        np.zeros((N, N)),
+    )
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _q2r(S, i):
+    """The rotation (row-major, body -> NED) of point i's unit quaternion into its SR rows."""
+    w, a, b, c = S[i], S[NP + i], S[2 * NP + i], S[3 * NP + i]
+    S[SR * NP + i] = 1 - 2 * (b * b + c * c)
+    S[(SR + 1) * NP + i] = 2 * (a * b - w * c)
+    S[(SR + 2) * NP + i] = 2 * (a * c + w * b)
+    S[(SR + 3) * NP + i] = 2 * (a * b + w * c)
+    S[(SR + 4) * NP + i] = 1 - 2 * (a * a + c * c)
+    S[(SR + 5) * NP + i] = 2 * (b * c - w * a)
+    S[(SR + 6) * NP + i] = 2 * (a * c - w * b)
+    S[(SR + 7) * NP + i] = 2 * (b * c + w * a)
+    S[(SR + 8) * NP + i] = 1 - 2 * (a * a + b * b)
+
+
+@njit(cache=True, error_model="numpy")
+def hold_draw(x, P, H, gamma, va):
+    """Draw the points from (x, P) along the Cholesky factor of P in :data:`PERM_PRED` order:
+    the centre and the 2 NZ points of the nonlinear columns into S; the + point's deviation
+    of each other column into Dl (the - point's is its negative); Qacc zeroed. False when P
+    is not positive definite."""
+    Pp, LT, S, Dl, Qacc, _, _, _, Lw = H
+    us.permute_into(Pp, P, PERM_PRED, N)
+    if not us.cholesky_t_into(LT, Pp, N, Lw):
+        return False
+    for i in range(NP):  # rows SX + 1 .. 18 hold the filter state until converted below
+        for j in range(N):
+            S[(SX + 1 + j) * NP + i] = x[j]
+    for c in range(NZ):
+        for r in range(c, N):
+            j = PERM_PRED[r]
+            d = gamma * LT[c, r]
+            S[(SX + 1 + j) * NP + 1 + c] = x[j] + d
+            S[(SX + 1 + j) * NP + 1 + NZ + c] = x[j] - d
+    for i in range(NP):
+        for m in range(3):
+            S[(SE + m) * NP + i] = S[(SX + 1 + m) * NP + i] - x[m] if i > 0 else x[m]
+            S[(SE + 3 + m) * NP + i] = S[(SX + 4 + m) * NP + i]
+        if i > 0 and not (i < NF and (i - 1) % NZ < NANG):  # the centre's angles
+            for m in range(4):
+                S[(SX + m) * NP + i] = S[(SX + m) * NP]
+            for m in range(9):
+                S[(SR + m) * NP + i] = S[(SR + m) * NP]
+            if i >= NF:
+                for m in range(3):
+                    S[(SE + m) * NP + i] = 0.0
+        else:
+            e0, e1, e2 = S[(SX + 1) * NP + i], S[(SX + 2) * NP + i], S[(SX + 3) * NP + i]
+            cr, sr = math.cos(0.5 * e0), math.sin(0.5 * e0)
+            cp, sp = math.cos(0.5 * e1), math.sin(0.5 * e1)
+            cy, sy = math.cos(0.5 * e2), math.sin(0.5 * e2)
+            S[(SX + 0) * NP + i] = cr * cp * cy + sr * sp * sy  # fixedwing.euler_to_quat_into
+            S[(SX + 1) * NP + i] = sr * cp * cy - cr * sp * sy
+            S[(SX + 2) * NP + i] = cr * sp * cy + sr * cp * sy
+            S[(SX + 3) * NP + i] = cr * cp * sy - sr * sp * cy
+            _q2r(S, i)
+        if va:
+            a0, a1, a2 = S[(SE + 3) * NP + i], S[(SE + 4) * NP + i], S[(SE + 5) * NP + i]
+            for m in range(3):
+                S[(SX + 4 + m) * NP + i] = (
+                    S[(SR + 3 * m) * NP + i] * a0 + S[(SR + 3 * m + 1) * NP + i] * a1
+                    + S[(SR + 3 * m + 2) * NP + i] * a2 + S[(SX + 16 + m) * NP + i]
+                )  # fmt: skip
+    for c in range(NL):
+        for r in range(NL):
+            Dl[c, r] = gamma * LT[NZ + c, NZ + r]
+        if va:  # d v = R d v_a + d w
+            a0, a1, a2 = Dl[c, 0], Dl[c, 1], Dl[c, 2]
+            for m in range(3):
+                Dl[c, m] = (
+                    S[(SR + 3 * m) * NP] * a0 + S[(SR + 3 * m + 1) * NP] * a1
+                    + S[(SR + 3 * m + 2) * NP] * a2 + Dl[c, 9 + m]
+                )  # fmt: skip
+    for a in range(N):
+        for b in range(N):
+            Qacc[a, b] = 0.0
+    return True
+
+
+# the exact step's coefficients by their series (terms down to 1e-22 of the value kept while
+# th^2 < 1e-2: the same values to rounding, no transcendental, and they vectorise):
+# c1 = (1 - cos th) / th^2, c2 = (th - sin th) / th^3, cos(th / 2), sin(th / 2) / th
+@njit(cache=True, error_model="numpy", inline="always")
+def _c1(t):
+    return 0.5 - t * (1 / 24 - t * (1 / 720 - t * (1 / 40320 - t * (1 / 3628800 - t / 479001600))))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _c2(t):
+    return 1 / 6 - t * (
+        1 / 120 - t * (1 / 5040 - t * (1 / 362880 - t * (1 / 39916800 - t / 6227020800)))
+    )
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _ch(t):
+    q = 0.25 * t
+    return 1.0 - q * (1 / 2 - q * (1 / 24 - q * (1 / 720 - q * (1 / 40320 - q / 3628800))))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _sn(t):
+    q = 0.25 * t
+    return 0.5 * (
+        1.0 - q * (1 / 6 - q * (1 / 120 - q * (1 / 5040 - q * (1 / 362880 - q / 39916800))))
+    )
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _atan_series(t):
+    """atan(t) for |t| < 0.1, by its series to t^19 (exact to rounding)."""
+    u = t * t
+    return t * (1.0 - u * (1 / 3 - u * (1 / 5 - u * (1 / 7 - u * (1 / 9 - u * (
+        1 / 11 - u * (1 / 13 - u * (1 / 15 - u * (1 / 17 - u / 19)))))))))  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy")
+def hold_step(x, H, gyro, accel, p, dt, Wm, va):
+    """The held points over dt with the sample (gyro, accel); x <- their unscented mean
+    (angles wrapped). The caller adds the step's process noise to Qacc."""
+    _, _, S, Dl, _, _, _, M, _ = H
+    eg, ea = math.exp(-dt / p[P_TAUG]), math.exp(-dt / p[P_TAUA])
+    g = p[P_GRAV]
+    hh = 0.5 * dt * dt
+    g0, g1, g2 = gyro[0], gyro[1], gyro[2]
+    f0s, f1s, f2s = accel[0], accel[1], accel[2]
+    # the step's coefficients into SW: c1, c2, cos(th / 2), sin(th / 2) / th, th^2
+    for i in range(NP):
+        w0 = (g0 - S[(SX + 10) * NP + i]) * dt
+        w1 = (g1 - S[(SX + 11) * NP + i]) * dt
+        w2 = (g2 - S[(SX + 12) * NP + i]) * dt
+        t = w0 * w0 + w1 * w1 + w2 * w2
+        S[SW * NP + i], S[(SW + 1) * NP + i] = _c1(t), _c2(t)
+        S[(SW + 2) * NP + i], S[(SW + 3) * NP + i], S[(SW + 4) * NP + i] = _ch(t), _sn(t), t
+    for i in range(NP):  # a fast turn (th >= 0.1): as fixedwing.propagate_state
+        t = S[(SW + 4) * NP + i]
+        if t >= 1e-2:
+            th = math.sqrt(t)
+            S[SW * NP + i] = (1.0 - math.cos(th)) / t
+            S[(SW + 1) * NP + i] = (th - math.sin(th)) / (t * th)
+            S[(SW + 2) * NP + i] = math.cos(0.5 * th)
+            S[(SW + 3) * NP + i] = math.sin(0.5 * th) / th
+    # the deviations, along the centre's step (its R and phi before it moves), affine model:
+    # dv+ = dv - R J(phi) dt da_b, dx+ = dx + dv dt - R dt^2 / 2 da_b, da_b+ = e_a da_b
+    w0, w1, w2 = (
+        (g0 - S[(SX + 10) * NP]) * dt,
+        (g1 - S[(SX + 11) * NP]) * dt,
+        (g2 - S[(SX + 12) * NP]) * dt,
+    )
+    c1, c2 = S[SW * NP], S[(SW + 1) * NP]
+    for k in range(3):  # M[0:3, k] = R J e_k dt, M[3:6, k] = R e_k dt^2 / 2
+        f0, f1, f2 = 1.0 if k == 0 else 0.0, 1.0 if k == 1 else 0.0, 1.0 if k == 2 else 0.0
+        a0 = w1 * f2 - w2 * f1
+        a1 = w2 * f0 - w0 * f2
+        a2 = w0 * f1 - w1 * f0
+        j0 = f0 + c1 * a0 + c2 * (w1 * a2 - w2 * a1)
+        j1 = f1 + c1 * a1 + c2 * (w2 * a0 - w0 * a2)
+        j2 = f2 + c1 * a2 + c2 * (w0 * a1 - w1 * a0)
+        for m in range(3):
+            rm0, rm1, rm2 = S[(SR + 3 * m) * NP], S[(SR + 3 * m + 1) * NP], S[(SR + 3 * m + 2) * NP]
+            M[m, k] = (rm0 * j0 + rm1 * j1 + rm2 * j2) * dt
+            M[3 + m, k] = S[(SR + 3 * m + k) * NP] * hh
+    for c in range(NL):
+        b0, b1, b2 = Dl[c, 6], Dl[c, 7], Dl[c, 8]
+        for m in range(3):
+            Dl[c, 3 + m] += Dl[c, m] * dt - (M[3 + m, 0] * b0 + M[3 + m, 1] * b1 + M[3 + m, 2] * b2)
+            Dl[c, m] -= M[m, 0] * b0 + M[m, 1] * b1 + M[m, 2] * b2
+        Dl[c, 6], Dl[c, 7], Dl[c, 8] = b0 * ea, b1 * ea, b2 * ea
+    # every point: fixedwing.propagate_state with those coefficients, then its rotation
+    for i in range(NP):
+        w0 = (g0 - S[(SX + 10) * NP + i]) * dt
+        w1 = (g1 - S[(SX + 11) * NP + i]) * dt
+        w2 = (g2 - S[(SX + 12) * NP + i]) * dt
+        f0 = f0s - S[(SX + 13) * NP + i]
+        f1 = f1s - S[(SX + 14) * NP + i]
+        f2 = f2s - S[(SX + 15) * NP + i]
+        c1, c2 = S[SW * NP + i], S[(SW + 1) * NP + i]
+        ch, sn = S[(SW + 2) * NP + i], S[(SW + 3) * NP + i]
+        a0 = w1 * f2 - w2 * f1
+        a1 = w2 * f0 - w0 * f2
+        a2 = w0 * f1 - w1 * f0
+        j0 = f0 + c1 * a0 + c2 * (w1 * a2 - w2 * a1)
+        j1 = f1 + c1 * a1 + c2 * (w2 * a0 - w0 * a2)
+        j2 = f2 + c1 * a2 + c2 * (w0 * a1 - w1 * a0)
+        r0, r1, r2 = S[SR * NP + i], S[(SR + 1) * NP + i], S[(SR + 2) * NP + i]
+        r3, r4, r5 = S[(SR + 3) * NP + i], S[(SR + 4) * NP + i], S[(SR + 5) * NP + i]
+        r6, r7, r8 = S[(SR + 6) * NP + i], S[(SR + 7) * NP + i], S[(SR + 8) * NP + i]
+        v0, v1, v2 = S[(SX + 4) * NP + i], S[(SX + 5) * NP + i], S[(SX + 6) * NP + i]
+        S[(SX + 7) * NP + i] += v0 * dt + hh * (r0 * f0 + r1 * f1 + r2 * f2)
+        S[(SX + 8) * NP + i] += v1 * dt + hh * (r3 * f0 + r4 * f1 + r5 * f2)
+        S[(SX + 9) * NP + i] += v2 * dt + hh * (r6 * f0 + r7 * f1 + r8 * f2 + g)
+        S[(SX + 4) * NP + i] = v0 + (r0 * j0 + r1 * j1 + r2 * j2) * dt
+        S[(SX + 5) * NP + i] = v1 + (r3 * j0 + r4 * j1 + r5 * j2) * dt
+        S[(SX + 6) * NP + i] = v2 + (r6 * j0 + r7 * j1 + r8 * j2) * dt + g * dt
+        for m in range(10, 13):
+            S[(SX + m) * NP + i] *= eg
+        for m in range(13, 16):
+            S[(SX + m) * NP + i] *= ea
+        e1, e2, e3 = sn * w0, sn * w1, sn * w2
+        a0, a1, a2, a3 = S[i], S[NP + i], S[2 * NP + i], S[3 * NP + i]
+        q0 = a0 * ch - a1 * e1 - a2 * e2 - a3 * e3
+        q1 = a0 * e1 + a1 * ch + a2 * e3 - a3 * e2
+        q2 = a0 * e2 - a1 * e3 + a2 * ch + a3 * e1
+        q3 = a0 * e3 + a1 * e2 - a2 * e1 + a3 * ch
+        nq = 1.0 / math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+        S[i], S[NP + i], S[2 * NP + i], S[3 * NP + i] = q0 * nq, q1 * nq, q2 * nq, q3 * nq
+        _q2r(S, i)
+    # filter coordinates: the centre's Euler angles (fixedwing.rot_to_euler_into), the
+    # others' deviations from them (angle differences by the atan2 identities, their series
+    # while small, else atan2)
+    r21, r22 = S[(SR + 7) * NP], S[(SR + 8) * NP]
+    r10, r00, r20 = S[(SR + 3) * NP], S[SR * NP], S[(SR + 6) * NP]
+    e0c = math.atan2(r21, r22)
+    e1c = math.asin(max(-1.0, min(1.0, -r20)))
+    e2c = math.atan2(r10, r00)
+    cpc = math.sqrt(r21 * r21 + r22 * r22)
+    nbad = 0
+    for i in range(NP):
+        s21, s22 = S[(SR + 7) * NP + i], S[(SR + 8) * NP + i]
+        s10, s00, s20 = S[(SR + 3) * NP + i], S[SR * NP + i], S[(SR + 6) * NP + i]
+        cp = math.sqrt(s21 * s21 + s22 * s22)
+        y0, x0 = s21 * r22 - s22 * r21, s22 * r22 + s21 * r21
+        y1, x1 = r20 * cp - s20 * cpc, cp * cpc + s20 * r20
+        y2, x2 = s10 * r00 - s00 * r10, s00 * r00 + s10 * r10
+        S[SW * NP + i], S[(SW + 1) * NP + i] = y0, x0
+        S[(SW + 2) * NP + i], S[(SW + 3) * NP + i] = y1, x1
+        S[(SW + 4) * NP + i], S[(SW + 5) * NP + i] = y2, x2
+        S[SE * NP + i] = _atan_series(y0 / x0)
+        S[(SE + 1) * NP + i] = _atan_series(y1 / x1)
+        S[(SE + 2) * NP + i] = _atan_series(y2 / x2)
+        nbad += (not (abs(y0) < 0.1 * x0)) + (not (abs(y1) < 0.1 * x1)) + (not (abs(y2) < 0.1 * x2))
+    if nbad:  # a deviation past the series' range (a wide attitude uncertainty): atan2
+        for i in range(1, NF):
+            for m in range(3):
+                yy, xx = S[(SW + 2 * m) * NP + i], S[(SW + 2 * m + 1) * NP + i]
+                if not (abs(yy) < 0.1 * xx):
+                    S[(SE + m) * NP + i] = math.atan2(yy, xx)
+    S[SE * NP], S[(SE + 1) * NP], S[(SE + 2) * NP] = e0c, e1c, e2c
+    for i in range(NP):
+        if va:
+            t0 = S[(SX + 4) * NP + i] - S[(SX + 16) * NP + i]
+            t1 = S[(SX + 5) * NP + i] - S[(SX + 17) * NP + i]
+            t2 = S[(SX + 6) * NP + i] - S[(SX + 18) * NP + i]
+            S[(SE + 3) * NP + i] = (
+                S[SR * NP + i] * t0 + S[(SR + 3) * NP + i] * t1 + S[(SR + 6) * NP + i] * t2
+            )
+            S[(SE + 4) * NP + i] = (
+                S[(SR + 1) * NP + i] * t0 + S[(SR + 4) * NP + i] * t1 + S[(SR + 7) * NP + i] * t2
+            )
+            S[(SE + 5) * NP + i] = (
+                S[(SR + 2) * NP + i] * t0 + S[(SR + 5) * NP + i] * t1 + S[(SR + 8) * NP + i] * t2
+            )
+        else:
+            for m in range(3):
+                S[(SE + 3 + m) * NP + i] = S[(SX + 4 + m) * NP + i]
+    # the mean: the 2 NL linear points' deviations from the centre cancel in pairs
+    w = Wm[1]
+    for j in range(N):
+        row = (SE + j) * NP if j < 6 else (SX + 1 + j) * NP
+        ref = S[row]
+        s = 0.0
+        if j < NANG:
+            for i in range(1, NF):
+                s += S[row + i]
+            x[j] = us.wrap_angle(ref + w * s)
+        else:
+            for i in range(1, NF):
+                s += S[row + i] - ref
+            x[j] = ref + w * s
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _wrap_near(a):
+    """:func:`unscented.wrap_angle` for the usual case of an angle already in [-pi, pi)."""
+    return a if -math.pi <= a < math.pi else us.wrap_angle(a)
+
+
+@njit(cache=True, error_model="numpy")
+def hold_moments(x, H, Wc, va, full, P, var):
+    """The covariance of the held points about their mean x plus the process noise so far:
+    into P (``full``) or only its diagonal into var. The 2 NL linear points count as the
+    centre's offset from the mean plus ``2 Wc sum dl dl^T`` (``dl`` gamma times a column)."""
+    _, _, S, Dl, Qacc, D, Dlf, _, _ = H
+    wc = Wc[1]
+    w0 = Wc[0] + 2 * NL * wc
+    wl = 2.0 * wc
+    if not full:  # the diagonal only, straight from the rows of S (contiguous sums)
+        for j in range(N):
+            row = (SE + j) * NP if j < 6 else (SX + 1 + j) * NP
+            xj = x[j]
+            s = 0.0
+            if j < NANG:
+                ref = S[row] - xj
+                d = _wrap_near(ref)
+                for i in range(1, NF):
+                    di = _wrap_near(ref + S[row + i])
+                    s += di * di
+            else:
+                d = S[row] - xj
+                for i in range(1, NF):
+                    di = S[row + i] - xj
+                    s += di * di
+            var[j] = Qacc[j, j] + w0 * (d * d) + wc * s
+        for r in range(NL):
+            s = 0.0
+            if va and r < 3:  # dv_a = R^T (dv - dw)
+                for c in range(NL):
+                    dr = (
+                        S[(SR + r) * NP] * (Dl[c, 0] - Dl[c, 9])
+                        + S[(SR + 3 + r) * NP] * (Dl[c, 1] - Dl[c, 10])
+                        + S[(SR + 6 + r) * NP] * (Dl[c, 2] - Dl[c, 11])
+                    )  # fmt: skip
+                    s += dr * dr
+            else:
+                for c in range(NL):
+                    s += Dl[c, r] * Dl[c, r]
+            var[PERM_PRED[NZ + r]] += wl * s
+        return
+    for j in range(N):
+        row = (SE + j) * NP if j < 6 else (SX + 1 + j) * NP
+        if j < NANG:
+            ref = S[row] - x[j]
+            D[0, j] = _wrap_near(ref)
+            for i in range(1, NF):
+                D[i, j] = _wrap_near(ref + S[row + i])
+        else:
+            xj = x[j]
+            for i in range(NF):
+                D[i, j] = S[row + i] - xj
+    for c in range(NL):
+        for m in range(NL):
+            Dlf[c, m] = Dl[c, m]
+        if va:  # dv_a = R^T (dv - dw)
+            for m in range(3):
+                Dlf[c, m] = (
+                    S[(SR + m) * NP] * (Dl[c, 0] - Dl[c, 9])
+                    + S[(SR + 3 + m) * NP] * (Dl[c, 1] - Dl[c, 10])
+                    + S[(SR + 6 + m) * NP] * (Dl[c, 2] - Dl[c, 11])
+                )  # fmt: skip
+    # sum_i w_i d_i d_i^T: the upper triangle by rows (independent sums), then mirrored
+    for a in range(N):
+        da = w0 * D[0, a]
+        for b in range(a, N):
+            P[a, b] = Qacc[a, b] + da * D[0, b]
+    for i in range(1, NF):
+        for a in range(N):
+            da = wc * D[i, a]
+            for b in range(a, N):
+                P[a, b] += da * D[i, b]
+    for c in range(NL):  # the l-block: states 3..8 and 12..17 (PERM_PRED[NZ:])
+        for r in range(NL):
+            ja, dr = PERM_PRED[NZ + r], wl * Dlf[c, r]
+            for q in range(r, NL):
+                P[ja, PERM_PRED[NZ + q]] += dr * Dlf[c, q]
+    for a in range(N):
+        for b in range(a + 1, N):
+            P[b, a] = P[a, b]
+
+
+def hold_blocks(dts, params) -> list[tuple[int, int]]:
+    """The runs of steps ``[i, j)`` one draw of the points covers when no measurement comes,
+    for steps of lengths ``dts`` (the kernel's rule: re-drawn before a step that would hold
+    them longer than ``ukf_hold``; every step its own with ``"sample"``)."""
+    hold = params[P_UKF_HOLD] if SCHEMES[int(params[P_UKF_SCHEME])] == "interval" else -1.0
+    blocks, i0, held = [], 0, 0.0
+    for i, h in enumerate(dts):
+        if i > i0 and held + h > hold + 1e-9:
+            blocks.append((i0, i))
+            i0, held = i, 0.0
+        held += h
+    return blocks + [(i0, len(dts))] if len(dts) else blocks
+
+
+# ----------------------------------------------------------------------------- updates
+@njit(cache=True, error_model="numpy", inline="always")
+def _air_h(k, u, v, w, sy, cy, p):
+    """The air-data h of kind k (5 pitot, 6 alpha, 7 beta) at the body airspeed (u, v, w):
+    :func:`fixedwing.row_into`'s value, ``sy, cy`` the sine and cosine of the measured angle
+    (computed once per update)."""
+    if k == 5:
+        return u
+    if k == 6:
+        return sy * u - cy * w
+    if p[P_BFORM] != 0.0:
+        return sy * u - cy * v
+    b0, b1 = sy * sy, -cy * cy
+    return b0 * u * u + b1 * v * v
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _h_a(k, za, R, p, sy, cy, Z, j):
+    """h of the nonlinear kind k into Z[j] from the states it depends on, ``za`` in
+    :data:`UPD_PERM` order (the angles, then v and w for the air data), R = R(za[0:3])."""
+    if k == 3:
+        for i in range(3):
+            Z[j, i] = R[0, i] * p[P_B] + R[1, i] * p[P_B + 1] + R[2, i] * p[P_B + 2]
+        return
+    t0, t1, t2 = za[3] - za[6], za[4] - za[7], za[5] - za[8]
+    u = R[0, 0] * t0 + R[1, 0] * t1 + R[2, 0] * t2
+    v = R[0, 1] * t0 + R[1, 1] * t1 + R[2, 1] * t2
+    w = R[0, 2] * t0 + R[1, 2] * t1 + R[2, 2] * t2
+    Z[j, 0] = _air_h(k, u, v, w, sy, cy, p)
+
+
+@njit(cache=True, error_model="numpy")
+def meas_noise(k, x, ya, p, R, Wa, y, zoff, Rm):
+    """The noise of the nonlinear kind k into Rm; for the angle pseudo-measurements also
+    their noise bias zoff and target y = 0 (module docstring), at the mean x. ``ya`` the
+    measured angle; R, Wa work arrays."""
+    if k == 3:
+        for i in range(3):
+            Rm[i, i] = p[P_RM] ** 2
+    elif k == 5:
+        Rm[0, 0] = p[P_RP] ** 2
+    else:
+        # the pseudo-measurement's noise at the mean airspeed (module docstring): its bias
+        # b_n and variance, or the linearised noise
+        measure_sigma(k, x, ya, p, R, Wa, y)
+        u, vv, w = Wa[3], Wa[4], Wa[5]
+        if p[P_BIASCORR] != 0.0:
+            bn, var = fw.angle_noise_moments(k, u, w if k == 6 else vv, p)
+            zoff[0], Rm[0, 0] = bn, var
+        else:
+            sig = p[P_RAL] if k == 6 else p[P_RBE]
+            Rm[0, 0] = (fw.noise_jacobian_w(Wa, k, ya, p) * sig) ** 2
+        y[0] = 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def update_full(k, x, P, y, zoff, Rm, mang, p, Wm, Wc, gamma, gate, innov_row, L, Xs, Z, R, Wa,
+                uw):  # fmt: skip
+    """The unscented update of the nonlinear kind k (measurement y, Rm and zoff zeroed) on
+    all 37 points of the state-ordered Cholesky factor ("sample"). Returns (nis, accepted,
+    ok) as :func:`unscented.ukf_update`."""
+    m = 3 if k == 3 else 1
+    if not us.cholesky_into(L, P, N):
+        return math.nan, 0, False
+    us.sigma_points_into(Xs, x, L, gamma, N)
+    ya = y[0]
+    for i in range(NS):
+        measure_sigma(k, Xs[i], ya, p, R, Wa, Z[i])
+    meas_noise(k, x, ya, p, R, Wa, y, zoff, Rm)
+    return us.ukf_update(x, P, Xs, Z, m, y, zoff, Rm, mang, Wm, Wc, gate, innov_row, N, NANG, uw)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _cs_near(d):
+    """(cos d, sin d): their series while |d| < 0.1 (to d^11: exact to rounding), else libm."""
+    if abs(d) < 0.1:
+        u = d * d
+        c = 1.0 - u * (1 / 2 - u * (1 / 24 - u * (1 / 720 - u * (1 / 40320 - u / 3628800))))
+        s = d * (
+            1.0 - u * (1 / 6 - u * (1 / 120 - u * (1 / 5040 - u * (1 / 362880 - u / 39916800))))
+        )
+        return c, s
+    return math.cos(d), math.sin(d)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def rot_perturbed_into(R, CS, d0, d1, d2):
+    """R (body -> NED) of the ZYX Euler angles ``e + d``, ``CS = [cos e_0, sin e_0, cos e_1,
+    sin e_1, cos e_2, sin e_2]`` (the centre's, computed once), by the angle-addition formulas
+    (:func:`fixedwing.euler_rot_into` to rounding, with no transcendental for small d)."""
+    c, s = _cs_near(d0)
+    cr, sr = CS[0] * c - CS[1] * s, CS[1] * c + CS[0] * s
+    c, s = _cs_near(d1)
+    cp, sp = CS[2] * c - CS[3] * s, CS[3] * c + CS[2] * s
+    c, s = _cs_near(d2)
+    cy, sy = CS[4] * c - CS[5] * s, CS[5] * c + CS[4] * s
+    R[0, 0], R[0, 1], R[0, 2] = cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy
+    R[1, 0], R[1, 1], R[1, 2] = cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy
+    R[2, 0], R[2, 1], R[2, 2] = -sp, sr * cp, cr * cp
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def rot_cs_into(R, CS, e0, e1, e2):
+    """fixedwing.euler_rot_into(R, e0, e1, e2), keeping the sines and cosines in CS."""
+    CS[0], CS[1] = math.cos(e0), math.sin(e0)
+    CS[2], CS[3] = math.cos(e1), math.sin(e1)
+    CS[4], CS[5] = math.cos(e2), math.sin(e2)
+    rot_perturbed_into(R, CS, 0.0, 0.0, 0.0)
+
+
+@njit(cache=True, error_model="numpy")
+def update_split(k, x, P, y, zoff, Rm, mang, p, Wm, Wc, gamma, gate, innov, im, L, za, Z,
+                 R, Rc, CS, Wa, sw):  # fmt: skip
+    """The same update with the split transform ("interval"): the states it depends on
+    first (:data:`UPD_PERM`, the angles first), the 2 na + 1 points that differ
+    (:func:`unscented.split_update`), each as those na states (za); the points of columns
+    past the angles share the centre's rotation, the others turn it by their small angle
+    deviations (:func:`rot_perturbed_into`)."""
+    m = 3 if k == 3 else 1
+    na = UPD_NA[k]
+    if not us.chol_block_into(L, P, UPD_PERM, k, na):
+        return math.nan, 0, False
+    ya = y[0]
+    sy, cy = (math.sin(ya), math.cos(ya)) if k != 3 else (0.0, 0.0)
+    rot_cs_into(Rc, CS, x[0], x[1], x[2])
+    for r in range(na):
+        za[r] = x[UPD_PERM[k, r]]
+    _h_a(k, za, Rc, p, sy, cy, Z, 0)
+    for c in range(na):
+        for sg in range(2):
+            g = gamma if sg == 0 else -gamma
+            for r in range(na):
+                za[r] = x[UPD_PERM[k, r]] + g * L[r, c]  # (L[r, c] = 0 for r < c)
+            i = 1 + c + sg * na
+            if c < NANG:  # the angles move: (UPD_PERM puts them first)
+                rot_perturbed_into(R, CS, g * L[0, c], g * L[1, c], g * L[2, c])
+                _h_a(k, za, R, p, sy, cy, Z, i)
+            else:
+                _h_a(k, za, Rc, p, sy, cy, Z, i)
+    meas_noise(k, x, ya, p, R, Wa, y, zoff, Rm)
+    return us.split_update(
+        x, P, L, UPD_PERM, k, na, Z, m, y, zoff, Rm, mang, Wm, Wc, gamma, gate, innov, im, N,
+        NANG, sw,
+    )  # fmt: skip
+
+
 # ----------------------------------------------------------------------------- kernel
 @njit(cache=True, error_model="numpy")
 def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta, x0, P0, p):
     n_in = gyro.shape[0]
     n_ev = t.shape[0]
     X_out, STD, mk, mr, mo, nis, acc_, innov, status = kernel_outputs(kind, n_in, N, 3)
-    # weights of the scaled unscented transform (fixedwing.ukf_weights)
+    # weights of the scaled unscented transform (unscented.ukf_weights)
     a_, b_, k_ = p[P_UKF_ALPHA], p[P_UKF_BETA], p[P_UKF_KAPPA]
     lam = a_ * a_ * (N + k_) - N
     Wm = np.full(NS, 0.5 / (N + lam))
@@ -269,6 +909,9 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
     D = np.empty((NS, N))
     xs = np.empty(19)
     R = np.empty((3, 3))
+    Rc = np.empty((3, 3))
+    CS = np.zeros(6)
+    za = np.zeros(N)
     Wa = np.zeros(12)
     Z = np.zeros((NS, 3))
     y = np.zeros(3)
@@ -286,6 +929,14 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
         np.zeros((N, 3)),
         np.zeros(3),
     )
+    interval = p[P_UKF_SCHEME] == 1.0
+    hold_max = p[P_UKF_HOLD] + 1e-9
+    H = hold_work()
+    Qacc = H[HQ]
+    sw = us.split_work(N)
+    var = np.zeros(N)
+    active = False  # points held (x their mean, P stale until hold_moments)
+    held = 0.0
     has_pitot = p[P_HASPITOT] != 0.0
     vmin, lp_tau, max_step = p[P_VMIN], p[P_LPTAU], p[P_MAXSTEP]
     interp = p[P_INTERP] != 0.0
@@ -319,9 +970,22 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
                 else:
                     for i in range(3):
                         gm[i], am[i] = gyro[cur, i], accel[cur, i]
-                ok = _predict(x, P, gm, am, p, h, est, Wm, Wc, gamma, L, Xs, D, xs, R)
-                if not ok:
-                    break
+                if not interval:
+                    ok = _predict(x, P, gm, am, p, h, est, Wm, Wc, gamma, L, Xs, D, xs, R)
+                    if not ok:
+                        break
+                    continue
+                if active and held + h > hold_max:  # held long enough: re-draw
+                    hold_moments(x, H, Wc, False, True, P, var)
+                    active = False
+                if not active:
+                    ok = hold_draw(x, P, H, gamma, False)
+                    if not ok:
+                        break
+                    active, held = True, 0.0
+                hold_step(x, H, gm, am, p, h, Wm, False)
+                add_process_noise(Qacc, x, p, h, est, R)
+                held += h
         tc = t[e]
         k = kind[e]
         if ok and k == 0:
@@ -331,9 +995,14 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
                 for i in range(3):
                     s += (x[3 + i] - x[15 + i]) ** 2
                 est = math.sqrt(s) > vmin
+            if active:
+                hold_moments(x, H, Wc, False, False, P, var)
             for i in range(N):
                 X_out[cur, i] = x[i]
-                STD[cur, i] = math.sqrt(P[i, i]) if P[i, i] >= 0.0 else math.nan
+                vi = var[i] if active else P[i, i]
+                STD[cur, i] = math.sqrt(vi) if vi >= 0.0 else math.nan
+                if active and not (vi >= 0.0 and np.isfinite(vi)):
+                    ok = False
         elif ok:
             r = index[e]
             if k == 5:
@@ -342,25 +1011,31 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
                 est = lp > vmin
             if k >= 5 and not est:
                 continue  # airspeed-related updates only once the flight is established
-            src = gvel
-            if k == 2:
-                src = gpos
-            elif k == 3:
-                src = mag
-            elif k == 4:
-                src = baro
-            elif k == 5:
-                src = pitot
-            elif k == 6:
-                src = alpha
-            elif k == 7:
-                src = beta
-            nc = src.shape[1] - 1
+            if active:  # the points' mean and covariance, for the update
+                hold_moments(x, H, Wc, False, True, P, var)
+                active = False
             for i in range(3):
-                y[i] = src[r, 1 + i] if i < nc else 0.0
+                y[i] = 0.0
                 zoff[i] = 0.0
                 for j in range(3):
                     Rm[i, j] = 0.0
+            if k == 1:
+                for i in range(3):
+                    y[i] = gvel[r, 1 + i]
+            elif k == 2:
+                for i in range(3):
+                    y[i] = gpos[r, 1 + i]
+            elif k == 3:
+                for i in range(3):
+                    y[i] = mag[r, 1 + i]
+            elif k == 4:
+                y[0] = baro[r, 1]
+            elif k == 5:
+                y[0] = pitot[r, 1]
+            elif k == 6:
+                y[0] = alpha[r, 1]
+            else:
+                y[0] = beta[r, 1]
             mk[im], mr[im], mo[im] = k, r, cur + 1
             gate = p[P_GATE + k - 1]
             if k == 1 or k == 2 or k == 4:  # linear: the UKF update is the Kalman update
@@ -368,37 +1043,18 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
                 for i in range(m):
                     idx[i] = (3 if k == 1 else 6) + i if k != 4 else 8
                     Rm[i, i] = p[(P_RV if k == 1 else P_RX) + i] ** 2 if k != 4 else p[P_RB] ** 2
-                v, a, ok = fw.kf_select_update(x, P, idx, m, y, Rm, gate, innov[im], N, NANG, uw)
-            else:
-                m = 3 if k == 3 else 1
-                ok = fw.cholesky_into(L, P, N)
-                if ok:
-                    fw.sigma_points_into(Xs, x, L, gamma, N)
-                    ya = y[0]
-                    for i in range(NS):
-                        measure_sigma(k, Xs[i], ya, p, R, Wa, Z[i])
-                    if k == 3:
-                        for i in range(3):
-                            Rm[i, i] = p[P_RM] ** 2
-                    elif k == 5:
-                        Rm[0, 0] = p[P_RP] ** 2
-                    else:
-                        # the pseudo-measurement's noise at the mean airspeed (module
-                        # docstring): its bias b_n and variance, or the linearised noise
-                        measure_sigma(k, x, ya, p, R, Wa, y)
-                        u, vv, w = Wa[3], Wa[4], Wa[5]
-                        if p[P_BIASCORR] != 0.0:
-                            bn, var = fw.angle_noise_moments(k, u, w if k == 6 else vv, p)
-                            zoff[0], Rm[0, 0] = bn, var
-                        else:
-                            sig = p[P_RAL] if k == 6 else p[P_RBE]
-                            Rm[0, 0] = (fw.noise_jacobian_w(Wa, k, ya, p) * sig) ** 2
-                        y[0] = 0.0
-                    v, a, ok = fw.ukf_update(
-                        x, P, Xs, Z, m, y, zoff, Rm, mang, Wm, Wc, gate, innov[im], N, NANG, uw
-                    )
+                if interval:
+                    v, a, ok = us.kf_select_fast(x, P, idx, m, y, Rm, gate, innov, im, N, NANG, sw)
                 else:
-                    v, a = math.nan, 0
+                    v, a, ok = us.kf_select_update(
+                        x, P, idx, m, y, Rm, gate, innov[im], N, NANG, uw
+                    )
+            elif interval:
+                v, a, ok = update_split(k, x, P, y, zoff, Rm, mang, p, Wm, Wc, gamma, gate,
+                                        innov, im, L, za, Z, R, Rc, CS, Wa, sw)  # fmt: skip
+            else:
+                v, a, ok = update_full(k, x, P, y, zoff, Rm, mang, p, Wm, Wc, gamma, gate,
+                                       innov[im], L, Xs, Z, R, Wa, uw)  # fmt: skip
             nis[im], acc_[im] = v, a
             im += 1
         if not ok or not finite(x, P):
@@ -436,24 +1092,28 @@ def kernel(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, bet
 
 # ----------------------------------------------------------------------------- numpy reference
 def step_numpy(x, P, gyro, accel, params, dt, wind_on=True):
-    """One unscented prediction in plain numpy (vectorised over the sigma points, dense
-    matrices, scipy rotations): the reference of :func:`_predict` for the benchmark.
+    """The unscented prediction in plain numpy (all 37 sigma points, vectorised over them,
+    dense matrices, scipy rotations): the reference of the kernel's for the benchmark and the
+    tests.
 
     Parameters
     ----------
-    x : (18,) state, P : (18, 18), gyro (rad/s), accel (m/s^2) : (3,), params : the kernel's
-    parameter array, dt : s, wind_on : wind process noise on.
+    x : (18,) state, P : (18, 18), gyro (rad/s), accel (m/s^2) : (3,) or (k, 3) samples,
+    params : the kernel's parameter array, dt : s, scalar or (k,), wind_on : wind process
+    noise on. ``"interval"`` (in params): one draw held over the k samples (along the Cholesky
+    factor in :data:`PERM_PRED` order; every point integrated through every sample; the ``Q
+    dt`` of each sample, at its mean, summed); ``"sample"``: re-drawn (state order) before
+    each.
 
     Returns
     -------
-    (x, P) after the step (new arrays).
+    (x, P) after the samples (new arrays).
     """
-    p = params
-    Wm, Wc, gamma = fw.ukf_weights(N, p[P_UKF_ALPHA], p[P_UKF_BETA], p[P_UKF_KAPPA])
-    L = np.linalg.cholesky(P)
-    X = np.concatenate([x[None], x + gamma * L.T, x - gamma * L.T])
-    X = _np_propagate_sigma(X, gyro, accel, p, dt, "v")
-    xm, Pn = _np_ut(X, Wm, Wc)
+    return _np_predict(x, P, gyro, accel, params, dt, wind_on, "v", _np_q)
+
+
+def _np_q(xm, p, wind_on):
+    """Q (per second) of eq. 7 at the mean xm (module docstring)."""
     sr, cr, tp, cp = math.sin(xm[0]), math.cos(xm[0]), math.tan(xm[1]), math.cos(xm[1])
     Wi = np.array([[1.0, sr * tp, cr * tp], [0.0, cr, -sr], [0.0, sr / cp, cr / cp]])
     Q = np.zeros((N, N))
@@ -462,19 +1122,46 @@ def step_numpy(x, P, gyro, accel, params, dt, wind_on=True):
     Q[9:12, 9:12] = p[P_SBG] ** 2 * np.eye(3)
     Q[12:15, 12:15] = p[P_SBA] ** 2 * np.eye(3)
     Q[15:18, 15:18] = p[P_SW] ** 2 * np.eye(3) * wind_on
-    return xm, Pn + Q * dt
+    return Q
+
+
+def _np_predict(x, P, gyro, accel, p, dt, wind_on, variant, qfun):
+    """:func:`step_numpy` of either UKF (``variant`` "v" or "va", ``qfun`` its Q)."""
+    g, a = np.atleast_2d(gyro), np.atleast_2d(accel)
+    dts = np.broadcast_to(np.asarray(dt, dtype=np.float64), (len(g),))
+    Wm, Wc, gamma = us.ukf_weights(N, p[P_UKF_ALPHA], p[P_UKF_BETA], p[P_UKF_KAPPA])
+    interval = SCHEMES[int(p[P_UKF_SCHEME])] == "interval"
+    order = PERM_PRED if interval else np.arange(N)
+    for i in range(len(g)):
+        if i == 0 or not interval:
+            L = np.empty((N, N))
+            L[order] = np.linalg.cholesky(P[np.ix_(order, order)])
+            X = np.concatenate([x[None], x + gamma * L.T, x - gamma * L.T])
+            Qs = np.zeros((N, N))
+        X = _np_propagate_sigma(X, g[i], a[i], p, dts[i], variant)
+        Qs = Qs + qfun(_np_mean(X, Wm), p, wind_on) * dts[i]
+        if not interval or i == len(g) - 1:
+            x, Pn = _np_ut(X, Wm, Wc)
+            P = Pn + Qs
+    return x, P
 
 
 def _np_wrap(a):
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
-def _np_ut(X, Wm, Wc, nang=NANG):
-    """Unscented mean and covariance of the rows of X (first nang columns angles)."""
+def _np_mean(X, Wm, nang=NANG):
+    """Unscented mean of the rows of X (first nang columns angles, about the first row)."""
     d0 = X - X[0]
     d0[:, :nang] = _np_wrap(d0[:, :nang])
     xm = X[0] + Wm @ d0
     xm[:nang] = _np_wrap(xm[:nang])
+    return xm
+
+
+def _np_ut(X, Wm, Wc, nang=NANG):
+    """Unscented mean and covariance of the rows of X (first nang columns angles)."""
+    xm = _np_mean(X, Wm, nang)
     d = X - xm
     d[:, :nang] = _np_wrap(d[:, :nang])
     return xm, (d * Wc[:, None]).T @ d

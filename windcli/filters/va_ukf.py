@@ -19,6 +19,13 @@ R^T n_w``, so ``G`` has ``W^-1`` (Euler rows) and ``S(v_a)`` (v_a rows) on the g
 ``I`` on the accelerometer noise, ``-R^T`` on the wind noise in the v_a rows and ``I`` in the
 wind rows: the airspeed and the wind errors are correlated by the process itself.
 
+Discretisation (``Config.ukf_scheme``) as :mod:`windcli.filters.v_ukf`: ``"interval"`` (the
+default: the points drawn after each measurement update and held through the IMU samples up
+to the next one, the process noise of the interval added at its end, the nonlinear sub-state
+(angles, w_b) first in the square root: only 13 points integrated, the other 24 as linear
+deviations, here mapped ``d v_a = R^T (d v - d w)``) or ``"sample"`` (the earlier
+implementation, bit for bit: re-drawn at every IMU sample, all 37 points).
+
 Measurements (eq. 8, raw):
 
 * ``gps_vel`` ``y = R v_a + w`` (eq. 20: nonlinear here, unscented), ``mag`` ``y = R^T b``
@@ -28,6 +35,11 @@ Measurements (eq. 8, raw):
 * ``alpha`` ``y = atan2(w_a, u_a)`` (eq. 9) and ``beta`` ``y = asin(v_a / sqrt(u_a^2 +
   v_a^2))`` (eq. 10) with additive vane noise (eqs. 16-17): unscented, innovations wrapped.
   ``Config.beta_form`` and ``bias_correction`` (the transformed measurements') do not apply.
+
+With ``"interval"`` the unscented updates use the split transform of v-ukf
+(:data:`UPD_PERM`: the angles, v_a and w for ``gps_vel``, the angles for ``mag``, v_a alone
+for the vane angles: 19, 7 and 7 points instead of 37); the linear ones drop the Joseph form
+(the same for the optimal gain, to rounding).
 
 Without a pitot the flight counts as established when ``|v_a|`` exceeds ``airspeed_min``.
 The ground speed is not an output column (``vr_x/y/z`` are the body airspeed); paper 000's
@@ -43,6 +55,7 @@ import numpy as np
 from numba import njit
 
 from windcli.filters import fixedwing as fw
+from windcli.filters import unscented as us
 from windcli.filters import v_ukf
 from windcli.filters.common import finite, kernel_outputs, quat_rot_into
 from windcli.filters.fixedwing import (
@@ -70,13 +83,24 @@ from windcli.filters.fixedwing import (
     P_SW,
     P_TAUA,
     P_TAUG,
-    P_UKF_ALPHA,
-    P_UKF_BETA,
-    P_UKF_KAPPA,
     P_VMIN,
 )
 from windcli.filters.runner import KERNEL_OUTPUTS, Prepared
-from windcli.filters.v_ukf import NANG, NS, N, _np_propagate_sigma, _np_ut
+from windcli.filters.v_ukf import (
+    HQ,
+    NANG,
+    NS,
+    P_UKF_ALPHA,
+    P_UKF_BETA,
+    P_UKF_HOLD,
+    P_UKF_KAPPA,
+    P_UKF_SCHEME,
+    N,
+    hold_draw,
+    hold_moments,
+    hold_step,
+    hold_work,
+)
 
 __all__ = ["INPUTS", "KERNEL_OUTPUTS", "MEASUREMENTS", "MEAS_DIMS", "NEEDS"]
 
@@ -95,8 +119,9 @@ STATE_UNITS = v_ukf.STATE_UNITS
 
 
 @dataclass
-class Config(fw.UKFConfig):
-    """va-UKF settings: the fixed-wing ones (Table 2) and the sigma-point parameters."""
+class Config(v_ukf.Config):
+    """va-UKF settings: the fixed-wing ones (Table 2), the sigma-point parameters and the
+    discretisation (``ukf_scheme``, ``ukf_hold``: :class:`windcli.filters.v_ukf.Config`)."""
 
 
 def needs(calibration) -> tuple[str, ...]:
@@ -213,14 +238,14 @@ def add_process_noise(P, x, p, dt, wind_on, R, Wi):
 @njit(cache=True, error_model="numpy")
 def _predict(x, P, gyro, accel, p, dt, wind_on, Wm, Wc, gamma, L, X, D, xs, R, Wi):
     """The unscented prediction over dt; False when P is not positive definite."""
-    if not fw.cholesky_into(L, P, N):
+    if not us.cholesky_into(L, P, N):
         return False
-    fw.sigma_points_into(X, x, L, gamma, N)
+    us.sigma_points_into(X, x, L, gamma, N)
     eg, ea = math.exp(-dt / p[P_TAUG]), math.exp(-dt / p[P_TAUA])
     for i in range(NS):
         propagate_sigma(X[i], gyro, accel, p, dt, eg, ea, xs, R)
-    fw.ut_mean_into(x, X, Wm, N, NANG)
-    fw.ut_cov_into(P, X, x, Wc, N, NANG, D)
+    us.ut_mean_into(x, X, Wm, N, NANG)
+    us.ut_cov_into(P, X, x, Wc, N, NANG, D)
     add_process_noise(P, x, p, dt, wind_on, R, Wi)
     return True
 
@@ -261,6 +286,93 @@ def meas_model(k, s, p):
     return z
 
 
+# ----------------------------------------------------------------------------- updates
+#: per nonlinear kind (row = kind code) the states its h depends on, first (v_ukf.UPD_PERM)
+UPD_PERM = np.tile(np.arange(N, dtype=np.int64), (8, 1))
+UPD_NA = np.zeros(8, dtype=np.int64)
+for _k, _a in ((1, (0, 1, 2, 3, 4, 5, 15, 16, 17)), (3, (0, 1, 2)), (6, (3, 4, 5)), (7, (3, 4, 5))):
+    UPD_PERM[_k], UPD_NA[_k] = v_ukf._first(_a), len(_a)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _h_a(k, za, R, p, Z, j):
+    """h of the nonlinear kind k into Z[j] from the states it depends on, ``za`` in
+    :data:`UPD_PERM` order (angles, v_a, w for gps_vel; angles for mag; v_a for the vanes),
+    R = R(za[0:3]) for the kinds with angles."""
+    if k == 6:
+        Z[j, 0] = math.atan2(za[2], za[0])
+    elif k == 7:
+        u, v = za[0], za[1]
+        Z[j, 0] = math.asin(max(-1.0, min(1.0, v / math.sqrt(u * u + v * v))))
+    elif k == 1:
+        for i in range(3):
+            Z[j, i] = R[i, 0] * za[3] + R[i, 1] * za[4] + R[i, 2] * za[5] + za[6 + i]
+    else:
+        for i in range(3):
+            Z[j, i] = R[0, i] * p[P_B] + R[1, i] * p[P_B + 1] + R[2, i] * p[P_B + 2]
+
+
+@njit(cache=True, error_model="numpy")
+def meas_noise(k, p, Rm, mang):
+    """Rm of the nonlinear kind k; ``mang``: the vane angles' innovations wrapped."""
+    for i in range(3):
+        mang[i] = k >= 6  # the raw vane angles: wrapped innovations
+    if k == 1:
+        for i in range(3):
+            Rm[i, i] = p[P_RV + i] ** 2
+    elif k == 3:
+        for i in range(3):
+            Rm[i, i] = p[P_RM] ** 2
+    else:
+        Rm[0, 0] = p[P_RAL if k == 6 else P_RBE] ** 2
+
+
+@njit(cache=True, error_model="numpy")
+def update_full(k, x, P, y, zoff, Rm, mang, p, Wm, Wc, gamma, gate, innov_row, L, Xs, Z, R, uw):
+    """The unscented update of the nonlinear kind k on all 37 points of the state-ordered
+    Cholesky factor ("sample"); returns (nis, accepted, ok)."""
+    m = 3 if k <= 3 else 1
+    if not us.cholesky_into(L, P, N):
+        return math.nan, 0, False
+    us.sigma_points_into(Xs, x, L, gamma, N)
+    for i in range(NS):
+        measure_sigma(k, Xs[i], p, R, Z[i])
+    meas_noise(k, p, Rm, mang)
+    return us.ukf_update(x, P, Xs, Z, m, y, zoff, Rm, mang, Wm, Wc, gate, innov_row, N, NANG, uw)
+
+
+@njit(cache=True, error_model="numpy")
+def update_split(k, x, P, y, zoff, Rm, mang, p, Wm, Wc, gamma, gate, innov, im, L, za, Z,
+                 R, Rc, CS, sw):  # fmt: skip
+    """The same update with the split transform ("interval", :func:`v_ukf.update_split`)."""
+    m = 3 if k <= 3 else 1
+    na = UPD_NA[k]
+    if not us.chol_block_into(L, P, UPD_PERM, k, na):
+        return math.nan, 0, False
+    angles = k <= 3
+    if angles:
+        v_ukf.rot_cs_into(Rc, CS, x[0], x[1], x[2])
+    for r in range(na):
+        za[r] = x[UPD_PERM[k, r]]
+    _h_a(k, za, Rc, p, Z, 0)
+    for c in range(na):
+        for sg in range(2):
+            g = gamma if sg == 0 else -gamma
+            for r in range(na):
+                za[r] = x[UPD_PERM[k, r]] + g * L[r, c]  # (L[r, c] = 0 for r < c)
+            i = 1 + c + sg * na
+            if angles and c < NANG:
+                v_ukf.rot_perturbed_into(R, CS, g * L[0, c], g * L[1, c], g * L[2, c])
+                _h_a(k, za, R, p, Z, i)
+            else:
+                _h_a(k, za, Rc, p, Z, i)
+    meas_noise(k, p, Rm, mang)
+    return us.split_update(
+        x, P, L, UPD_PERM, k, na, Z, m, y, zoff, Rm, mang, Wm, Wc, gamma, gate, innov, im, N,
+        NANG, sw,
+    )  # fmt: skip
+
+
 # ----------------------------------------------------------------------------- kernel
 @njit(cache=True, error_model="numpy")
 def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta, x0, P0, p):
@@ -286,7 +398,10 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
     D = np.empty((NS, N))
     xs = np.empty(19)
     R = np.empty((3, 3))
+    Rc = np.empty((3, 3))
+    CS = np.zeros(6)
     Wi = np.empty((3, 3))
+    za = np.zeros(N)
     Z = np.zeros((NS, 3))
     y = np.zeros(3)
     zoff = np.zeros(3)
@@ -303,6 +418,14 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
         np.zeros((N, 3)),
         np.zeros(3),
     )
+    interval = p[P_UKF_SCHEME] == 1.0
+    hold_max = p[P_UKF_HOLD] + 1e-9
+    H = hold_work()
+    Qacc = H[HQ]
+    sw = us.split_work(N)
+    var = np.zeros(N)
+    active = False  # points held (x their mean, P stale until hold_moments)
+    held = 0.0
     has_pitot = p[P_HASPITOT] != 0.0
     vmin, lp_tau, max_step = p[P_VMIN], p[P_LPTAU], p[P_MAXSTEP]
     interp = p[P_INTERP] != 0.0
@@ -336,9 +459,22 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
                 else:
                     for i in range(3):
                         gm[i], am[i] = gyro[cur, i], accel[cur, i]
-                ok = _predict(x, P, gm, am, p, h, est, Wm, Wc, gamma, L, Xs, D, xs, R, Wi)
-                if not ok:
-                    break
+                if not interval:
+                    ok = _predict(x, P, gm, am, p, h, est, Wm, Wc, gamma, L, Xs, D, xs, R, Wi)
+                    if not ok:
+                        break
+                    continue
+                if active and held + h > hold_max:  # held long enough: re-draw
+                    hold_moments(x, H, Wc, True, True, P, var)
+                    active = False
+                if not active:
+                    ok = hold_draw(x, P, H, gamma, True)
+                    if not ok:
+                        break
+                    active, held = True, 0.0
+                hold_step(x, H, gm, am, p, h, Wm, True)
+                add_process_noise(Qacc, x, p, h, est, R, Wi)
+                held += h
         tc = t[e]
         k = kind[e]
         if ok and k == 0:
@@ -348,9 +484,14 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
                 for i in range(3):
                     s += x[3 + i] ** 2
                 est = math.sqrt(s) > vmin
+            if active:
+                hold_moments(x, H, Wc, True, False, P, var)
             for i in range(N):
                 X_out[cur, i] = x[i]
-                STD[cur, i] = math.sqrt(P[i, i]) if P[i, i] >= 0.0 else math.nan
+                vi = var[i] if active else P[i, i]
+                STD[cur, i] = math.sqrt(vi) if vi >= 0.0 else math.nan
+                if active and not (vi >= 0.0 and np.isfinite(vi)):
+                    ok = False
         elif ok:
             r = index[e]
             if k == 5:
@@ -359,25 +500,31 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
                 est = lp > vmin
             if k >= 5 and not est:
                 continue  # airspeed-related updates only once the flight is established
-            src = gvel
-            if k == 2:
-                src = gpos
-            elif k == 3:
-                src = mag
-            elif k == 4:
-                src = baro
-            elif k == 5:
-                src = pitot
-            elif k == 6:
-                src = alpha
-            elif k == 7:
-                src = beta
-            nc = src.shape[1] - 1
+            if active:  # the points' mean and covariance, for the update
+                hold_moments(x, H, Wc, True, True, P, var)
+                active = False
             for i in range(3):
-                y[i] = src[r, 1 + i] if i < nc else 0.0
+                y[i] = 0.0
                 zoff[i] = 0.0
                 for j in range(3):
                     Rm[i, j] = 0.0
+            if k == 1:
+                for i in range(3):
+                    y[i] = gvel[r, 1 + i]
+            elif k == 2:
+                for i in range(3):
+                    y[i] = gpos[r, 1 + i]
+            elif k == 3:
+                for i in range(3):
+                    y[i] = mag[r, 1 + i]
+            elif k == 4:
+                y[0] = baro[r, 1]
+            elif k == 5:
+                y[0] = pitot[r, 1]
+            elif k == 6:
+                y[0] = alpha[r, 1]
+            else:
+                y[0] = beta[r, 1]
             mk[im], mr[im], mo[im] = k, r, cur + 1
             gate = p[P_GATE + k - 1]
             if k == 2 or k == 4 or k == 5:  # linear: the UKF update is the Kalman update
@@ -385,29 +532,18 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
                 for i in range(m):
                     idx[i] = 6 + i if k == 2 else (8 if k == 4 else 3)
                     Rm[i, i] = p[P_RX + i] ** 2 if k == 2 else p[P_RB if k == 4 else P_RP] ** 2
-                v, a, ok = fw.kf_select_update(x, P, idx, m, y, Rm, gate, innov[im], N, NANG, uw)
-            else:
-                m = 3 if k <= 3 else 1
-                ok = fw.cholesky_into(L, P, N)
-                if ok:
-                    fw.sigma_points_into(Xs, x, L, gamma, N)
-                    for i in range(NS):
-                        measure_sigma(k, Xs[i], p, R, Z[i])
-                    for i in range(3):
-                        mang[i] = k >= 6  # the raw vane angles: wrapped innovations
-                    if k == 1:
-                        for i in range(3):
-                            Rm[i, i] = p[P_RV + i] ** 2
-                    elif k == 3:
-                        for i in range(3):
-                            Rm[i, i] = p[P_RM] ** 2
-                    else:
-                        Rm[0, 0] = p[P_RAL if k == 6 else P_RBE] ** 2
-                    v, a, ok = fw.ukf_update(
-                        x, P, Xs, Z, m, y, zoff, Rm, mang, Wm, Wc, gate, innov[im], N, NANG, uw
-                    )
+                if interval:
+                    v, a, ok = us.kf_select_fast(x, P, idx, m, y, Rm, gate, innov, im, N, NANG, sw)
                 else:
-                    v, a = math.nan, 0
+                    v, a, ok = us.kf_select_update(
+                        x, P, idx, m, y, Rm, gate, innov[im], N, NANG, uw
+                    )
+            elif interval:
+                v, a, ok = update_split(k, x, P, y, zoff, Rm, mang, p, Wm, Wc, gamma, gate,
+                                        innov, im, L, za, Z, R, Rc, CS, sw)  # fmt: skip
+            else:
+                v, a, ok = update_full(k, x, P, y, zoff, Rm, mang, p, Wm, Wc, gamma, gate,
+                                       innov[im], L, Xs, Z, R, uw)  # fmt: skip
             nis[im], acc_[im] = v, a
             im += 1
         if not ok or not finite(x, P):
@@ -445,15 +581,15 @@ def kernel(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, bet
 
 # ----------------------------------------------------------------------------- numpy reference
 def step_numpy(x, P, gyro, accel, params, dt, wind_on=True):
-    """One unscented prediction in plain numpy (vectorised over the sigma points): the
-    reference of :func:`_predict` for the benchmark. Same arguments as
-    :func:`windcli.filters.v_ukf.step_numpy`; returns (x, P) (new arrays)."""
-    p = params
-    Wm, Wc, gamma = fw.ukf_weights(N, p[P_UKF_ALPHA], p[P_UKF_BETA], p[P_UKF_KAPPA])
-    L = np.linalg.cholesky(P)
-    X = np.concatenate([x[None], x + gamma * L.T, x - gamma * L.T])
-    X = _np_propagate_sigma(X, gyro, accel, p, dt, "va")
-    xm, Pn = _np_ut(X, Wm, Wc)
+    """The unscented prediction in plain numpy (all 37 sigma points, vectorised over them):
+    the reference of the kernel's for the benchmark and the tests. Same arguments and returns
+    as :func:`windcli.filters.v_ukf.step_numpy` (one draw held over the samples with
+    ``"interval"``)."""
+    return v_ukf._np_predict(x, P, gyro, accel, params, dt, wind_on, "va", _np_q)
+
+
+def _np_q(xm, p, wind_on):
+    """G Q G^T (per second) at the mean xm (module docstring)."""
     sr, cr, tp, cp = math.sin(xm[0]), math.cos(xm[0]), math.tan(xm[1]), math.cos(xm[1])
     Wi = np.array([[1.0, sr * tp, cr * tp], [0.0, cr, -sr], [0.0, sr / cp, cr / cp]])
     from windcli.geometry import euler_to_rotmat
@@ -467,4 +603,4 @@ def step_numpy(x, P, gyro, accel, params, dt, wind_on=True):
     G[9:12, 6:9] = G[12:15, 9:12] = G[15:18, 12:15] = np.eye(3)
     q = np.repeat([p[P_SG] ** 2, p[P_SA] ** 2, p[P_SBG] ** 2, p[P_SBA] ** 2, p[P_SW] ** 2], 3)
     q[12:15] *= wind_on
-    return xm, Pn + G @ np.diag(q) @ G.T * dt
+    return G @ np.diag(q) @ G.T
