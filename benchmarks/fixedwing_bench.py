@@ -84,11 +84,12 @@ def time_kernel(mod, flight, end=None, **cfg):
 
 
 def _euler_of(mod, x):
+    """(Euler angles, the paper's other 15 states) of a numpy-step state."""
     if mod.NAME == "mekf":
         from windcli.geometry import quat_to_euler
 
-        return np.array(quat_to_euler(x[0:4]), dtype=np.float64), x[4:]
-    return x[0:3], x[3:]
+        return np.array(quat_to_euler(x[0:4]), dtype=np.float64), x[4:19]
+    return x[0:3], x[3:18]
 
 
 def baseline(mod, flight, seconds, **cfg):
@@ -122,17 +123,17 @@ def baseline(mod, flight, seconds, **cfg):
             x, P = mod.step_numpy(x, P, g[i:j], a[i:j], prep.params, dts[i:j], wind_on=False)
     n_wall = time.perf_counter() - t0
     e_np, r_np = _euler_of(mod, x)
-    xk = out["X"][n - 1]
+    xk = out["X"][n - 1]  # the paper's 18 states compared (mekf outputs more columns after)
     diff = max(
         float(np.max(np.abs(np.angle(np.exp(1j * (xk[0:3] - e_np)))))),
-        float(np.max(np.abs(xk[3:] - r_np))),
+        float(np.max(np.abs(xk[3:18] - r_np))),
     )
     sk = out["std"][n - 1]
     std_np = np.sqrt(np.diag(P))
     if mod.NAME != "mekf":  # the MEKF's Euler std is mapped from eps_q: compare the rest
-        diff = max(diff, float(np.max(np.abs(sk - std_np))))
+        diff = max(diff, float(np.max(np.abs(sk[:18] - std_np[:18]))))
     else:
-        diff = max(diff, float(np.max(np.abs(sk[3:] - std_np[3:]))))
+        diff = max(diff, float(np.max(np.abs(sk[3:18] - std_np[3:18]))))
     return k_wall / (n - 1), n_wall / (n - 1), diff
 
 
