@@ -380,7 +380,20 @@ def _q2r(S, i):
     S[(SR + 8) * NP + i] = 1 - 2 * (a * a + b * b)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
+def _cs_near(d):
+    """(cos d, sin d): their series while |d| < 0.1 (to d^11: exact to rounding), else libm."""
+    if abs(d) < 0.1:
+        u = d * d
+        c = 1.0 - u * (1 / 2 - u * (1 / 24 - u * (1 / 720 - u * (1 / 40320 - u / 3628800))))
+        s = d * (
+            1.0 - u * (1 / 6 - u * (1 / 120 - u * (1 / 5040 - u * (1 / 362880 - u / 39916800))))
+        )
+        return c, s
+    return math.cos(d), math.sin(d)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def hold_draw(x, P, H, gamma, va):
     """Draw the points from (x, P) along the Cholesky factor of P in :data:`PERM_PRED` order:
     the centre and the 2 NZ points of the nonlinear columns into S; the + point's deviation
@@ -390,6 +403,7 @@ def hold_draw(x, P, H, gamma, va):
     us.permute_into(Pp, P, PERM_PRED, N)
     if not us.cholesky_t_into(LT, Pp, N, Lw):
         return False
+    hc = Pp[0]  # (free now) cos, sin of the centre's half angles
     for i in range(NP):  # rows SX + 1 .. 18 hold the filter state until converted below
         for j in range(N):
             S[(SX + 1 + j) * NP + i] = x[j]
@@ -411,12 +425,18 @@ def hold_draw(x, P, H, gamma, va):
             if i >= NF:
                 for m in range(3):
                     S[(SE + m) * NP + i] = 0.0
-        else:
-            e0, e1, e2 = S[(SX + 1) * NP + i], S[(SX + 2) * NP + i], S[(SX + 3) * NP + i]
-            cr, sr = math.cos(0.5 * e0), math.sin(0.5 * e0)
-            cp, sp = math.cos(0.5 * e1), math.sin(0.5 * e1)
-            cy, sy = math.cos(0.5 * e2), math.sin(0.5 * e2)
-            S[(SX + 0) * NP + i] = cr * cp * cy + sr * sp * sy  # fixedwing.euler_to_quat_into
+        else:  # fixedwing.euler_to_quat_into; off the centre by the half-angle additions
+            if i == 0:
+                for m in range(3):
+                    hc[2 * m] = math.cos(0.5 * x[m])
+                    hc[2 * m + 1] = math.sin(0.5 * x[m])
+            c, s = _cs_near(0.5 * S[(SE + 0) * NP + i] if i > 0 else 0.0)
+            cr, sr = hc[0] * c - hc[1] * s, hc[1] * c + hc[0] * s
+            c, s = _cs_near(0.5 * S[(SE + 1) * NP + i] if i > 0 else 0.0)
+            cp, sp = hc[2] * c - hc[3] * s, hc[3] * c + hc[2] * s
+            c, s = _cs_near(0.5 * S[(SE + 2) * NP + i] if i > 0 else 0.0)
+            cy, sy = hc[4] * c - hc[5] * s, hc[5] * c + hc[4] * s
+            S[(SX + 0) * NP + i] = cr * cp * cy + sr * sp * sy
             S[(SX + 1) * NP + i] = sr * cp * cy - cr * sp * sy
             S[(SX + 2) * NP + i] = cr * sp * cy + sr * cp * sy
             S[(SX + 3) * NP + i] = cr * cp * sy - sr * sp * cy
@@ -481,7 +501,7 @@ def _atan_series(t):
         1 / 11 - u * (1 / 13 - u * (1 / 15 - u * (1 / 17 - u / 19)))))))))  # fmt: skip
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def hold_step(x, H, gyro, accel, p, dt, Wm, va):
     """The held points over dt with the sample (gyro, accel); x <- their unscented mean
     (angles wrapped). The caller adds the step's process noise to Qacc."""
@@ -642,7 +662,7 @@ def _wrap_near(a):
     return a if -math.pi <= a < math.pi else us.wrap_angle(a)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def hold_moments(x, H, Wc, va, full, P, var):
     """The covariance of the held points about their mean x plus the process noise so far:
     into P (``full``) or only its diagonal into var. The 2 NL linear points count as the
@@ -769,7 +789,7 @@ def _h_a(k, za, R, p, sy, cy, Z, j):
     Z[j, 0] = _air_h(k, u, v, w, sy, cy, p)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def meas_noise(k, x, ya, p, R, Wa, y, zoff, Rm):
     """The noise of the nonlinear kind k into Rm; for the angle pseudo-measurements also
     their noise bias zoff and target y = 0 (module docstring), at the mean x. ``ya`` the
@@ -811,19 +831,6 @@ def update_full(k, x, P, y, zoff, Rm, mang, p, Wm, Wc, gamma, gate, innov_row, L
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _cs_near(d):
-    """(cos d, sin d): their series while |d| < 0.1 (to d^11: exact to rounding), else libm."""
-    if abs(d) < 0.1:
-        u = d * d
-        c = 1.0 - u * (1 / 2 - u * (1 / 24 - u * (1 / 720 - u * (1 / 40320 - u / 3628800))))
-        s = d * (
-            1.0 - u * (1 / 6 - u * (1 / 120 - u * (1 / 5040 - u * (1 / 362880 - u / 39916800))))
-        )
-        return c, s
-    return math.cos(d), math.sin(d)
-
-
-@njit(cache=True, error_model="numpy", inline="always")
 def rot_perturbed_into(R, CS, d0, d1, d2):
     """R (body -> NED) of the ZYX Euler angles ``e + d``, ``CS = [cos e_0, sin e_0, cos e_1,
     sin e_1, cos e_2, sin e_2]`` (the centre's, computed once), by the angle-addition formulas
@@ -848,7 +855,7 @@ def rot_cs_into(R, CS, e0, e1, e2):
     rot_perturbed_into(R, CS, 0.0, 0.0, 0.0)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def update_split(k, x, P, y, zoff, Rm, mang, p, Wm, Wc, gamma, gate, innov, im, L, za, Z,
                  R, Rc, CS, Wa, sw):  # fmt: skip
     """The same update with the split transform ("interval"): the states it depends on
