@@ -24,10 +24,10 @@ Section V baselines ``v-ukf`` and ``va-ukf``.
   estimated airspeed), and the wind process noise is zero before.
 * numba pieces of the common model (eqs. 1-6 integrated exactly for a held IMU sample,
   :func:`propagate_state`), of the transformed angle measurements (eqs. 23-28,
-  :func:`row_into`, their noise Jacobians and exact noise moments) and the **unscented core**
-  of the two UKFs (sigma points, means and covariances with wrapped Euler angles, the UKF
-  update, and the Kalman update of a linear selection measurement, which a UKF equals exactly
-  for a linear measurement).
+  :func:`row_into`, their noise Jacobians and exact noise moments); the **unscented core**
+  of the two UKFs lives in :mod:`windcli.filters.unscented` (re-exported here).
+* **GPS latency** (:func:`estimate_gps_latency`): the GPS rows re-stamped by a configured or
+  estimated latency.
 """
 
 from __future__ import annotations
@@ -80,9 +80,6 @@ MAG_SCALE = {
     "": TYPICAL_FIELD,
 }
 
-#: the UKFs' own entries after the shared ones
-P_UKF_ALPHA, P_UKF_BETA, P_UKF_KAPPA = 37, 38, 39
-N_UKF_PARAMS = 40
 
 
 @dataclass
