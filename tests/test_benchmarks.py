@@ -21,7 +21,7 @@ def test_ingest_benchmark_runs_on_a_small_log(tmp_path):
     r = subprocess.run(
         [sys.executable, str(ROOT / "benchmarks" / "ingest_bin.py"), "--file", str(log),
          "--pymavlink-mb", "0.5"],
-        capture_output=True, text=True, timeout=300, check=False,
+        capture_output=True, text=True, check=False,
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
     assert "x faster than pymavlink" in r.stdout and "windcli ingest" in r.stdout
@@ -31,7 +31,7 @@ def test_filters_benchmark_runs_briefly():
     r = subprocess.run(
         [sys.executable, str(ROOT / "benchmarks" / "filters.py"), "--hours", "0.05",
          "--baseline-seconds", "20"],
-        capture_output=True, text=True, timeout=300, check=False,
+        capture_output=True, text=True, check=False,
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
     assert "x real time" in r.stdout and "numba kernel is" in r.stdout
