@@ -59,6 +59,18 @@ def _flow(xs, gyro, accel, p, h, noise=None):
     return out
 
 
+def _error_rate(xh, gyro, accel, p, h=1e-5):
+    """xi -> d(error)/dt of the state xh (+) xi against xh under the model (central in h)."""
+
+    def rate(xi):
+        xs = mekf.retract(xh, xi)
+        ep = _error(_flow(xs, gyro, accel, p, h), _flow(xh, gyro, accel, p, h))
+        em = _error(_flow(xs, gyro, accel, p, -h), _flow(xh, gyro, accel, p, -h))
+        return (ep - em) / (2 * h)
+
+    return rate
+
+
 def _fd(f, n, eps):
     cols = []
     for j in range(n):
@@ -80,14 +92,7 @@ def test_error_dynamics_jacobian_vs_central_differences(seed):
     """A (eqs. 41-47, with A[q, w_b] = -R: eq. 47's sign slip) against the model itself."""
     p = _params()
     xh, gyro, accel = _random_state(seed)
-    h = 1e-5
-
-    def rate(xi):
-        xs = mekf.retract(xh, xi)
-        ep = _error(_flow(xs, gyro, accel, p, h), _flow(xh, gyro, accel, p, h))
-        em = _error(_flow(xs, gyro, accel, p, -h), _flow(xh, gyro, accel, p, -h))
-        return (ep - em) / (2 * h)
-
+    rate = _error_rate(xh, gyro, accel, p)
     A = mekf.error_jacobian(xh, gyro, accel, p)
     np.testing.assert_allclose(A, _fd(rate, mekf.NE, 1e-4), rtol=1e-4, atol=2e-5)
     np.testing.assert_allclose(rate(np.zeros(mekf.NE)), 0.0, atol=1e-8)
@@ -149,15 +154,8 @@ def test_error_dynamics_jacobian_realistic_model(seed):
     """A with the turbulence (Gauss-Markov, tau_t) and random-walk states, against the model."""
     p = _params("linear", model="realistic")
     xh, gyro, accel = _random_state(40 + seed)
-    h = 1e-5
-
-    def rate(xi):
-        xs = mekf.retract(xh, xi)
-        ep = _error(_flow(xs, gyro, accel, p, h), _flow(xh, gyro, accel, p, h))
-        em = _error(_flow(xs, gyro, accel, p, -h), _flow(xh, gyro, accel, p, -h))
-        return (ep - em) / (2 * h)
-
     A = mekf.error_jacobian(xh, gyro, accel, p)
+    rate = _error_rate(xh, gyro, accel, p)
     np.testing.assert_allclose(A, _fd(rate, mekf.NE, 1e-4), rtol=1e-4, atol=2e-5)
     np.testing.assert_allclose(np.diag(A)[21:24], -1.0 / p[mekf.P_TAUT])
 
