@@ -8,8 +8,9 @@ Seeds: tune on 0-99, report on 1000 and up (``--seed0 1000``); the printout says
 misalignment, GPS latency and coloured error, magnetometer iron and turbulence
 (:mod:`windcli.sim.errors`); the filters never see the draws. Beside the paper's three
 filters it runs ``mekf-realistic`` (``[mekf] model = "realistic"``: airspeed scale, vane
-offsets, turbulence, GPS latency) and scores the wind also against the 30 s running mean of
-the true wind (``w30``: the filter's ``wind_mean_*`` when it has them).
+offsets, turbulence, GPS latency) and scores the wind also as ``w30``: the 30 s running mean
+of the estimate against that of the true wind (what a user who averages the output gets; a
+perfect tracker of the turbulence scores 0 there, as it should).
 
 For each of ``n`` seeded ``fixedwing-survey`` flights (150 s, 300 m x 200 m box at 15 m/s,
 constant wind (4 cos 30 deg, 4 sin 30 deg, 0.5) m/s, Table 2 noise on every sensor; simulated
@@ -80,6 +81,17 @@ PAPER = {
 }
 
 
+def running_mean(t, x, window):
+    """The centred running mean of ``x`` over ``window`` s (``t`` uniform enough: the window
+    in samples from the median step; NaN where the window leaves the record)."""
+    k = max(1, int(round(window / np.median(np.diff(t)))))
+    c = np.concatenate([[0.0], np.cumsum(x)])
+    out = np.full(len(x), np.nan)
+    h = k // 2
+    out[h : len(x) - (k - 1 - h)] = (c[k:] - c[:-k]) / k
+    return out
+
+
 def run_flight(flight, truth, skip=0.0, filters=FILTERS):
     """Every filter on one flight.
 
@@ -130,16 +142,14 @@ def run_flight(flight, truth, skip=0.0, filters=FILTERS):
             ok_g = np.isin(np.clip(np.searchsorted(t, grid), 0, len(t) - 1), gi)
             nees[ok_g] = np.sum((e[gi] / s[gi]) ** 2, axis=1)
             groups[g] = (float(np.sum(e[sel] ** 2)), int(sel.sum() * 3), float(s[sel].sum()), nees)
-        # the wind against the 30 s running mean of the true wind (the filter's mean wind
-        # when it separates it from the turbulence)
-        wc = [f"wind_mean_{c}" if f"wind_mean_{c}" in col else f"wind_{c}" for c in "ned"]
-        k = max(1, int(round(RUNNING_MEAN_S / np.median(np.diff(tt)))))
-        ker = np.ones(k) / k
+        # the 30 s running means of the estimated and the true wind
+        wc = [f"wind_{c}" for c in "ned"]
         sel30 = sel & (t >= tt[0] + RUNNING_MEAN_S / 2) & (t <= tt[-1] - RUNNING_MEAN_S / 2)
         e30 = np.stack(
             [
-                X[:, col[c]] - np.interp(t, tt, np.convolve(truth[f"wind_{a}"], ker, "same"))
-                for c, a in zip(wc, "ned", strict=True)
+                running_mean(t, X[:, col[c]], RUNNING_MEAN_S)
+                - np.interp(t, tt, running_mean(tt, np.asarray(truth[c]), RUNNING_MEAN_S))
+                for c in wc
             ],
             -1,
         )
@@ -152,10 +162,13 @@ def run_flight(flight, truth, skip=0.0, filters=FILTERS):
             n30,
         )
         if "airspeed_scale" in col and "sensor_errors" in flight.meta.info:
-            groups["_scale_err"] = float(
-                X[-1, col["airspeed_scale"]] / flight.meta.info["sensor_errors"]["pitot_scale"]
-                - 1.0
-            )
+            # against the effective scale: a pitot offset b reads as a scale change
+            # b mean(u) / mean(u^2) at the flight's airspeeds u (indistinguishable from it at
+            # a nearly constant airspeed)
+            se = flight.meta.info["sensor_errors"]
+            u = np.asarray(truth["airspeed"])
+            eff = se["pitot_scale"] + se["pitot_offset"] * u.mean() / np.mean(u * u)
+            groups["_scale_err"] = float(X[-1, col["airspeed_scale"]] / eff - 1.0)
         groups["_diverged"] = bool(res["status"][0] != 0)
         out[name] = groups
     return out
@@ -284,7 +297,7 @@ def format_table(summary) -> str:
         f"{n} {summary[n]['_scale_err']:.1%}" for n in names if "_scale_err" in summary[n]
     )
     if sc:
-        lines.append(f"  airspeed scale at the end vs the drawn one (RMS relative error): {sc}")
+        lines.append(f"  airspeed scale at the end vs the drawn effective one (RMS): {sc}")
     runs = summary[names[0]]["_runs"]
     if band:
         lines.append(

@@ -81,7 +81,6 @@ MAG_SCALE = {
 }
 
 
-
 @dataclass
 class FixedWingConfig:
     """Settings shared by the fixed-wing filters (``mekf``, ``v-ukf``, ``va-ukf``); defaults
@@ -504,6 +503,145 @@ def estimate_gps_latency(t_imu, accel, gps_vel, max_latency=0.5, smooth=1.0) -> 
         den = c[i - 1] - 2 * c[i] + c[i + 1]
         frac = 0.5 * (c[i - 1] - c[i + 1]) / den if den < 0 else 0.0
     out["latency"] = float(min(max((i + frac) * h, 0.0), max_latency))
+    return out
+
+
+def estimate_airspeed_factor(
+    gps_vel,
+    pitot,
+    alpha=None,
+    beta=None,
+    airspeed_min=8.0,
+    knot=10.0,
+    sigma_step=0.05,
+    sigma_fit=1.0,
+) -> dict:
+    """The pitot's airspeed factor ``k`` (airspeed = ``k`` pitot, ``k = 1 / s``) from the whole
+    log, by a batch fit of the wind triangle's magnitude (offline; the scale of the realistic
+    model's ``airspeed_scale0 = "auto"``).
+
+    Why a batch fit: on a straight leg the scale trades against the wind along the track, so
+    only the changes of heading tell it; a filter whose wind follows turbulence (the GM states)
+    can explain those changes by the wind too, and drifts along that direction (10-30 % on
+    the first straight leg, then 3-5 % low after it on the simulated survey). Here every turn
+    of the flight constrains one ``k`` shared by all of it, against a smooth wind::
+
+        k y_i c_i = |v_i - w(t_i)|,     c_i = sqrt(1 + tan^2 alpha_i + tan^2 beta_i)
+
+    ``y`` the pitot (the body-x airspeed ``u_a``, eq. 22; ``c`` turns it into ``|v_a|`` with
+    the vanes, eq. 10, when present), ``v`` the GPS velocity (latency already removed),
+    ``w(t)`` linear between knots every ``knot`` s whose steps have a prior std
+    ``sigma_step`` (m/s per knot, a random walk: the 30 s mean wind moves), residuals of
+    ``sigma_fit`` m/s (turbulence and noise) with a soft-L1 loss. The pitot and vanes are
+    averaged over each GPS interval first, only while the airspeed exceeds ``airspeed_min``.
+
+    Returns
+    -------
+    dict
+        ``factor`` (k; 1 when it cannot be fitted), ``std`` (its std from the fit's
+        covariance, inflated by the residuals' autocorrelation: they are turbulence,
+        correlated over seconds), ``heading_span`` (deg of course covered), ``warning``.
+    """
+    from scipy.optimize import least_squares
+    from scipy.sparse import coo_matrix
+
+    out = {
+        "factor": 1.0, "std": math.nan, "heading_span": 0.0, "residual_std": math.nan,
+        "warning": None,
+    }  # fmt: skip
+    if gps_vel is None or pitot is None or len(gps_vel) < 20 or len(pitot) < 20:
+        out["warning"] = "airspeed_scale0 auto: too few GPS velocity or pitot rows; scale 1"
+        return out
+    tg = gps_vel[:, 0]
+    ok = (tg > pitot[0, 0]) & (tg < pitot[-1, 0])
+    tg, v = tg[ok], gps_vel[ok, 1:4]
+    if len(tg) < 20:
+        out["warning"] = "airspeed_scale0 auto: the GPS and the pitot do not overlap; scale 1"
+        return out
+    period = float(np.median(np.diff(tg)))
+    y = _boxcar(pitot[:, 0], pitot[:, 1], tg, period)
+    c = np.ones(len(tg))
+    for a in (alpha, beta):
+        if a is not None and len(a) >= 2:
+            c += np.tan(_boxcar(a[:, 0], a[:, 1], tg, period)) ** 2
+    use = np.isfinite(y) & (y > airspeed_min) & np.all(np.isfinite(v), axis=1)
+    tg, v, y = tg[use], v[use], (y * np.sqrt(c))[use]
+    course = np.degrees(np.arctan2(v[:, 1], v[:, 0]))
+    span = float(np.ptp(np.unwrap(np.radians(course)))) if len(course) else 0.0
+    out["heading_span"] = math.degrees(span)
+    if len(tg) < 20 or math.degrees(span) < 90.0:
+        out["warning"] = (
+            "airspeed_scale0 auto: the flight turns through under 90 deg of course, the scale "
+            "is not observable; scale 1"
+        )
+        return out
+    nk = max(2, int(math.ceil((tg[-1] - tg[0]) / knot)) + 1)
+    tk = np.linspace(tg[0], tg[-1], nk)
+    j = np.clip(np.searchsorted(tk, tg, side="right") - 1, 0, nk - 2)
+    lam = (tg - tk[j]) / (tk[j + 1] - tk[j])
+    n, p = len(tg), 1 + 3 * nk
+
+    def wind(th):
+        W = th[1:].reshape(nk, 3)
+        return W[j] * (1.0 - lam)[:, None] + W[j + 1] * lam[:, None]
+
+    def res(th):
+        va = v - wind(th)
+        r1 = (th[0] * y - np.linalg.norm(va, axis=1)) / sigma_fit
+        W = th[1:].reshape(nk, 3)
+        return np.concatenate([r1, (np.diff(W, axis=0) / sigma_step).ravel()])
+
+    rows_i = np.repeat(np.arange(n), 7)
+    ar3 = np.arange(3)
+    cols_i = np.concatenate(
+        [np.zeros((n, 1), int), 1 + 3 * j[:, None] + ar3, 4 + 3 * j[:, None] + ar3],
+        axis=1,
+    ).ravel()
+    dr = np.arange(3 * (nk - 1))
+    rows_r = np.concatenate([n + dr, n + dr])
+    cols_r = np.concatenate([1 + dr, 4 + dr])
+
+    def jac(th):
+        va = v - wind(th)
+        u = va / np.maximum(np.linalg.norm(va, axis=1), 1e-6)[:, None]
+        vals = (
+            np.concatenate([y[:, None], u * (1.0 - lam)[:, None], u * lam[:, None]], axis=1)
+            / sigma_fit
+        )
+        rv = np.concatenate([-np.ones(len(dr)), np.ones(len(dr))]) / sigma_step
+        return coo_matrix(
+            (np.concatenate([vals.ravel(), rv]),
+             (np.concatenate([rows_i, rows_r]), np.concatenate([cols_i, cols_r]))),
+            shape=(n + len(dr), p),
+        ).tocsr()  # fmt: skip
+
+    th0 = np.zeros(p)
+    th0[0] = float(np.median(np.linalg.norm(v, axis=1)) / np.median(y))
+    fit = least_squares(res, th0, jac=jac, loss="soft_l1", f_scale=1.0, x_scale="jac")
+    k = float(fit.x[0])
+    Jd = fit.jac.toarray() if hasattr(fit.jac, "toarray") else np.asarray(fit.jac)
+    r = fit.fun[:n]
+    # residual autocorrelation over the GPS samples: n / n_eff = 1 + 2 sum rho_l
+    rc = r - r.mean()
+    den = float(np.dot(rc, rc)) or 1.0
+    infl = 1.0
+    for lag in range(1, min(n // 4, int(60.0 / period))):
+        rho = float(np.dot(rc[:-lag], rc[lag:])) / den
+        if rho <= 0.05:
+            break
+        infl += 2.0 * rho
+    s2 = float(np.sum(r**2)) / max(n - p, 1)
+    try:
+        cov = np.linalg.inv(Jd.T @ Jd) * s2 * infl
+        std = float(math.sqrt(max(cov[0, 0], 0.0)))
+    except np.linalg.LinAlgError:
+        std = math.nan
+    if not (math.isfinite(k) and 0.5 < k < 3.0 and math.isfinite(std)):
+        out["warning"] = f"airspeed_scale0 auto: the fit failed (factor {k:.3g}); scale 1"
+        return out
+    out["factor"], out["std"] = k, std
+    # the residuals' std (m/s): turbulence along the air velocity plus the averaged pitot noise
+    out["residual_std"] = float(np.std(r) * sigma_fit)
     return out
 
 

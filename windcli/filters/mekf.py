@@ -269,8 +269,10 @@ NE = 24
 X_S, X_BA, X_BB, X_WT = 19, 20, 21, 22  # internal offsets of the real-sensor states
 E_S, E_BA, E_BB, E_WT = 18, 19, 20, 21  # their error offsets
 #: the MEKF's own parameters after the shared ones (densities per sqrt(s); tau s; sigma m/s)
-P_QS, P_QBA, P_QBB, P_TAUT, P_SIGT, P_NORM, P_SCALEON = (fw.N_PARAMS + i for i in range(7))
-N_MEKF_PARAMS = fw.N_PARAMS + 7
+P_QS, P_QBA, P_QBB, P_TAUT, P_SIGT, P_NORM, P_SCALEON, P_CONSIDER = (
+    fw.N_PARAMS + i for i in range(8)
+)
+N_MEKF_PARAMS = fw.N_PARAMS + 8
 #: the noises of the model, in the order of :func:`noise_jacobian`: eq. 7's 15, then the
 #: random walks of s, b_alpha, b_beta and the turbulence's 3 drives
 N_NOISE = 21
@@ -288,10 +290,13 @@ PRESETS: dict[str, dict] = {
         "alpha_offset": False,
         "beta_offset": False,
         "turbulence_sigma": 0.0,
+        "airspeed_scale0": 1.0,
+        "airspeed_scale_consider": False,
         "gps_latency": 0.0,
         "sigma_wind": 1e-2,
         "gps_pos_std": (1.0, 1.0, 1.0),
         "gps_vel_std": (0.1, 0.1, 0.1),
+        "mag_std": 1e-5,
     },
     "realistic": {
         "airspeed_scale": True,
@@ -299,11 +304,14 @@ PRESETS: dict[str, dict] = {
         "beta_form": "linear",
         "alpha_offset": True,
         "beta_offset": True,
-        "turbulence_sigma": 1.0,
+        "turbulence_sigma": "auto",
+        "mag_std": 4e-5,
+        "airspeed_scale0": "auto",
+        "airspeed_scale_consider": True,
         "gps_latency": "auto",
         "sigma_wind": 1e-2,
-        "gps_pos_std": (1.5, 1.5, 3.0),
-        "gps_vel_std": (0.15, 0.15, 0.15),
+        "gps_pos_std": (1.0, 1.0, 1.0),
+        "gps_vel_std": (0.1, 0.1, 0.1),
     },
 }
 
@@ -321,8 +329,17 @@ class Config(FixedWingConfig):
         None (:data:`PRESETS`). ``"paper"`` is paper 000's MEKF-Wind with Table 2's noise.
     airspeed_scale : bool
         Estimate the pitot's scale factor ``s`` (pitot = ``s u_a``), a random walk.
-    airspeed_scale0, airspeed_scale_std : float
-        Its prior mean and std (1 +- 0.3: pitots read up to 30 % low).
+    airspeed_scale0 : float or "auto"
+        Its prior mean; ``"auto"`` (realistic model): the batch fit of the whole log's wind
+        triangle (:func:`windcli.filters.fixedwing.estimate_airspeed_factor`), with its std
+        times :data:`SCALE_FIT_STD_FACTOR` as the prior std.
+    airspeed_scale_std : float
+        The prior std with a number for ``airspeed_scale0`` (0.3: pitots read up to 30 % low).
+    airspeed_scale_consider : bool
+        Keep the scale at its prior (a consider, Schmidt-Kalman state: its uncertainty enters
+        every update and the stds, its value is not updated). The realistic model's choice,
+        with the batch fit as the prior: updating it from the filter drifts it (module
+        docstring, "Real sensors").
     sigma_airspeed_scale : float
         Its random-walk density, 1/sqrt(s).
     normalise_angles : bool
@@ -339,14 +356,18 @@ class Config(FixedWingConfig):
         The wind is a slowly varying mean (the random walk of ``sigma_wind``) plus a
         first-order Gauss-Markov turbulence of this stationary std (m/s per axis; 0: none)
         and time constant (s). ``wind_*`` are their sum, ``wind_mean_*`` the mean alone.
-    sigma_wind, gps_pos_std, gps_vel_std, gps_latency
-        As for every fixed-wing filter, with the model's defaults.
+        ``turbulence_sigma = "auto"`` (realistic model): from the residuals of the batch
+        airspeed fit (:func:`turbulence_prior`).
+    sigma_wind, gps_pos_std, gps_vel_std, gps_latency, mag_std
+        As for every fixed-wing filter, with the model's defaults (the realistic model's
+        ``mag_std`` 4e-5 T, 9 % of the field: uncalibrated hard and soft iron).
     """
 
     model: str = "paper"
     airspeed_scale: bool | None = None
-    airspeed_scale0: float = 1.0
+    airspeed_scale0: float | str | None = None
     airspeed_scale_std: float = 0.3
+    airspeed_scale_consider: bool | None = None
     sigma_airspeed_scale: float = 1e-3
     normalise_angles: bool | None = None
     beta_form: str | None = None  # type: ignore[assignment]
@@ -354,12 +375,13 @@ class Config(FixedWingConfig):
     beta_offset: bool | None = None
     vane_offset_std: float = math.radians(2.0)
     sigma_vane_offset: float = 1e-4
-    turbulence_sigma: float | None = None
+    turbulence_sigma: float | str | None = None
     turbulence_tau: float = 5.0
     sigma_wind: float | None = None  # type: ignore[assignment]
     gps_pos_std: tuple[float, float, float] | None = None  # type: ignore[assignment]
     gps_vel_std: tuple[float, float, float] | None = None  # type: ignore[assignment]
     gps_latency: float | str | None = None  # type: ignore[assignment]
+    mag_std: float | None = None  # type: ignore[assignment]
 
     def __post_init__(self):
         if self.model not in PRESETS:
@@ -371,8 +393,10 @@ class Config(FixedWingConfig):
                 setattr(self, k, v)
         if not self.turbulence_tau > 0:
             raise fw.FilterError("[mekf] turbulence_tau must be > 0 s")
-        if not self.airspeed_scale0 > 0:
-            raise fw.FilterError("[mekf] airspeed_scale0 must be > 0")
+        if self.airspeed_scale0 != "auto" and not (
+            isinstance(self.airspeed_scale0, (int, float)) and self.airspeed_scale0 > 0
+        ):
+            raise fw.FilterError('[mekf] airspeed_scale0 must be > 0 or "auto"')
         if self.normalise_angles and self.beta_form != "linear":
             raise fw.FilterError('[mekf] normalise_angles needs beta_form = "linear"')
 
@@ -390,9 +414,12 @@ def params_array(config: Config, b_ref=(2.4e-5, 0.0, 4.0e-5), has_pitot=True) ->
     p[P_QS] = config.sigma_airspeed_scale if config.airspeed_scale else 0.0
     p[P_QBA] = config.sigma_vane_offset if config.alpha_offset else 0.0
     p[P_QBB] = config.sigma_vane_offset if config.beta_offset else 0.0
-    p[P_TAUT], p[P_SIGT] = config.turbulence_tau, max(float(config.turbulence_sigma), 0.0)
+    sig_t = config.turbulence_sigma
+    sig_t = TURBULENCE_FALLBACK if sig_t == "auto" else max(float(sig_t), 0.0)  # no log here
+    p[P_TAUT], p[P_SIGT] = config.turbulence_tau, sig_t
     p[P_NORM] = 1.0 if config.normalise_angles else 0.0
     p[P_SCALEON] = 1.0 if config.airspeed_scale else 0.0
+    p[P_CONSIDER] = 1.0 if config.airspeed_scale and config.airspeed_scale_consider else 0.0
     return p
 
 
@@ -417,8 +444,61 @@ def prepare(flight, calibration, config: Config) -> Prepared:
     """
     config = config if config is not None else Config()
     prep = fw.prepare_streams(flight, config, NX, NE)
+    if (config.airspeed_scale and config.airspeed_scale0 == "auto") or (
+        config.turbulence_sigma == "auto"
+    ):
+        m = prep.measurements
+        fit = fw.estimate_airspeed_factor(
+            m.get("gps_vel"), m.get("pitot"), m.get("alpha"), m.get("beta"),
+            airspeed_min=config.airspeed_min,
+        )  # fmt: skip
+        prep.info["airspeed_fit"] = fit
+        if fit["warning"]:
+            prep.info.setdefault("warnings", []).append(fit["warning"])
     prep.x0 = initial_state(prep, float(prep.inputs["t"][0]), config)
     return prep
+
+
+#: the batch fit's std is multiplied by this for the prior (its errors over the fit's std:
+#: RMS 1.34 on the realistic profile's tuning seeds 0-39), floored at SCALE_FIT_STD_MIN
+SCALE_FIT_STD_FACTOR = 1.5
+SCALE_FIT_STD_MIN = 0.005
+
+
+def scale_prior(prep: Prepared, config: Config) -> tuple[float, float]:
+    """The airspeed scale's prior mean and std: the config's numbers, or the batch fit's
+    (``airspeed_scale0 = "auto"``; 1 +- ``airspeed_scale_std`` when the fit failed)."""
+    if config.airspeed_scale0 != "auto":
+        return float(config.airspeed_scale0), float(config.airspeed_scale_std)
+    fit = prep.info.get("airspeed_fit")
+    if fit is None or fit["warning"]:
+        return 1.0, float(config.airspeed_scale_std)
+    s0 = 1.0 / fit["factor"]
+    std = max(SCALE_FIT_STD_FACTOR * fit["std"] * s0**2, SCALE_FIT_STD_MIN)
+    return s0, std
+
+
+#: turbulence std over the batch fit's residual std (the smooth wind of the fit takes the
+#: slow part of the turbulence: 1.6, tuned on the realistic profile's seeds 0-19), and the
+#: std without a fit
+TURBULENCE_FIT_FACTOR = 1.6
+TURBULENCE_FALLBACK = 1.0
+
+
+def turbulence_prior(prep: Prepared, config: Config) -> float:
+    """``turbulence_sigma = "auto"``: the std of the batch airspeed fit's residuals, its
+    measurement-noise part removed (the pitot averaged over a GPS interval, the GPS
+    velocity), times :data:`TURBULENCE_FIT_FACTOR`, m/s; 0 on a calm flight, and
+    :data:`TURBULENCE_FALLBACK` without a fit (no pitot, too few turns)."""
+    fit = prep.info.get("airspeed_fit")
+    if fit is None or fit["warning"] or not math.isfinite(fit.get("residual_std", math.nan)):
+        return TURBULENCE_FALLBACK
+    pt, gv = prep.measurements.get("pitot"), prep.measurements.get("gps_vel")
+    n_avg = 1.0
+    if pt is not None and gv is not None and len(pt) > 1 and len(gv) > 1:
+        n_avg = max(float(np.median(np.diff(gv[:, 0])) / np.median(np.diff(pt[:, 0]))), 1.0)
+    noise2 = config.pitot_std**2 / n_avg + float(np.mean(np.square(config.gps_vel_std)))
+    return TURBULENCE_FIT_FACTOR * math.sqrt(max(fit["residual_std"] ** 2 - noise2, 0.0))
 
 
 def initial_state(prep: Prepared, t0: float, config: Config) -> np.ndarray:
@@ -445,6 +525,10 @@ def initial_state(prep: Prepared, t0: float, config: Config) -> np.ndarray:
     has_pitot = "pitot" in meas
     scale = bool(config.airspeed_scale) and has_pitot
     cfg = config
+    if cfg.turbulence_sigma == "auto":
+        import dataclasses
+
+        cfg = dataclasses.replace(cfg, turbulence_sigma=turbulence_prior(prep, cfg))
     if scale != bool(config.airspeed_scale) or (
         (config.alpha_offset and "alpha" not in meas) or (config.beta_offset and "beta" not in meas)
     ):
@@ -452,7 +536,7 @@ def initial_state(prep: Prepared, t0: float, config: Config) -> np.ndarray:
 
         # a state without its sensor is unobservable: frozen (no prior, no drive)
         cfg = dataclasses.replace(
-            config,
+            cfg,
             airspeed_scale=scale,
             alpha_offset=bool(config.alpha_offset) and "alpha" in meas,
             beta_offset=bool(config.beta_offset) and "beta" in meas,
@@ -461,7 +545,8 @@ def initial_state(prep: Prepared, t0: float, config: Config) -> np.ndarray:
     x0 = np.zeros(NX)
     x0[:19] = x19
     # the state is the airspeed factor k = 1 / s (module docstring, "Real sensors")
-    x0[X_S] = 1.0 / cfg.airspeed_scale0 if scale else 1.0
+    s0, s_std = scale_prior(prep, cfg)
+    x0[X_S] = 1.0 / s0 if scale else 1.0
     if scale and config.wind0 is None and x0[X_S] != 1.0 and np.any(x19[16:19] != 0.0):
         # the direct method read the pitot as the airspeed; with the prior factor k0 the
         # airspeed is k0 pitot: w0 = v0 - k0 (v0 - w0)
@@ -469,7 +554,7 @@ def initial_state(prep: Prepared, t0: float, config: Config) -> np.ndarray:
     P0 = np.zeros((NE, NE))
     P0[:18, :18] = np.diag(var)
     if scale:
-        k2 = (cfg.airspeed_scale_std / cfg.airspeed_scale0**2) ** 2  # std of k = 1 / s
+        k2 = (s_std / s0**2) ** 2  # std of k = 1 / s
         P0[E_S, E_S] = k2
         if config.wind0 is None and np.any(x19[16:19] != 0.0):
             # the direct-method wind w0 = v - R v_a(k pitot) moves with k:
@@ -916,14 +1001,16 @@ def retract(xs, dx):
 
 
 @njit(cache=True, error_model="numpy")
-def _update(xs, P, m, H, z, Rm, gate, innov_out, HP, Kt, D, S, Si, hc, hn, dx):
+def _update(xs, P, m, H, z, Rm, gate, innov_out, HP, Kt, D, S, Si, hc, hn, dx, consider):
     """EKF update with the m (<= 3) rows of H, innovation z and noise Rm; Joseph form.
 
     Returns (nis, accepted, ok). Work arrays: HP, Kt (3 x 18: H P and K^T), D (18 x 3), S, Si
     (3 x 3), hc (3 x 18 int), hn (3 int), dx (18). The Joseph form (I - K H) P (I - K H)^T +
     K Rm K^T is expanded as P - K HP + (K S - (HP)^T) K^T (S = HP H^T + Rm), identical to it
     for any gain K (its second term vanishes only in exact arithmetic at the optimal gain),
-    formed with contiguous inner loops and symmetrised."""
+    formed with contiguous inner loops and symmetrised. ``consider`` >= 0: that error
+    component is a consider (Schmidt) state, its gain row zeroed (the Joseph form stays the
+    exact covariance of the gain used)."""
     for i in range(m):
         innov_out[i] = z[i]
         hn[i] = 0
@@ -976,6 +1063,8 @@ def _update(xs, P, m, H, z, Rm, gate, innov_out, HP, Kt, D, S, Si, hc, hn, dx):
             for l in range(m):
                 s += Si[j, l] * HP[l, k]
             Kt[j, k] = s
+        if consider >= 0:
+            Kt[j, consider] = 0.0
     for i in range(NE):
         for j in range(m):
             s = -HP[j, i]
@@ -1167,6 +1256,7 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
     y = np.zeros(3)
     Wa = np.zeros(12)
     has_pitot = p[P_HASPITOT] != 0.0
+    consider = E_S if p[P_CONSIDER] != 0.0 else -1
     vmin, lp_tau, max_step = p[P_VMIN], p[P_LPTAU], p[P_MAXSTEP]
     est = False
     lp = math.nan
@@ -1244,7 +1334,23 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
             mk[im], mr[im], mo[im] = k, r, cur + 1
             m = _measure(k, xs, P, y, p, R, H, z, Rm, Wa)
             v, a, ok = _update(
-                xs, P, m, H, z, Rm, p[P_GATE + k - 1], innov[im], HP, Kt, D, S, Si, hc, hn, dx
+                xs,
+                P,
+                m,
+                H,
+                z,
+                Rm,
+                p[P_GATE + k - 1],
+                innov[im],
+                HP,
+                Kt,
+                D,
+                S,
+                Si,
+                hc,
+                hn,
+                dx,
+                consider,
             )
             nis[im], acc_[im] = v, a
             im += 1
