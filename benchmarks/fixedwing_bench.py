@@ -33,7 +33,8 @@ from windcli.flight import Flight, Stream
 
 #: label -> (module, Config overrides)
 FILTERS = {
-    "mekf": ("windcli.filters.mekf", {}),
+    # the paper model: the numpy baseline steps its 18 states (the realistic default adds 6)
+    "mekf": ("windcli.filters.mekf", {"model": "paper"}),
     "v-ukf": ("windcli.filters.v_ukf", {}),
     "va-ukf": ("windcli.filters.va_ukf", {}),
     "v-ukf/sample": ("windcli.filters.v_ukf", {"ukf_scheme": "sample"}),

@@ -50,7 +50,7 @@ MODULES = {
     "mekf-realistic": "windcli.filters.mekf",
 }
 #: Config keyword arguments per campaign filter (the paper's defaults otherwise)
-CONFIGS = {"mekf-realistic": {"model": "realistic"}}
+CONFIGS = {"mekf": {"model": "paper"}, "mekf-realistic": {"model": "realistic"}}
 #: state group -> (filter state columns, truth columns); ``None``: not in that filter's state
 GROUPS = {
     "euler": (("roll", "pitch", "yaw"), ("roll", "pitch", "yaw")),

@@ -67,10 +67,18 @@ def test_full_campaign_paper_ranking_v_ukf_beats_va_ukf(full):
 
 def test_fast_realistic_campaign():
     """Two realistic-profile flights (tuning seeds 10-11): the paper's MEKF is far off and
-    overconfident; the realistic model is several times better against the 30 s running mean
-    of the true wind, its wind NEES far lower, its airspeed scale close to the drawn one.
-    Measured on seeds 1000-1019 (report): w 1.64 vs 1.03 m/s, w30 1.50 vs 0.56 m/s, wind NEES
-    2275 vs 9.2, scale error 16.6 % vs 4.4 % (RMS)."""
+    overconfident; the realistic model (the default) tracks the turbulence, its wind NEES in
+    [1, 6], its airspeed scale within 2 % of the drawn effective one.
+
+    The bounds are relative to what a useless answer scores on these flights: the true
+    flight-mean wind, output as a constant, has a wind RMSE equal to the turbulence's std
+    (RMS over the flights and axes) and a ``w30`` equal to the std of the 30 s running mean of
+    the true wind; zero scores the mean wind speed (~4 m/s). The filter must beat them by
+    30 % and 25 %. Measured here: w 0.57 m/s against 1.04, w30 0.34 against 0.57, NEES 2.8,
+    scale 0.9 %; on seeds 1000-1199 (report): w 0.44 vs the paper's 1.86 m/s, w30 0.24 vs
+    1.72, wind NEES 2.4 vs 2636, scale error 1.4 % vs 18 % (RMS)."""
+    from windcli.sim.scenarios import run
+
     runs = fw_campaign.campaign(
         n=2, duration=150.0, workers=1, first_seed=10, sensor_errors="realistic",
         filters=("mekf", "mekf-realistic"),
@@ -78,7 +86,19 @@ def test_fast_realistic_campaign():
     s = fw_campaign.summarise(runs)
     paper, real = s["mekf"], s["mekf-realistic"]
     assert paper["_diverged"] == 0 and real["_diverged"] == 0
-    assert real["w30"]["rmse"] < 0.6 * paper["w30"]["rmse"], (real["w30"], paper["w30"])
-    assert real["w"]["nees"] < 0.1 * paper["w"]["nees"], (real["w"]["nees"], paper["w"]["nees"])
-    assert real["_scale_err"] < 0.1 and real["_scale_err"] < paper["_scale_err"]
+    var, var30 = [], []
+    for seed in (10, 11):
+        tr = run("fixedwing-survey", seed=seed, duration=150.0, sensor_errors="realistic")
+        tr = tr.truth_stream()
+        for c in "ned":
+            w = np.asarray(tr[f"wind_{c}"])
+            m30 = fw_campaign.running_mean(np.asarray(tr.t), w, fw_campaign.RUNNING_MEAN_S)
+            var.append(np.var(w))
+            var30.append(np.nanvar(m30))
+    const_w, const_w30 = np.sqrt(np.mean(var)), np.sqrt(np.mean(var30))
+    assert real["w"]["rmse"] < 0.7 * const_w, (real["w"], const_w)
+    assert real["w30"]["rmse"] < 0.75 * const_w30, (real["w30"], const_w30)
+    assert 1.0 < real["w"]["nees"] < 6.0, real["w"]["nees"]
+    assert real["_scale_err"] < 0.02
+    assert paper["w"]["rmse"] > const_w and paper["w"]["nees"] > 100.0
     assert "airspeed scale at the end" in fw_campaign.format_table(s)

@@ -293,7 +293,7 @@ def test_kernel_integrates_a_ramping_rate(interpolate):
     """A yaw rate ramping at 0.5 rad/s^2 for 1 s (100 Hz): interpolating the samples at each
     step's midpoint integrates the attitude exactly (0.25 rad of yaw); holding each sample
     lags by half a period, 0.25 dt rad."""
-    cfg = mekf.Config(interpolate_inputs=interpolate)
+    cfg = mekf.Config(model="paper", interpolate_inputs=interpolate)
     t = np.arange(101) * 0.01
     gyro = np.stack([0 * t, 0 * t, 0.5 * t], -1)
     accel = np.tile([0.0, 0.0, -mekf.G], (len(t), 1))
@@ -587,7 +587,7 @@ def test_air_updates_wait_for_flight_established(registered):
     f = r.to_flight()
     a = f.streams["airspeed"]
     a.columns["airspeed"] = np.where(a.t < 20.0, 5.0, a["airspeed"])
-    est = runner.run("mekf", f, None)
+    est = runner.run("mekf", f, None, mekf.Config(model="paper"))  # Section IV as printed
     t = est["t"]
     pre = t < 19.0
     assert np.all(est["wind_n"][pre] == est["wind_n"][0]) and est["wind_n"][0] == 0.0
@@ -642,7 +642,12 @@ def test_bias_correction_keeps_beta_consistent(survey):
     """Without the noise-bias correction the quadratic beta pseudo-measurement (eq. 24) is
     biased by ~V^2 s^2 and the full-state NEES rises (measured 24.2 vs 17.8 on these seeds)."""
     mean_nees = np.mean([r["nees"].mean() for r in survey.values()])
-    plain = np.mean([_run_sim(s, mekf.Config(bias_correction=False))["nees"].mean() for s in SEEDS])
+    plain = np.mean(
+        [
+            _run_sim(s, mekf.Config(model="paper", bias_correction=False))["nees"].mean()
+            for s in SEEDS
+        ]
+    )
     assert plain > mean_nees + 2.0, (plain, mean_nees)
 
 
@@ -697,3 +702,52 @@ def test_realistic_model_on_a_pitot_reading_low():
     assert out["realistic"][0] < 0.5 * out["paper"][0], (out["realistic"][0], out["paper"][0])
     s = out["realistic"][1]["airspeed_scale"]
     assert s[-1] == pytest.approx(0.8, rel=0.02)
+
+
+@pytest.mark.parametrize(
+    ("errors", "seed"),
+    [({"pitot_scale": 0.8}, 3), ({"pitot_scale": 0.9, "turbulence": 1.0}, 4)],
+)
+def test_airspeed_factor_batch_fit(errors, seed):
+    """The batch wind-triangle fit (fixedwing.estimate_airspeed_factor) recovers a pitot
+    scale of 0.8 / 0.9 within 2 % (the issue's bar; 1 / 0.9 = 11 % off fails it), calm and in
+    1 m/s turbulence, with an error inside 3 of its stds; its residual std tracks the
+    turbulence (0.14 m/s of noise calm, ~0.6 m/s at 1 m/s: 0.3-1.2 allowed)."""
+    from windcli.filters import fixedwing as fw
+
+    r = scenarios.run("fixedwing-survey", seed=seed, sensor_errors=errors)
+    prep = mekf.prepare(r.to_flight(), None, mekf.Config(model="realistic"))
+    fit = prep.info["airspeed_fit"]
+    assert fit["warning"] is None and fit["heading_span"] > 300
+    s, s_std = 1.0 / fit["factor"], fit["std"] / fit["factor"] ** 2
+    assert s == pytest.approx(errors["pitot_scale"], rel=0.02)
+    assert abs(s - errors["pitot_scale"]) < 3 * s_std + 1e-3
+    if "turbulence" in errors:
+        assert 0.3 < fit["residual_std"] < 1.2
+        assert 0.5 < mekf.turbulence_prior(prep, mekf.Config(model="realistic")) < 2.0
+    else:
+        assert fit["residual_std"] < 0.25
+        assert mekf.turbulence_prior(prep, mekf.Config(model="realistic")) < 0.3
+    # a flight without turns cannot tell the scale: it says so and falls back to 1
+    m = prep.measurements
+    leg = m["gps_vel"][:, 0] < 10.0
+    out = fw.estimate_airspeed_factor(m["gps_vel"][leg], m["pitot"][m["pitot"][:, 0] < 10.0])
+    assert out["factor"] == 1.0 and "not observable" in out["warning"]
+
+
+def test_airspeed_scale_consider_state():
+    """With the realistic model the scale is a consider (Schmidt) state: its value stays the
+    batch fit's for the whole flight, its std enters the wind's (the wind std is larger than
+    with the scale's prior std set to ~0)."""
+    r = scenarios.run("fixedwing-survey", seed=5, duration=80, sensor_errors={"pitot_scale": 0.85})
+    f = r.to_flight()
+    est = runner.run("mekf", f, None, mekf.Config(model="realistic"))
+    s = est["airspeed_scale"]
+    assert np.ptp(s) == 0.0 and s[0] == pytest.approx(0.85, rel=0.02)
+    assert np.all(est["airspeed_scale_std"] > 0.004)
+    tight = runner.run(
+        "mekf", f, None,
+        mekf.Config(model="realistic", airspeed_scale0=float(s[0]), airspeed_scale_std=1e-6),
+    )  # fmt: skip
+    m = est["t"] > 30
+    assert np.median(est["wind_n_std"][m]) > np.median(tight["wind_n_std"][m])

@@ -206,7 +206,9 @@ def _mx(xs):
 
 def _mp(p):
     """The MEKF parameter array of the shared entries of a UKF one (the paper's model)."""
-    return np.concatenate([p[: fw.N_PARAMS], mekf.params_array(mekf.Config())[fw.N_PARAMS :]])
+    return np.concatenate(
+        [p[: fw.N_PARAMS], mekf.params_array(mekf.Config(model="paper"))[fw.N_PARAMS :]]
+    )
 
 
 def _held(mod, x, P, gyros, accels, dts, p, wind_on=True):
@@ -412,7 +414,7 @@ def test_va_initial_prior_is_the_mekf_prior_mapped():
     """va-UKF P0 = T P_mekf T^T: check T against central differences of v_a(eps, v, w)."""
     r = scenarios.run("fixedwing-survey", seed=3, duration=20)
     f = r.to_flight()
-    pm = mekf.prepare(f, None, mekf.Config())
+    pm = mekf.prepare(f, None, mekf.Config(model="paper"))
     pa = va_ukf.prepare(f, None, va_ukf.Config())
     xs = pm.x0
     R = mekf.quat_rot(xs[0:4])

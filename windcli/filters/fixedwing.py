@@ -619,7 +619,8 @@ def estimate_airspeed_factor(
     th0[0] = float(np.median(np.linalg.norm(v, axis=1)) / np.median(y))
     fit = least_squares(res, th0, jac=jac, loss="soft_l1", f_scale=1.0, x_scale="jac")
     k = float(fit.x[0])
-    Jd = fit.jac.toarray() if hasattr(fit.jac, "toarray") else np.asarray(fit.jac)
+    J = fit.jac  # sparse: J^T J is p x p (hours of flight: thousands of knots, not J dense)
+    JtJ = (J.T @ J).toarray() if hasattr(J, "toarray") else J.T @ J
     r = fit.fun[:n]
     # residual autocorrelation over the GPS samples: n / n_eff = 1 + 2 sum rho_l
     rc = r - r.mean()
@@ -632,7 +633,7 @@ def estimate_airspeed_factor(
         infl += 2.0 * rho
     s2 = float(np.sum(r**2)) / max(n - p, 1)
     try:
-        cov = np.linalg.inv(Jd.T @ Jd) * s2 * infl
+        cov = np.linalg.inv(JtJ) * s2 * infl
         std = float(math.sqrt(max(cov[0, 0], 0.0)))
     except np.linalg.LinAlgError:
         std = math.nan

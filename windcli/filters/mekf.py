@@ -152,11 +152,27 @@ w_t]`` (25), the error ``[eps_q, dv, dx, dw_b, da_b, dw, dk, db_alpha, db_beta, 
   nothing is causal); ``"auto"`` estimates it (:func:`windcli.filters.fixedwing.
   estimate_gps_latency`).
 
-Status (2026-12-17, seeds 0-5 of the realistic profile, tuning): wind RMSE 0.4-0.9 m/s
-against the paper model's 1.8-2.5 and the airspeed scale within 3 % of the drawn one; but on
-ideal flights the model is worse than the paper's (0.9 m/s): the turbulence states let the
-scale drift on the first straight leg (1 -> 0.6 in 10 s, then 0.92 +- 0.01 for the rest of
-the flight), which is why it is not the default yet.
+* **The scale from the whole log** (``airspeed_scale0 = "auto"``, the realistic default):
+  updated by the filter, the scale drifted (1 -> 0.6 on the first straight leg, then 3-5 %
+  low for the rest of the flight on the simulated survey, even with only a scale error):
+  with the turbulence states the wind can explain the heading-dependent pitot residual
+  that alone tells the scale. So a batch fit of the wind triangle over every turn of the log
+  (:func:`windcli.filters.fixedwing.estimate_airspeed_factor`: one factor, a smooth wind)
+  gives the prior, and the scale is a *consider* (Schmidt-Kalman) state
+  (``airspeed_scale_consider``): its gain row is zeroed, so it keeps the fit's value while
+  its uncertainty enters every update and the wind's std. ``turbulence_sigma = "auto"``
+  takes the turbulence's std from the same fit's residuals (:func:`turbulence_prior`); 0
+  on a calm flight.
+
+Measured (``python benchmarks/fw_campaign.py -n 200 --seed0 1000 --sensor-errors
+realistic``, report seeds 1000-1199; tuned on seeds 0-19): the realistic model's wind RMSE
+0.44 m/s, 0.24 m/s between 30 s running means, wind NEES 2.4, airspeed scale within 1.4 %
+(RMS) of the drawn effective one; the paper model on the same flights 1.86 m/s, 1.72 m/s,
+NEES 2636, 18 %. The realistic model is therefore the default; ``model = "paper"`` is the
+paper's filter (best on the ideal simulator, whose sensors are its model).
+Known limits: the alpha-vane offset and a mean vertical wind are nearly the same signal in
+level flight (only the bank of the turns separates them), so a 2 deg offset costs ~0.5
+m/s of vertical wind; the GPS position error's colour is not modelled (position NEES ~200).
 
 Flight establishment (Section IV)
 ---------------------------------
@@ -363,7 +379,7 @@ class Config(FixedWingConfig):
         ``mag_std`` 4e-5 T, 9 % of the field: uncalibrated hard and soft iron).
     """
 
-    model: str = "paper"
+    model: str = "realistic"
     airspeed_scale: bool | None = None
     airspeed_scale0: float | str | None = None
     airspeed_scale_std: float = 0.3
