@@ -78,7 +78,7 @@ FLAG_NAMES = {REJECTING: "rejecting", NIS_HIGH: "NIS high", NO_POSITION: "no GPS
 GENERIC_HINTS = {
     "pitot": "a pitot reading low or high (a scale error, a blocked or misplaced probe) or "
     "noisier than pitot_std says: try a larger pitot_std or use_pitot = false in --config, or "
-    "a filter model with an airspeed scale state",
+    'a filter model with an airspeed scale state (mekf\'s default model = "realistic")',
     "alpha": "an angle-of-attack vane offset or misalignment: check the vane calibration, try a "
     "larger alpha_std or use_alpha = false in --config",
     "beta": "a sideslip vane offset or misalignment: check the vane calibration, try a larger "
@@ -114,7 +114,8 @@ GPS_VS_AIR_HINT = (
     "the GPS disagrees with the air data the filter trusts: a pitot reading low or high (a "
     "scale error) or a vane offset, else GPS latency or a wrong GPS noise: rerun with "
     "use_pitot = false (or use_alpha / use_beta = false) in --config, or with a filter model "
-    "with an airspeed scale state; check the GPS time stamps"
+    'with an airspeed scale state (mekf\'s default model = "realistic", not "paper"); check '
+    "the GPS time stamps"
 )
 
 
