@@ -8,7 +8,9 @@ Seeds: tune on 0-99, report on 1000 and up (``--seed0 1000``); the printout says
 misalignment, GPS latency and coloured error, magnetometer iron and turbulence
 (:mod:`windcli.sim.errors`); the filters never see the draws. Beside the paper's three
 filters it runs ``mekf-realistic`` (``[mekf] model = "realistic"``: airspeed scale, vane
-offsets, turbulence, GPS latency) and scores the wind also as ``w30``: the 30 s running mean
+offsets, turbulence, GPS latency) and ``mekf-auto`` (windcli's default: the paper's filter
+where it is healthy on the flight, else the realistic model), and scores the wind also as
+``w30``: the 30 s running mean
 of the estimate against that of the true wind (what a user who averages the output gets; a
 perfect tracker of the turbulence scores 0 there, as it should).
 
@@ -41,16 +43,21 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-FILTERS = ("mekf", "v-ukf", "va-ukf", "mekf-realistic")
+FILTERS = ("mekf", "v-ukf", "va-ukf", "mekf-realistic", "mekf-auto")
 PAPER_FILTERS = FILTERS[:3]  #: the paper's three (Table 3)
 MODULES = {
     "mekf": "windcli.filters.mekf",
     "v-ukf": "windcli.filters.v_ukf",
     "va-ukf": "windcli.filters.va_ukf",
     "mekf-realistic": "windcli.filters.mekf",
+    "mekf-auto": "windcli.filters.mekf",
 }
 #: Config keyword arguments per campaign filter (the paper's defaults otherwise)
-CONFIGS = {"mekf": {"model": "paper"}, "mekf-realistic": {"model": "realistic"}}
+CONFIGS = {
+    "mekf": {"model": "paper"},
+    "mekf-realistic": {"model": "realistic"},
+    "mekf-auto": {"model": "auto"},  # windcli's default: the paper's when healthy, else realistic
+}
 #: state group -> (filter state columns, truth columns); ``None``: not in that filter's state
 GROUPS = {
     "euler": (("roll", "pitch", "yaw"), ("roll", "pitch", "yaw")),

@@ -67,8 +67,9 @@ def test_full_campaign_paper_ranking_v_ukf_beats_va_ukf(full):
 
 def test_fast_realistic_campaign():
     """Two realistic-profile flights (tuning seeds 10-11): the paper's MEKF is far off and
-    overconfident; the realistic model (the default) tracks the turbulence, its wind NEES in
-    [1, 6], its airspeed scale within 2 % of the drawn effective one.
+    overconfident; the realistic model (which the default "auto" runs on such flights)
+    tracks the turbulence, its wind NEES in [1, 6], its airspeed scale within 2 % of the
+    drawn effective one.
 
     The bounds are relative to what a useless answer scores on these flights: the true
     flight-mean wind, output as a constant, has a wind RMSE equal to the turbulence's std

@@ -751,3 +751,22 @@ def test_airspeed_scale_consider_state():
     )  # fmt: skip
     m = est["t"] > 30
     assert np.median(est["wind_n_std"][m]) > np.median(tight["wind_n_std"][m])
+
+
+def test_auto_model_takes_the_paper_filter_only_where_it_is_healthy():
+    """The default ``model = "auto"``: on an ideal flight (the paper's model is the sensors')
+    the paper's filter is healthy and kept, exactly (same wind as ``model = "paper"``); with a
+    pitot 25 % low it is flagged on most rows (measured 99 % on realistic flights) and the
+    realistic model runs instead. The choice is in the metadata; user fields survive it."""
+    assert mekf.Config().model == "auto"
+    for errors, want in (("ideal", "paper"), ({"pitot_scale": 0.75}, "realistic")):
+        r = scenarios.run("fixedwing-survey", seed=6, duration=90, sensor_errors=errors)
+        f = r.to_flight()
+        est = runner.run("mekf", f, None, mekf.Config(gate_probability=1e-5))
+        assert est.attrs["model"] == want, est.attrs["model_choice"]
+        assert "healthy" in est.attrs["model_choice"]
+        same = runner.run("mekf", f, None, mekf.Config(model=want, gate_probability=1e-5))
+        np.testing.assert_array_equal(est["wind_n"], same["wind_n"])
+        assert ("airspeed_scale" in est.columns) and (
+            (np.ptp(est["airspeed_scale"]) == 0.0) if want == "realistic" else True
+        )

@@ -168,8 +168,11 @@ Measured (``python benchmarks/fw_campaign.py -n 200 --seed0 1000 --sensor-errors
 realistic``, report seeds 1000-1199; tuned on seeds 0-19): the realistic model's wind RMSE
 0.44 m/s, 0.24 m/s between 30 s running means, wind NEES 2.4, airspeed scale within 1.4 %
 (RMS) of the drawn effective one; the paper model on the same flights 1.86 m/s, 1.72 m/s,
-NEES 2636, 18 %. The realistic model is therefore the default; ``model = "paper"`` is the
-paper's filter (best on the ideal simulator, whose sensors are its model).
+NEES 2636, 18 %. On the ideal simulator (its sensors are the paper's model) the paper model
+is the better one: 0.088 against 0.120 m/s. Hence the default ``model = "auto"``
+(:func:`_prepare_auto`): the paper's filter where the shared health flags find it
+consistent with the log, else the realistic model (0.441 m/s, NEES 3.4 on the realistic
+profile; 0.088 m/s, Euler 0.57 deg on the ideal one).
 Known limits: the alpha-vane offset and a mean vertical wind are nearly the same signal in
 level flight (only the bank of the turns separates them), so a 2 deg offset costs ~0.5
 m/s of vertical wind; the GPS position error's colour is not modelled (position NEES ~200).
@@ -341,8 +344,11 @@ class Config(FixedWingConfig):
     Attributes
     ----------
     model : str
-        ``"realistic"`` (default) or ``"paper"``: the defaults of every field below left as
-        None (:data:`PRESETS`). ``"paper"`` is paper 000's MEKF-Wind with Table 2's noise.
+        ``"auto"`` (default), ``"realistic"`` or ``"paper"``: the defaults of every field
+        below left as None (:data:`PRESETS`). ``"paper"`` is paper 000's MEKF-Wind with Table
+        2's noise; ``"auto"`` runs it first and keeps it when it is healthy on the log, else
+        takes ``"realistic"`` (:func:`_prepare_auto`; the estimates' metadata name the
+        choice: ``model``, ``model_choice``).
     airspeed_scale : bool
         Estimate the pitot's scale factor ``s`` (pitot = ``s u_a``), a random walk.
     airspeed_scale0 : float or "auto"
@@ -379,7 +385,7 @@ class Config(FixedWingConfig):
         ``mag_std`` 4e-5 T, 9 % of the field: uncalibrated hard and soft iron).
     """
 
-    model: str = "realistic"
+    model: str = "auto"
     airspeed_scale: bool | None = None
     airspeed_scale0: float | str | None = None
     airspeed_scale_std: float = 0.3
@@ -400,10 +406,12 @@ class Config(FixedWingConfig):
     mag_std: float | None = None  # type: ignore[assignment]
 
     def __post_init__(self):
-        if self.model not in PRESETS:
+        if self.model not in (*PRESETS, "auto"):
             raise fw.FilterError(
-                f"[mekf] model must be one of {', '.join(PRESETS)}, not {self.model!r}"
+                f"[mekf] model must be one of auto, {', '.join(PRESETS)}, not {self.model!r}"
             )
+        if self.model == "auto":  # the fields stay unset until prepare chooses the model
+            return
         for k, v in PRESETS[self.model].items():
             if getattr(self, k) is None:
                 setattr(self, k, v)
@@ -417,6 +425,49 @@ class Config(FixedWingConfig):
             raise fw.FilterError('[mekf] normalise_angles needs beta_form = "linear"')
 
 
+#: ``model = "auto"`` takes the paper's filter when its health flags (the shared runner's,
+#: :mod:`windcli.filters.health`) are set on fewer than this fraction of the rows
+AUTO_MAX_FLAGGED = 0.01
+
+
+def _prepare_auto(flight, calibration, config: Config) -> Prepared:
+    """``model = "auto"``: run the paper's filter over the whole log; keep it when it is
+    healthy there (flags on under :data:`AUTO_MAX_FLAGGED` of the rows: its model fits these
+    sensors), else prepare the realistic model. The choice and why are in
+    ``prep.info["attrs"]`` (the estimates' metadata)."""
+    import dataclasses
+    import sys
+
+    from windcli.filters import health, runner
+
+    mod = sys.modules[__name__]
+    paper = dataclasses.replace(config, model="paper")
+    prep = prepare(flight, calibration, paper)
+    sched = runner.build_schedule(
+        prep.inputs["t"], {k: v[:, 0] for k, v in prep.measurements.items()}, MEASUREMENTS
+    )
+    out = runner.execute(mod, prep, sched)
+    frac, diverged = 1.0, out["status"][0] != 0
+    if not diverged:
+        rows = np.unique(sched.index[sched.kind == 0])
+        h = health.assess_kernel(mod, prep, out, prep.inputs["t"][rows])
+        frac = float(np.mean(h.column != 0)) if len(h.column) else 0.0
+    if not diverged and frac < AUTO_MAX_FLAGGED:
+        chosen = paper
+        why = f"the paper's filter is healthy on this log ({frac:.1%} of rows flagged)"
+    else:
+        chosen = dataclasses.replace(config, model="realistic")
+        why = (
+            "the paper's filter diverged on this log"
+            if diverged
+            else f"the paper's filter is unhealthy on this log ({frac:.0%} of rows flagged)"
+        )
+        prep = prepare(flight, calibration, chosen)
+    prep.info["config"] = chosen
+    prep.info.setdefault("attrs", {}).update({"model": chosen.model, "model_choice": why})
+    return prep
+
+
 def needs(calibration) -> tuple[str, ...]:
     """imu and gps; the fixed-wing MEKF takes no calibration."""
     return NEEDS
@@ -424,8 +475,13 @@ def needs(calibration) -> tuple[str, ...]:
 
 # ----------------------------------------------------------------------------- prepare
 def params_array(config: Config, b_ref=(2.4e-5, 0.0, 4.0e-5), has_pitot=True) -> np.ndarray:
-    """The flat float64 parameter array of the kernel (layout: the ``P_*`` offsets)."""
+    """The flat float64 parameter array of the kernel (layout: the ``P_*`` offsets); an
+    ``"auto"`` model, not chosen yet (no log here), is taken as the realistic one."""
     config = config if config is not None else Config()
+    if config.model == "auto":
+        import dataclasses
+
+        config = dataclasses.replace(config, model="realistic")
     p = fw.params_array(config, b_ref, has_pitot, n_params=N_MEKF_PARAMS)
     p[P_QS] = config.sigma_airspeed_scale if config.airspeed_scale else 0.0
     p[P_QBA] = config.sigma_vane_offset if config.alpha_offset else 0.0
@@ -459,6 +515,8 @@ def prepare(flight, calibration, config: Config) -> Prepared:
         Inputs and measurement rows (see ``prepare_streams``), ``x0``, ``P0`` and ``params``.
     """
     config = config if config is not None else Config()
+    if config.model == "auto":
+        return _prepare_auto(flight, calibration, config)
     prep = fw.prepare_streams(flight, config, NX, NE)
     if (config.airspeed_scale and config.airspeed_scale0 == "auto") or (
         config.turbulence_sigma == "auto"
@@ -536,6 +594,8 @@ def initial_state(prep: Prepared, t0: float, config: Config) -> np.ndarray:
         diagonal in the error coordinates (the left NED attitude error per axis).
     """
     config = config if config is not None else Config()
+    if config.model == "auto":  # the model prepare chose
+        config = prep.info["config"]
     x19, var, b = fw.initial_navigation(prep, t0, config)
     meas = prep.measurements
     has_pitot = "pitot" in meas

@@ -348,6 +348,7 @@ def run(
     for k, v in prep.info.get("derived", {}).items():
         cols[k] = np.asarray(v)[rows]
     attrs["measurements"] = counts
+    attrs.update(_jsonable(prep.info.get("attrs", {})))  # what prepare decided (e.g. a model)
     h = _health.assess_kernel(mod, prep, out, cols["t"], health)
     cols["health"] = h.column
     units["health"] = "1"
