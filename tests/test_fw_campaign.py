@@ -103,3 +103,24 @@ def test_fast_realistic_campaign():
     assert real["_scale_err"] < 0.02
     assert paper["w"]["rmse"] > const_w and paper["w"]["nees"] > 100.0
     assert "airspeed scale at the end" in fw_campaign.format_table(s)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("errors", ["ideal", "realistic"])
+def test_full_default_model_targets(errors):
+    """Issue 11's bars for the default MEKF (``model = "auto"``) on report seeds 1000-1199.
+    Measured: ideal wind 0.088 m/s, Euler 0.57 deg; realistic wind 0.441, w30 0.237, wind
+    NEES 3.36, scale 1.4 % RMS (the paper model there: 1.86, 1.72, 2636, 18 %)."""
+    runs = fw_campaign.campaign(
+        n=200, duration=150.0, first_seed=1000, sensor_errors=errors,
+        filters=("mekf", "mekf-auto"),
+    )  # fmt: skip
+    s = fw_campaign.summarise(runs)
+    d = s["mekf-auto"]
+    assert d["_diverged"] == 0
+    if errors == "ideal":
+        assert d["w"]["rmse"] <= 0.09 and d["euler"]["rmse"] <= 0.6, (d["w"], d["euler"])
+    else:
+        assert d["w"]["rmse"] <= 0.5 and d["w30"]["rmse"] <= 0.25, (d["w"], d["w30"])
+        assert 1.0 <= d["w"]["nees"] <= 6.0 and d["_scale_err"] <= 0.02
+        assert s["mekf"]["w"]["rmse"] > 2 * d["w"]["rmse"]
