@@ -9,7 +9,9 @@ misalignment, GPS latency and coloured error, magnetometer iron and turbulence
 (:mod:`windcli.sim.errors`); the filters never see the draws. Beside the paper's three
 filters it runs ``mekf-realistic`` (``[mekf] model = "realistic"``: airspeed scale, vane
 offsets, turbulence, GPS latency) and ``mekf-auto`` (windcli's default: the paper's filter
-where it is healthy on the flight, else the realistic model), and scores the wind also as
+where it is healthy on the flight, else the realistic model), ``v-ukf-realistic`` and
+``va-ukf-realistic`` (the UKFs' ``model = "realistic"``: fitted pitot scale, faster wind
+random walk, GPS latency; their state has no room for more), and scores the wind also as
 ``w30``: the 30 s running mean
 of the estimate against that of the true wind (what a user who averages the output gets; a
 perfect tracker of the turbulence scores 0 there, as it should).
@@ -43,7 +45,10 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-FILTERS = ("mekf", "v-ukf", "va-ukf", "mekf-realistic", "mekf-auto")
+FILTERS = (
+    "mekf", "v-ukf", "va-ukf", "mekf-realistic", "mekf-auto", "v-ukf-realistic",
+    "va-ukf-realistic",
+)  # fmt: skip
 PAPER_FILTERS = FILTERS[:3]  #: the paper's three (Table 3)
 MODULES = {
     "mekf": "windcli.filters.mekf",
@@ -51,12 +56,16 @@ MODULES = {
     "va-ukf": "windcli.filters.va_ukf",
     "mekf-realistic": "windcli.filters.mekf",
     "mekf-auto": "windcli.filters.mekf",
+    "v-ukf-realistic": "windcli.filters.v_ukf",
+    "va-ukf-realistic": "windcli.filters.va_ukf",
 }
 #: Config keyword arguments per campaign filter (the paper's defaults otherwise)
 CONFIGS = {
     "mekf": {"model": "paper"},
     "mekf-realistic": {"model": "realistic"},
     "mekf-auto": {"model": "auto"},  # windcli's default: the paper's when healthy, else realistic
+    "v-ukf-realistic": {"model": "realistic"},  # the UKFs' default is the paper's
+    "va-ukf-realistic": {"model": "realistic"},
 }
 #: state group -> (filter state columns, truth columns); ``None``: not in that filter's state
 GROUPS = {

@@ -638,3 +638,27 @@ def test_nan_rows_dropped_and_counted(mod):
 
 if __name__ == "__main__" and sys.argv[1:] == ["--write-reference"]:
     write_reference()
+
+
+@pytest.mark.parametrize("name", ["v-ukf", "va-ukf"])
+def test_realistic_model_divides_the_pitot_by_the_fitted_scale(name):
+    """``model = "realistic"`` for the UKFs: the pitot rows are divided by the batch-fitted
+    scale (0.8 drawn: within 2 %), and on a flight with that pitot and 1 m/s turbulence the
+    wind error after 30 s is under half the paper model's (measured on tuning seed 7: v-ukf
+    1.81 -> 0.60 m/s, va-ukf 1.71 -> 0.45). The paper model stays the default (Table 3's
+    baselines)."""
+    mod = v_ukf if name == "v-ukf" else va_ukf
+    assert mod.Config().model == "paper" and mod.Config().pitot_scale == 1.0
+    r = scenarios.run("fixedwing-survey", seed=7, sensor_errors={"pitot_scale": 0.8,
+                                                                 "turbulence": 1.0})  # fmt: skip
+    f, tr = r.to_flight(), r.truth_stream()
+    prep = mod.prepare(f, None, mod.Config(model="realistic"))
+    assert prep.info["pitot_scale"] == pytest.approx(0.8, rel=0.02)
+    err = {}
+    for model in ("paper", "realistic"):
+        est = runner.run(name, f, None, mod.Config(model=model))
+        m = est["t"] > 30
+        e = np.stack([est[f"wind_{c}"][m] - np.interp(est["t"][m], tr.t, tr[f"wind_{c}"])
+                      for c in "ned"])  # fmt: skip
+        err[model] = float(np.sqrt(np.mean(e**2)))
+    assert err["realistic"] < 0.5 * err["paper"], err

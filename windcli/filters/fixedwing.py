@@ -149,6 +149,10 @@ class FixedWingConfig:
         GPS latency, s: a GPS row stamped t reports the position and velocity of ``t -
         latency``, so (offline, nothing is causal) its rows are re-stamped ``t - latency``.
         ``"auto"``: estimated from the log (:func:`estimate_gps_latency`).
+    pitot_scale : float or "auto"
+        The pitot reads ``pitot_scale`` times the airspeed: its rows are divided by it (a
+        fixed calibration, for the filters without a scale state: the UKFs). ``"auto"``: the
+        batch fit of the whole log (:func:`estimate_airspeed_factor`; 1 when it cannot fit).
     """
 
     sigma_gyro: float = 3e-3
@@ -183,6 +187,7 @@ class FixedWingConfig:
     max_step: float = 0.05
     interpolate_inputs: bool = True
     gps_latency: float | str = 0.0
+    pitot_scale: float | str = 1.0
 
 
 @dataclass
@@ -198,11 +203,40 @@ class UKFConfig(FixedWingConfig):
         ``+- sqrt(n)`` standard deviations with non-negative weights (a tiny alpha would give
         a large negative centre weight and lose positive definiteness), ``beta = 2`` the
         Gaussian kurtosis correction of the centre covariance weight.
+    model : str
+        ``"paper"`` (default) or ``"realistic"``: the defaults of ``sigma_wind``,
+        ``gps_latency``, ``mag_std`` and ``pitot_scale`` left as None (:data:`UKF_PRESETS`).
     """
 
     ukf_alpha: float = 1.0
     ukf_beta: float = 2.0
     ukf_kappa: float = 0.0
+    model: str = "paper"
+    sigma_wind: float | None = None  # type: ignore[assignment]
+    gps_latency: float | str | None = None  # type: ignore[assignment]
+    mag_std: float | None = None  # type: ignore[assignment]
+    pitot_scale: float | str | None = None  # type: ignore[assignment]
+
+    def __post_init__(self):
+        if self.model not in UKF_PRESETS:
+            raise FilterError(f"model must be one of {', '.join(UKF_PRESETS)}, not {self.model!r}")
+        for k, v in UKF_PRESETS[self.model].items():
+            if getattr(self, k) is None:
+                setattr(self, k, v)
+
+
+#: the UKFs' models: ``"paper"`` (default: paper 000's baselines, Table 2), ``"realistic"``
+#: for real sensors within their state (no room for a scale, offset or turbulence state):
+#: the pitot divided by the batch-fitted scale, a wind random walk fast enough for
+#: turbulence, the GPS latency from the log, a magnetometer noise for uncalibrated iron.
+#: On the realistic profile's tuning seeds 0-19 (sigma_wind 0.2 / 0.3 / 0.5 tried): v-ukf
+#: wind 0.69 m/s, NEES 13; va-ukf 0.53 m/s, NEES 11.5 (paper model, seeds 0-9: 2.17, 3811).
+UKF_PRESETS: dict[str, dict] = {
+    "paper": {"sigma_wind": 1e-2, "gps_latency": 0.0, "mag_std": 1e-5, "pitot_scale": 1.0},
+    "realistic": {
+        "sigma_wind": 0.3, "gps_latency": "auto", "mag_std": 4e-5, "pitot_scale": "auto",
+    },
+}  # fmt: skip
 
 
 # ----------------------------------------------------------------------------- numpy helpers
@@ -412,6 +446,25 @@ def prepare_streams(flight, config: FixedWingConfig, nx: int, ne: int) -> Prepar
             else:
                 meas[kind] = rr
 
+    scale, scale_fit = config.pitot_scale, None
+    if isinstance(scale, str):
+        if scale != "auto":
+            raise FilterError(f"pitot_scale must be a number or 'auto', not {scale!r}")
+        scale = 1.0
+        if "pitot" in meas:
+            scale_fit = estimate_airspeed_factor(
+                meas.get("gps_vel"), meas["pitot"], meas.get("alpha"), meas.get("beta"),
+                airspeed_min=config.airspeed_min,
+            )  # fmt: skip
+            scale = 1.0 / scale_fit["factor"]
+            if scale_fit["warning"]:
+                warnings.append(scale_fit["warning"].replace("airspeed_scale0", "pitot_scale"))
+    elif not (math.isfinite(scale) and 0.2 <= scale <= 5.0):
+        raise FilterError(f"pitot_scale must be between 0.2 and 5, not {scale!r}")
+    if scale != 1.0 and "pitot" in meas:
+        meas["pitot"] = meas["pitot"].copy()
+        meas["pitot"][:, 1] /= scale
+
     att = None
     if "attitude" in flight and all(c in flight["attitude"] for c in ("roll", "pitch", "yaw")):
         at = flight["attitude"]
@@ -430,6 +483,8 @@ def prepare_streams(flight, config: FixedWingConfig, nx: int, ne: int) -> Prepar
         "config": config,
         "gps_latency": float(latency),
         "gps_latency_estimate": latency_info,
+        "pitot_scale": float(scale),
+        "pitot_scale_fit": scale_fit,
     }
     inputs = {"t": t, "gyro": gyro, "accel": acc}
     return Prepared(inputs, meas, np.zeros(nx), np.eye(ne), np.zeros(N_PARAMS), info)
