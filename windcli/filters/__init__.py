@@ -15,6 +15,7 @@ FILTERS: dict[str, str] = {
     "va-ukf": "windcli.filters.va_ukf",
     "fw-iekf": "windcli.filters.fw_iekf",
     "fw-ekf": "windcli.filters.fw_ekf",
+    "triangle": "windcli.filters.triangle",
 }
 
 __all__ = ["FILTERS"]

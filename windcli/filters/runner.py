@@ -300,12 +300,13 @@ def run(
         "flight_sha256": flight_sha256(flight),
     }
     if hasattr(mod, "estimate"):  # no loop: the module computes the columns itself
-        cols, units = mod.estimate(flight, calibration, config, start, end)
+        res = mod.estimate(flight, calibration, config, start, end)
+        cols, units = res[0], res[1]  # (a third item: the module's warning lines)
         attrs["measurements"] = {}
         cols = {**cols, "health": np.zeros(len(cols["t"]), np.int32)}
         units = {**units, "health": "1"}
         attrs["health"] = _health.no_updates().report
-        attrs["warnings"] = []
+        attrs["warnings"] = [f"{mod.NAME}: {w}" for w in (res[2] if len(res) > 2 else [])]
         return Stream("estimates", cols, units=units, attrs=attrs)
     prep = mod.prepare(flight, calibration, config)
     tin = prep.inputs["t"]
