@@ -15,6 +15,9 @@ I`` and the paper's Q and R (the filters' defaults). Printed:
   convergence (``t > CONVERGED`` s), the time after which ``RMSE(t)`` (1-s running mean square)
   stays below 1.5x its converged level, and in how many runs the IEKF's converged (and
   transient) error is the lower one.
+
+Beside them ``triangle`` (the direct wind triangle, :mod:`windcli.filters.triangle`) runs on
+the same flights: the baseline the filters must beat.
 """
 
 from __future__ import annotations
@@ -29,6 +32,9 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 FILTERS = ("fw-iekf", "fw-ekf")
+#: run beside them as the bar to beat: the direct wind triangle (its defaults, no window)
+BASELINES = ("triangle",)
+ALL = FILTERS + BASELINES
 DT_GRID = 0.05  # s
 TRANSIENT = 5.0  # s
 CONVERGED = 10.0  # s
@@ -54,13 +60,16 @@ def run_flight(flight, truth, duration):
     n_grid = int(duration / DT_GRID)
     tg = DT_GRID * np.arange(n_grid)
     out = {}
-    for name in FILTERS:
+    for name in ALL:
         a = np.full((n_grid, 3), np.nan)
         try:
-            est = runner.run(name, flight, None, paper_config())
+            est = runner.run(name, flight, None, paper_config() if name in FILTERS else None)
             t = est["t"]
             for k, c in enumerate("ned"):
-                a[:, k] = np.interp(tg, t, est[f"wind_{c}"], right=np.nan) - np.interp(
+                # a filter's rows end where it diverged (NaN after); the triangle's at the
+                # last GPS sample, a fraction of a second before the end: held
+                right = np.nan if name in FILTERS else None
+                a[:, k] = np.interp(tg, t, est[f"wind_{c}"], right=right) - np.interp(
                     tg, truth.t, truth[f"wind_{c}"]
                 )
         except runner.FilterDiverged as e:  # keep NaN: counted as diverged
@@ -70,17 +79,18 @@ def run_flight(flight, truth, duration):
 
 
 def _job(args):
-    seeds, duration = args
+    seeds, duration = args[:2]
     from windcli.sim.scenarios import run_many
 
     flights = run_many("fixedwing-helix", seeds, duration=duration)
     return [run_flight(r.to_flight(), r.truth_stream(), duration) for r in flights]
 
 
-def campaign(n=20, duration=60.0, workers=None, progress=None, batch=5):
-    """Run the campaign; dict filter -> (n, n_grid, 3) wind errors (runs stacked)."""
+def campaign(n=20, duration=60.0, workers=None, progress=None, batch=5, first_seed=0):
+    """Run the campaign; dict filter -> (n, n_grid, 3) wind errors (runs stacked). Seeds
+    ``first_seed`` .. ``first_seed + n - 1`` (tune on 0-99, report on 1000 and up)."""
     workers = workers or os.cpu_count() or 1
-    seeds = list(range(n))
+    seeds = list(range(first_seed, first_seed + n))
     jobs = [(seeds[i : i + batch], duration) for i in range(0, n, batch)]
     per_run = []
     if workers == 1:
@@ -94,7 +104,7 @@ def campaign(n=20, duration=60.0, workers=None, progress=None, batch=5):
                 per_run.extend(r)
                 if progress:
                     progress(len(per_run), n)
-    return {f: np.stack([r[f] for r in per_run]) for f in FILTERS}
+    return {f: np.stack([r[f] for r in per_run]) for f in ALL}
 
 
 def summarise(res) -> dict:
@@ -137,17 +147,18 @@ def summarise(res) -> dict:
 
 def format_report(s) -> str:
     lines = ["Fig. 3 shape: wind RMS error (3-D, m/s) over the runs vs time"]
-    lines.append(f"{'t (s)':>7} " + " ".join(f"{f:>8}" for f in FILTERS))
+    names = [f for f in ALL if f in s]
+    lines.append(f"{'t (s)':>7} " + " ".join(f"{f:>8}" for f in names))
     for tt in TIMES:
         k = int(round(tt / DT_GRID))
         if k < len(s[FILTERS[0]]["rmse_t"]):
-            lines.append(f"{tt:7.1f} " + " ".join(f"{s[f]['rmse_t'][k]:8.2f}" for f in FILTERS))
+            lines.append(f"{tt:7.1f} " + " ".join(f"{s[f]['rmse_t'][k]:8.2f}" for f in names))
     lines.append("")
     lines.append(
         f"{'filter':8} {'0-' + format(TRANSIENT, 'g') + ' s N/E/D':>20} "
         f"{'>' + format(CONVERGED, 'g') + ' s N/E/D':>20} {'3-D':>6} {'t_conv':>7} {'div':>4}"
     )
-    for f in FILTERS:
+    for f in names:
         r = s[f]
         tr = "/".join(f"{v:.2f}" for v in r["transient"])
         cv = "/".join(f"{v:.2f}" for v in r["converged"])
@@ -189,7 +200,7 @@ def save_plot(s, path, t_max=None):
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 4))
-    for f in FILTERS:
+    for f in (f for f in ALL if f in s):
         r = s[f]["rmse_t"]
         t = DT_GRID * np.arange(len(r))
         ax.semilogy(t, r, label=f.upper().replace("FW-", ""))
@@ -211,20 +222,27 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--plot", default=None, help="write Fig. 3 as a PNG here (and print ASCII)")
+    ap.add_argument(
+        "--seed0", type=int, default=0, help="first seed (tune on 0-99, report on 1000 and up)"
+    )
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
 
     def progress(i, n):
         print(f"\r  {i}/{n} flights", end="", file=sys.stderr, flush=True)
 
-    s = summarise(campaign(a.n, a.duration, a.workers, progress))
+    s = summarise(campaign(a.n, a.duration, a.workers, progress, first_seed=a.seed0))
     print(file=sys.stderr)
     print(format_report(s))
     if a.plot:
         print(ascii_plot(s))
         save_plot(s, a.plot)
         print(f"wrote {a.plot}")
-    print(f"({a.n} flights of {a.duration:g} s, {time.perf_counter() - t0:.0f} s)")
+    kind = "tuning" if a.seed0 + a.n <= 100 else ("report" if a.seed0 >= 1000 else "mixed")
+    print(
+        f"({a.n} flights of {a.duration:g} s, seeds {a.seed0}-{a.seed0 + a.n - 1} ({kind} "
+        f"seeds), {time.perf_counter() - t0:.0f} s)"
+    )
     return 0
 
 

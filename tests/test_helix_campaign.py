@@ -36,6 +36,10 @@ def test_campaign_fast():
     text = hc.format_report(s)
     assert "Fig. 3 shape" in text and "fw-iekf" in text
     assert "i = fw-iekf" in hc.ascii_plot(s)
+    # the baseline beside them: the helix's turbulence (sigma 3 m/s per axis, ~5.2 m/s 3-D)
+    # is what predicting the mean wind scores; the direct triangle tracks it (measured ~1.0)
+    assert s["triangle"]["diverged"] == 0 and s["triangle"]["converged_3d"] < 2.0
+    assert "triangle" in text
 
 
 @pytest.mark.slow

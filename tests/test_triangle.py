@@ -64,8 +64,8 @@ def helix():
 
 def test_tracks_the_helix_turbulence(helix):
     """sigma 3 m/s turbulence: predicting the mean wind scores the wind's std (~3 m/s); the
-    triangle must do better than 0.3 x that per component (measured 0.17 / 0.20 / 0.14 m/s),
-    with a NEES (3 dof) in 1-6 under the simulator's own sensor noise (measured 3.1)."""
+    triangle must do better than 0.3 x that per component (measured 0.23 / 0.24 / 0.48 m/s),
+    with a NEES (3 dof) in 1-6 under the simulator's own sensor noise (measured 3.6)."""
     f, tr = helix
     assert "triangle" in FILTERS
     est = runner.run("triangle", f, None, HELIX_NOISE)

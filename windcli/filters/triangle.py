@@ -8,13 +8,15 @@ latency is removed)::
 ``V`` the airspeed stream (the pitot's, read as the airspeed magnitude; a pitot along the
 body x axis reads ``V cos a cos b`` instead, 0.3 % less at 4 deg of alpha), ``a, b`` the
 angle of attack and sideslip (aerodynamic definitions, rad), ``R`` body FRD -> NED from the
-autopilot's attitude. Without a window (``Config.window = 0``, the default) the rows are
-the GPS samples, the faster streams interpolated there. With a window the rows are the
-airspeed samples (the GPS velocity interpolated) and the wind is their centred running mean
-over ``window`` s: a low-pass that trades the vanes' noise against the turbulence it smooths
-away. Measured (seeds 0-1): on the helix (sigma 3 m/s turbulence) window 0 gives 0.18 /
-0.19 / 0.14 m/s (N/E/D) and 1 s gives 2.1-2.3 m/s; on the calm survey with its 0.1 rad
-vanes window 0 gives 0.8 / 1.4 / 1.5 m/s and 1 s 0.19 / 0.23 / 0.22 m/s.
+autopilot's attitude. The rows are the airspeed samples, the GPS velocity and the other
+streams interpolated there (the helix's turbulence decorrelates in 0.3 s, faster than a
+5 Hz GPS: rows at the GPS rate, interpolated in between, scored 3 m/s). With ``Config.window``
+> 0 the wind is the centred running mean over that many seconds: a low-pass that trades the
+vanes' noise against the turbulence it smooths away. Measured (seeds 0-1): on the helix
+(sigma 3 m/s turbulence) window 0 gives 0.23 / 0.25 / 0.49 m/s (N/E/D; the vertical from
+the interpolated GPS climb rate in the helix's pull-ups) and 1 s gives 2.1-2.3 m/s; on the
+calm survey with its 0.1 rad vanes window 0 gives 0.8 / 1.3 / 1.5 m/s and 1 s 0.19 / 0.23 /
+0.22 m/s.
 
 Missing sensors, stated in the output's warnings:
 
@@ -29,7 +31,9 @@ The std of each component is propagated to first order from independent errors::
 
     d w = d v - (R v_a / V) dV - R (dv_a/da) da - R (dv_a/db) db + S(R v_a) d theta
 
-(``S`` the cross-product matrix; ``d theta`` the attitude error as a small NED rotation,
+plus the GPS velocity's interpolation error between its samples (a std of 1/4 of its second
+difference: twice the bound of a parabola's, for the noise and the jerk) (``S`` the
+cross-product matrix; ``d theta`` the attitude error as a small NED rotation,
 ``R+ = exp(S(d theta)) R``, whose covariance is taken as ``diag(roll, pitch, yaw std^2)``).
 White sensor noise (GPS velocity, airspeed, vanes) is divided by the square root of the
 samples averaged in the window; the attitude error is a bias of
@@ -197,15 +201,11 @@ def estimate(flight, calibration, config: Config, start=None, end=None):
     Vraw = np.asarray(ar["airspeed"], dtype=np.float64)
     att = flight["attitude"]
     t_att = np.asarray(att.t, dtype=np.float64)
-    # the output rows: without a window the GPS samples (exact there; the faster streams
-    # interpolated), with one the airspeed samples (GPS interpolated), inside every span
-    lo, hi = max(tg[0], t_att[0], ta[0]), min(tg[-1], t_att[-1], ta[-1])
-    if config.window > 0:
-        keep = np.isfinite(Vraw) & (ta >= lo) & (ta <= hi)
-        t, V = ta[keep], Vraw[keep]
-    else:
-        t = tg[(tg >= lo) & (tg <= hi)]
-        V = _at(ta, Vraw, t)
+    # the output rows: the airspeed samples inside every span (the GPS velocity interpolated:
+    # turbulence decorrelates faster than the GPS rate)
+    lo, hi = max(tg[0], t_att[0]), min(tg[-1], t_att[-1])
+    keep = np.isfinite(Vraw) & (ta >= lo) & (ta <= hi)
+    t, V = ta[keep], Vraw[keep]
     if start is not None:
         keep2 = t >= start
         t, V = t[keep2], V[keep2]
@@ -215,6 +215,11 @@ def estimate(flight, calibration, config: Config, start=None, end=None):
     if len(t) < 2:
         raise FilterError("no airspeed sample inside the GPS and attitude spans and time range")
     v = np.stack([np.interp(t, tg, vg[:, i]) for i in range(3)], -1)
+    # the linear interpolation's error between GPS samples: a parabola's is up to 1/8 of the
+    # second difference (pull-ups give metres per second); 1/4 taken as its std
+    d2 = np.zeros_like(vg)
+    d2[1:-1] = np.abs(vg[2:] - 2 * vg[1:-1] + vg[:-2])
+    interp_var = np.stack([np.interp(t, tg, d2[:, i]) for i in range(3)], -1) ** 2 / 16.0
     roll = _at(t_att, np.asarray(att["roll"], dtype=np.float64), t)
     pitch = _at(t_att, np.asarray(att["pitch"], dtype=np.float64), t)
     yaw = _at(t_att, np.unwrap(np.asarray(att["yaw"], dtype=np.float64)), t)
@@ -262,6 +267,7 @@ def estimate(flight, calibration, config: Config, start=None, end=None):
     if use.sum() < 2:
         raise FilterError(f"no airspeed sample above {config.airspeed_min:g} m/s in the time range")
     t, w, jV, ja, jb, jt = t[use], w[use], jV[use], ja[use], jb[use], jt[use]
+    interp_var = interp_var[use]
     std_a, std_b = std_a[use], std_b[use]
     k = max(1, int(round(config.window * _rate(t)))) if config.window > 0 else 1
     w, n = running_mean(w, k)
@@ -273,7 +279,7 @@ def estimate(flight, calibration, config: Config, start=None, end=None):
     # correlated over the window, not averaged: the attitude's error, the missing vanes' std
     Sig = np.array([config.roll_std, config.pitch_std, config.yaw_std]) ** 2
     var += np.einsum("nij,j,nij->ni", jt, Sig, jt)
-    var += ja**2 * (std_a**2)[:, None] + jb**2 * (std_b**2)[:, None]
+    var += ja**2 * (std_a**2)[:, None] + jb**2 * (std_b**2)[:, None] + interp_var
     std = np.sqrt(var)
     cols = {"t": t}
     units = {}
