@@ -415,3 +415,33 @@ def test_cli_estimate_and_compare(tmp_path):
         got = (v[3], v[5], v[7], v[9])
         for g, m in zip(got, ref, strict=True):
             assert g < 1.5 * m, (name, got)
+
+
+#: the helix simulator's sensor errors as R (GPS ~1 m, probe 0.1 m/s, attitude and gyro
+#: 0.005) and the gust drive (se3wind.Config.q_gust): the diagnosis of the paper model's
+#: NIS ~1e4 (GPS) and ~3e4 (probe) on this helix
+GUST = dict(gps_pos_std=(1.0, 1.0, 1.0), vr_std=0.1, attitude_std=0.005, gyro_std=0.005)
+
+
+@pytest.mark.parametrize("name", ["fw-iekf", "fw-ekf"])
+def test_gust_drive_lets_the_filter_track_turbulence(helix_flight, name):
+    """Eq. 1c moves v_r only by forces, so a gust (the wind changing, the ground velocity not
+    yet) is a probe innovation the paper's model cannot explain: it predicts the mean wind
+    (RMSE ~ the wind's std, ~3 m/s per axis here). With ``q_gust`` the wind drive moves v_r
+    by -R^T n_w and the probe updates the wind through that correlation. Bounds derived from
+    the useless answer: the mean wind scores 1.0 x std; with the drive the error must be
+    under 0.35 x std per axis (measured on report seeds 1000-1009: 0.63 / 0.71 / 0.71 m/s
+    against 2.95 / 3.21 / 3.78 without; NEES 6.0; probe NIS/dim 1.46)."""
+    f, tr = helix_flight
+    out = {}
+    for label, kw in (("paper", {}), ("gust", {**GUST, "q_gust": 8.0})):
+        est = runner.run(name, f, None, se3wind.Config(**kw))
+        m = est["t"] > 10
+        e = np.stack([est[f"wind_{c}"][m] - np.interp(est["t"][m], tr.t, tr[f"wind_{c}"])
+                      for c in "ned"])  # fmt: skip
+        out[label] = (np.sqrt(np.mean(e**2, axis=1)), est.attrs["measurements"])
+    wstd = np.array([np.std(np.asarray(tr[f"wind_{c}"])[np.asarray(tr.t) > 10]) for c in "ned"])
+    assert np.all(out["paper"][0] > 0.7 * wstd), (out["paper"][0], wstd)
+    assert np.all(out["gust"][0] < 0.35 * wstd), (out["gust"][0], wstd)
+    air = out["gust"][1]["airdata"]
+    assert 0.3 < air["mean_nis"] / air["dim"] < 3.0, air

@@ -163,7 +163,8 @@ P_G, P_INERTIA, P_IINV = 0, 1, 10
 P_QPOS, P_QATT, P_QVR, P_QOM, P_QWIND = 19, 20, 21, 22, 23
 P_RPOS, P_RATT, P_RVR, P_ROM = 24, 27, 28, 29
 P_GATE, P_MAXSTEP, P_MODE, P_GATE_RECOVER, P_GATE_START = 30, 34, 35, 36, 37
-N_PARAMS = 38
+P_GUST = 38  # q_gust: the wind drive that also moves v_r (-R^T n_w), m/s/sqrt(s)
+N_PARAMS = 39
 
 #: the MTD2 of paper 002 Appendix A, Table 1 (kg, kg m^2); also calibration/mtd2.toml
 MTD2_PROFILE = {"mass": 3.311, "Ixx": 0.319, "Iyy": 0.267, "Izz": 0.471, "Ixz": 0.024}
@@ -193,6 +194,10 @@ class Config:
         On omega (rad/s/sqrt(s)), sigma_omega = 0.001.
     q_wind : float
         Wind random walk (m/s/sqrt(s)), sigma_Vw = 0.05.
+    q_gust : float
+        A second wind drive, m/s/sqrt(s), that moves the air velocity too (``v_r`` by
+        ``-R^T n_w``: a gust changes the air-relative velocity before any force acts; eq. 1c
+        holds only for a constant wind). 0: the paper's model.
     gps_pos_std : tuple
         GPS position noise N, E, D (m); sigma_v = 0.01.
     attitude_std, vr_std, gyro_std : float
@@ -237,6 +242,7 @@ class Config:
     q_vr: float = 0.01
     q_omega: float = 0.001
     q_wind: float = 0.05
+    q_gust: float = 0.0
     gps_pos_std: tuple[float, float, float] = (0.01, 0.01, 0.01)
     attitude_std: float = 0.01
     vr_std: float = 0.01
@@ -310,6 +316,7 @@ def params_array(config: Config, mode: int, inertia=None) -> np.ndarray:
     p[P_MODE] = mode
     p[P_GATE_RECOVER] = config.gate_recover
     p[P_GATE_START] = config.gate_start
+    p[P_GUST] = config.q_gust
     return p
 
 
@@ -764,6 +771,19 @@ def _propagate(xs, P, fa, ma, p, dt, mode, F, Y, nzc, nnz, R, M, wk):
         if q != 0.0:
             for i in range(3):
                 P[3 * b + i, 3 * b + i] += q
+    qg = p[P_GUST] ** 2 * dt
+    if qg != 0.0:
+        # a gust n_w changes the wind and, the ground velocity unchanged, the air velocity by
+        # -R^T n_w: the drive of (dv, dV) is correlated (dv NED in the invariant mode, -n_w;
+        # body in the conventional one, -R_hat^T n_w), upper triangle
+        for i in range(3):
+            P[6 + i, 6 + i] += qg
+            P[12 + i, 12 + i] += qg
+            for j in range(3):
+                c = -qg if mode == MODE_INVARIANT and i == j else 0.0
+                if mode != MODE_INVARIANT:
+                    c = -qg * R[j, i]
+                P[6 + i, 12 + j] += c
     for i in range(NE):
         for k in range(i + 1, NE):
             P[k, i] = P[i, k]
