@@ -8,7 +8,7 @@ import pytest
 
 from windcli.filters import FILTERS, runner
 from windcli.filters import triangle as T
-from windcli.flight import Stream
+from windcli.flight import Flight, Stream
 from windcli.geometry import euler_to_rotmat
 from windcli.sim import scenarios
 
@@ -56,6 +56,17 @@ def _errors(est, tr, skip=5.0):
     return np.sqrt(np.mean(e**2, axis=0)), float(np.mean(np.sum((e / s) ** 2, axis=1)))
 
 
+def _copy(flight, drop):
+    """The flight without stream ``drop[0]`` (``drop[1]`` None) or its column ``drop[1]``."""
+    out = Flight(meta=flight.meta)
+    for name, st in flight.streams.items():
+        if name == drop[0] and drop[1] is None:
+            continue
+        cols = {k: v for k, v in st.columns.items() if not (name == drop[0] and k == drop[1])}
+        out.add(Stream(name, cols, st.units, st.attrs))
+    return out
+
+
 @pytest.fixture(scope="module")
 def helix():
     r = scenarios.run("fixedwing-helix", seed=3)
@@ -94,15 +105,11 @@ def test_alpha_only_and_no_vanes_run_and_say_so(helix):
     pitch and the flight-path angle. Both run, warn, and keep their std honest (the
     turbulence's sideslip is then an error the std covers: NEES measured 5.5 and 15)."""
     f, tr = helix
-    aa = f["air_angles"]
-    g = scenarios.run("fixedwing-helix", seed=3).to_flight()
-    del g.streams["air_angles"]
-    g.add(Stream("air_angles", {"t": aa.t, "alpha": aa["alpha"]}, {"t": "s", "alpha": "rad"}))
+    g = _copy(f, drop=("air_angles", "beta"))
     est = runner.run("triangle", g, None, HELIX_NOISE)
     assert any("no sideslip vane" in w for w in est.attrs["warnings"])
     rmse_a, _ = _errors(est, tr)
-    del g.streams["air_angles"]
-    est0 = runner.run("triangle", g, None, HELIX_NOISE)
+    est0 = runner.run("triangle", _copy(f, drop=("air_angles", None)), None, HELIX_NOISE)
     assert any("no alpha vane" in w for w in est0.attrs["warnings"])
     rmse0, _ = _errors(est0, tr)
     full, _ = _errors(runner.run("triangle", f, None, HELIX_NOISE), tr)
