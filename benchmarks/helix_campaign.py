@@ -32,10 +32,30 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 FILTERS = ("fw-iekf", "fw-ekf")
-#: run beside them as the bar to beat: the direct wind triangle (its defaults, no window)
-BASELINES = ("triangle",)
+#: run beside them: the direct wind triangle (its defaults, no window), the bar to beat, and
+#: fw-iekf with the gust drive (se3wind.Config.q_gust) and R matched to the helix's sensors
+#: (GPS 1 m, probe 0.1 m/s, attitude and gyro 0.005; q_omega 0.1 for the differentiated
+#: moment), from the paper's initial estimate too
+BASELINES = ("triangle", "fw-iekf-gust")
 ALL = FILTERS + BASELINES
-DT_GRID = 0.05  # s
+GUST = dict(
+    gps_pos_std=(1.0, 1.0, 1.0), vr_std=0.1, attitude_std=0.005, gyro_std=0.005, q_gust=8.0,
+    q_omega=0.1,
+)  # fmt: skip
+
+
+def _spec(label):
+    """(filter name, Config or None) of a campaign column."""
+    from windcli.filters import se3wind
+
+    if label in FILTERS:
+        return label, paper_config()
+    if label == "fw-iekf-gust":
+        return "fw-iekf", se3wind.Config(**{**paper_config().__dict__, **GUST})
+    return label, None
+
+
+DT_GRID = 0.02  # s: the probe (airdata) rate of the helix: scored where it measures
 TRANSIENT = 5.0  # s
 CONVERGED = 10.0  # s
 TIMES = (0.0, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 40.0)
@@ -63,7 +83,7 @@ def run_flight(flight, truth, duration):
     for name in ALL:
         a = np.full((n_grid, 3), np.nan)
         try:
-            est = runner.run(name, flight, None, paper_config() if name in FILTERS else None)
+            est = runner.run(*_spec(name)[:1], flight, None, _spec(name)[1])
             t = est["t"]
             for k, c in enumerate("ned"):
                 # a filter's rows end where it diverged (NaN after); the triangle's at the

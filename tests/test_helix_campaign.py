@@ -40,6 +40,10 @@ def test_campaign_fast():
     # is what predicting the mean wind scores; the direct triangle tracks it (measured ~1.0)
     assert s["triangle"]["diverged"] == 0 and s["triangle"]["converged_3d"] < 2.0
     assert "triangle" in text
+    # fw-iekf with the gust drive tracks it too (report seeds 1000-1019: 0.43 m/s 3-D after
+    # 10 s against the paper model's 5.78 and the triangle's 0.62)
+    g = s["fw-iekf-gust"]
+    assert g["diverged"] == 0 and g["converged_3d"] < min(2.0, 0.3 * s["fw-iekf"]["converged_3d"])
 
 
 @pytest.mark.slow
