@@ -258,6 +258,12 @@ def test_profile_toml_agrees_with_config_defaults(tmp_path):
         se3wind.inertia_matrix(se3wind.Config(profile=str(bad)))
 
 
+#: the helix simulator's sensor errors as R (GPS ~1 m, probe 0.1 m/s, attitude and gyro
+#: 0.005) and the gust drive (se3wind.Config.q_gust): the diagnosis of the paper model's
+#: NIS ~1e4 (GPS) and ~3e4 (probe) on this helix
+GUST = dict(gps_pos_std=(1.0, 1.0, 1.0), vr_std=0.1, attitude_std=0.005, gyro_std=0.005)
+
+
 # ----------------------------------------------------------------------------- flights
 @pytest.fixture(scope="module")
 def helix_flight():
@@ -282,8 +288,30 @@ def test_missing_air_angles_named(helix_flight, name):
     f, _ = helix_flight
     with pytest.raises(runner.FilterError, match="air_angles"):
         runner.run(name, _without(f, "air_angles"), None)
+    with pytest.raises(runner.FilterError, match="lacks alpha"):
+        runner.run(name, _without(f, "air_angles", "alpha"), None)
+    # without a sideslip vane only when told to refuse (beta_missing_std = None)
     with pytest.raises(runner.FilterError, match="lacks beta"):
-        runner.run(name, _without(f, "air_angles", "beta"), None)
+        runner.run(name, _without(f, "air_angles", "beta"), None,
+                   se3wind.Config(beta_missing_std=None))  # fmt: skip
+
+
+@pytest.mark.parametrize("name", MODS)
+def test_alpha_only_runs_and_says_so(helix_flight, name):
+    """Most airframes have no sideslip vane: beta = 0 with a 3 deg std (the body-y noise
+    widened by V x 3 deg, 1.05 m/s at 20 m/s), said in the warnings. On this helix (its
+    turbulence gives sideslips of several degrees) with the gust drive: 1.6 / 2.2 / 1.1 m/s
+    measured, the probe NIS/dim 1.0; bound: better than the mean wind (1.0 x std) and a
+    consistent probe NIS (0.3-3 x dim)."""
+    f, tr = helix_flight
+    est = runner.run(name, _without(f, "air_angles", "beta"), None, se3wind.Config(**GUST,
+                     q_gust=8.0, q_omega=0.1))  # fmt: skip
+    assert any("no sideslip vane" in w for w in est.attrs["warnings"])
+    rmse = _wind_rmse(est, tr, 10.0)
+    wstd = np.array([np.std(np.asarray(tr[f"wind_{c}"])[np.asarray(tr.t) > 10]) for c in "ned"])
+    assert np.all(rmse < 0.8 * wstd), (rmse, wstd)
+    air = est.attrs["measurements"]["airdata"]
+    assert 0.3 < air["mean_nis"] / air["dim"] < 3.0, air
 
 
 def _wind_rmse(est, tr, t_after):
@@ -415,12 +443,6 @@ def test_cli_estimate_and_compare(tmp_path):
         got = (v[3], v[5], v[7], v[9])
         for g, m in zip(got, ref, strict=True):
             assert g < 1.5 * m, (name, got)
-
-
-#: the helix simulator's sensor errors as R (GPS ~1 m, probe 0.1 m/s, attitude and gyro
-#: 0.005) and the gust drive (se3wind.Config.q_gust): the diagnosis of the paper model's
-#: NIS ~1e4 (GPS) and ~3e4 (probe) on this helix
-GUST = dict(gps_pos_std=(1.0, 1.0, 1.0), vr_std=0.1, attitude_std=0.005, gyro_std=0.005)
 
 
 @pytest.mark.parametrize("name", ["fw-iekf", "fw-ekf"])

@@ -164,7 +164,8 @@ P_QPOS, P_QATT, P_QVR, P_QOM, P_QWIND = 19, 20, 21, 22, 23
 P_RPOS, P_RATT, P_RVR, P_ROM = 24, 27, 28, 29
 P_GATE, P_MAXSTEP, P_MODE, P_GATE_RECOVER, P_GATE_START = 30, 34, 35, 36, 37
 P_GUST = 38  # q_gust: the wind drive that also moves v_r (-R^T n_w), m/s/sqrt(s)
-N_PARAMS = 39
+P_RVRY = 39  # std of the probe's body-y component (vr_std, or larger without a beta vane)
+N_PARAMS = 40
 
 #: the MTD2 of paper 002 Appendix A, Table 1 (kg, kg m^2); also calibration/mtd2.toml
 MTD2_PROFILE = {"mass": 3.311, "Ixx": 0.319, "Iyy": 0.267, "Izz": 0.471, "Ixz": 0.024}
@@ -200,6 +201,10 @@ class Config:
         holds only for a constant wind). 0: the paper's model.
     gps_pos_std : tuple
         GPS position noise N, E, D (m); sigma_v = 0.01.
+    beta_missing_std : float or None
+        Without a sideslip vane: beta = 0 in the probe's v_r and this std (rad) on it (the
+        body-y noise becomes ``hypot(vr_std, V beta_missing_std)``), said in the warnings;
+        None: refuse such a log.
     attitude_std, vr_std, gyro_std : float
         Noise of the attitude (rad, isotropic rotation vector), v_r (m/s) and gyro (rad/s)
         measurements; sigma_v = 0.01 each.
@@ -246,6 +251,7 @@ class Config:
     gps_pos_std: tuple[float, float, float] = (0.01, 0.01, 0.01)
     attitude_std: float = 0.01
     vr_std: float = 0.01
+    beta_missing_std: float | None = math.radians(3.0)
     gyro_std: float = 0.01
     p0_std: tuple[float, float, float, float, float] = (1.0, 1.0, 1.0, 1.0, 1.0)
     use_gps: bool = True
@@ -317,6 +323,7 @@ def params_array(config: Config, mode: int, inertia=None) -> np.ndarray:
     p[P_GATE_RECOVER] = config.gate_recover
     p[P_GATE_START] = config.gate_start
     p[P_GUST] = config.q_gust
+    p[P_RVRY] = config.vr_std
     return p
 
 
@@ -368,21 +375,29 @@ def _stack(stream, cols):
     return np.stack([np.asarray(stream[c], dtype=np.float64) for c in cols], -1)
 
 
-def airdata_vr(flight) -> np.ndarray:
+def airdata_vr(flight, beta_missing_std=None) -> np.ndarray:
     """``(t, v_r)`` rows from the probe: airspeed and both air angles (eq. 4's v_r).
 
     ``v_r = V (cos a cos b, sin b, sin a cos b)`` (body FRD, alpha = atan(w/u), beta =
     asin(v/V)); the airspeed is interpolated to the air-angle times, and an angle sample
-    farther than two airspeed intervals from any airspeed sample is dropped.
+    farther than two airspeed intervals from any airspeed sample is dropped. Without a beta
+    column and with ``beta_missing_std`` (rad) given, beta = 0 (the caller widens the body-y
+    noise by ``V beta_missing_std``).
     """
     ang = flight["air_angles"]
-    if "alpha" not in ang or "beta" not in ang:
+    no_beta = "beta" not in ang and "alpha" in ang and beta_missing_std is not None
+    if "alpha" not in ang or ("beta" not in ang and not no_beta):
         miss = " and ".join(c for c in ("alpha", "beta") if c not in ang)
         raise FilterError(
-            f"fw filters need both air angles: the air_angles stream lacks {miss} "
-            "(v_r = V (cos a cos b, sin b, sin a cos b) needs alpha and beta)"
+            f"fw filters need the air angles: the air_angles stream lacks {miss} "
+            "(v_r = V (cos a cos b, sin b, sin a cos b) needs alpha, and beta unless "
+            "beta_missing_std is set)"
         )
-    ab = _stack(ang, ("alpha", "beta"))
+    if no_beta:
+        a_only = _stack(ang, ("alpha",))
+        ab = np.column_stack([a_only[:, 0], np.zeros(len(a_only))])
+    else:
+        ab = _stack(ang, ("alpha", "beta"))
     ta = np.asarray(ang.t, dtype=np.float64)
     asp = flight["airspeed"]
     tv = np.asarray(asp.t, dtype=np.float64)
@@ -450,7 +465,7 @@ def prepare(flight, calibration, config: Config, mode: int) -> Prepared:
     raw = {
         "gps_pos": np.column_stack([tg, pos]),
         "attitude": attitude_quat(flight),
-        "airdata": airdata_vr(flight),
+        "airdata": airdata_vr(flight, config.beta_missing_std),
         "gyro": np.column_stack([t_imu, gyro]),
     }
     use = {
@@ -472,8 +487,18 @@ def prepare(flight, calibration, config: Config, mode: int) -> Prepared:
         gv = np.column_stack([gps.t] + [gps[f"vel_{c}"] for c in "ned"]).astype(np.float64)
         gv = gv[np.all(np.isfinite(gv), axis=1)]
     info = {"dropped": dropped, "raw": raw, "gps_v": gv, "mode": int(mode), "inertia": inertia}
-    prep = Prepared({"t": t, "f_a": f_a, "m_a": m_a}, meas, np.zeros(NX), np.eye(NE),
-                    params_array(config, mode, inertia))  # fmt: skip
+    params = params_array(config, mode, inertia)
+    info["warnings"] = []
+    if "beta" not in flight["air_angles"] and len(raw["airdata"]):
+        # beta = 0: the body-y air velocity V sin(beta) is unknown to V beta_missing_std
+        v_med = float(np.median(np.linalg.norm(raw["airdata"][:, 1:4], axis=1)))
+        params[P_RVRY] = math.hypot(config.vr_std, v_med * config.beta_missing_std)
+        info["warnings"].append(
+            f"no sideslip vane: beta = 0 in the probe's v_r, its body-y std "
+            f"{params[P_RVRY]:.2f} m/s (beta_missing_std "
+            f"{math.degrees(config.beta_missing_std):.1f} deg at {v_med:.1f} m/s)"
+        )
+    prep = Prepared({"t": t, "f_a": f_a, "m_a": m_a}, meas, np.zeros(NX), np.eye(NE), params)
     prep.info = info
     prep.x0 = initial_state(prep, float(t[0]), config)
     return prep
@@ -805,6 +830,12 @@ def _update(xs, P, k, y, p, gate, innov_out, mode, R, U, wk, Si):
     else:
         r0 = p[P_RATT + k - 2] ** 2
         r1 = r2 = r0
+    # the probe without a beta vane: a wider body-y noise, ry, about the body y axis c
+    # (NED in the invariant innovation R_hat (y - v_hat): r0 I + (ry - r0) c c^T)
+    dry = p[P_RVRY] ** 2 - r0 if k == 3 else 0.0
+    c_0, c_1, c_2 = 0.0, 1.0, 0.0
+    if dry != 0.0 and mode == MODE_INVARIANT:
+        c_0, c_1, c_2 = R[0, 1], R[1, 1], R[2, 1]
     for i in range(3):
         innov_out[i] = z[i]
     PHt, K, Yh, KR = U[:, 0:3], U[:, 3:6], U[:, 6:9], U[:, 9:12]
@@ -817,6 +848,11 @@ def _update(xs, P, k, y, p, gate, innov_out, mode, R, U, wk, Si):
     Sm[0] += r0
     Sm[4] += r1
     Sm[8] += r2
+    cv = (c_0, c_1, c_2)
+    if dry != 0.0:
+        for i in range(3):
+            for j in range(3):
+                Sm[3 * i + j] += dry * cv[i] * cv[j]
     Sinv = Si
     det = _inv3_into(Sm, Sinv)
     if not (det > 0.0) or not np.isfinite(det):
@@ -837,6 +873,11 @@ def _update(xs, P, k, y, p, gate, innov_out, mode, R, U, wk, Si):
                 K[i, 0] * P[c0, c0 + j] + K[i, 1] * P[c0 + 1, c0 + j] + K[i, 2] * P[c0 + 2, c0 + j]
             )
         KR[i, 0], KR[i, 1], KR[i, 2] = K[i, 0] * r0, K[i, 1] * r1, K[i, 2] * r2
+        if dry != 0.0:
+            kc = dry * (K[i, 0] * c_0 + K[i, 1] * c_1 + K[i, 2] * c_2)
+            KR[i, 0] += kc * c_0
+            KR[i, 1] += kc * c_1
+            KR[i, 2] += kc * c_2
     for i in range(NE):
         xi[i] = K[i, 0] * z[0] + K[i, 1] * z[1] + K[i, 2] * z[2]
     _retract_into(xs, xi, mode, R)
