@@ -467,3 +467,19 @@ def test_gust_drive_lets_the_filter_track_turbulence(helix_flight, name):
     assert np.all(out["gust"][0] < 0.35 * wstd), (out["gust"][0], wstd)
     air = out["gust"][1]["airdata"]
     assert 0.3 < air["mean_nis"] / air["dim"] < 3.0, air
+
+
+@pytest.mark.parametrize("name", MODS)
+def test_realistic_preset_tracks_and_is_consistent(helix_flight, name):
+    """``model = "realistic"`` (se3wind.SE3_PRESETS: the gust drive, a metre of GPS, a
+    0.5 m/s probe): under 0.35 x the wind's std per axis (the mean wind scores 1.0 x) and
+    every kind's mean NIS within 0.3-3 x its dimension (the paper model: 100-30000 x)."""
+    f, tr = helix_flight
+    cfg = se3wind.Config(model="realistic")
+    assert cfg.q_gust > 0 and se3wind.Config().q_gust == 0.0
+    est = runner.run(name, f, None, cfg)
+    rmse = _wind_rmse(est, tr, 10.0)
+    wstd = np.array([np.std(np.asarray(tr[f"wind_{c}"])[np.asarray(tr.t) > 10]) for c in "ned"])
+    assert np.all(rmse < 0.35 * wstd), (rmse, wstd)
+    for kind, m in est.attrs["measurements"].items():
+        assert 0.3 < m["mean_nis"] / m["dim"] < 3.0, (kind, m)

@@ -187,6 +187,10 @@ class Config:
 
     Attributes
     ----------
+    model : str
+        ``"paper"`` (default) or ``"realistic"``: the defaults of ``q_omega``, ``q_gust``,
+        ``gps_pos_std``, ``attitude_std``, ``vr_std``, ``gyro_std`` left as None
+        (:data:`SE3_PRESETS`).
     q_pos, q_att : float
         Process noise on position (m/sqrt(s)) and attitude (rad/sqrt(s)); 0 in Section 5.
     q_vr : float
@@ -242,17 +246,18 @@ class Config:
         Longest propagation step (s).
     """
 
+    model: str = "paper"
     q_pos: float = 0.0
     q_att: float = 0.0
     q_vr: float = 0.01
-    q_omega: float = 0.001
+    q_omega: float | None = None  # type: ignore[assignment]
     q_wind: float = 0.05
-    q_gust: float = 0.0
-    gps_pos_std: tuple[float, float, float] = (0.01, 0.01, 0.01)
-    attitude_std: float = 0.01
-    vr_std: float = 0.01
+    q_gust: float | None = None  # type: ignore[assignment]
+    gps_pos_std: tuple[float, float, float] | None = None  # type: ignore[assignment]
+    attitude_std: float | None = None  # type: ignore[assignment]
+    vr_std: float | None = None  # type: ignore[assignment]
     beta_missing_std: float | None = math.radians(3.0)
-    gyro_std: float = 0.01
+    gyro_std: float | None = None  # type: ignore[assignment]
     p0_std: tuple[float, float, float, float, float] = (1.0, 1.0, 1.0, 1.0, 1.0)
     use_gps: bool = True
     use_attitude: bool = True
@@ -276,6 +281,31 @@ class Config:
     gate_start: float = 0.0
     gate_recover: float = 1.0
     max_step: float = 0.02
+
+    def __post_init__(self):
+        if self.model not in SE3_PRESETS:
+            raise FilterError(f"model must be one of {', '.join(SE3_PRESETS)}, not {self.model!r}")
+        for k, v in SE3_PRESETS[self.model].items():
+            if getattr(self, k) is None:
+                setattr(self, k, v)
+
+
+#: ``model = "paper"`` (default): Section 5's Q and R. ``model = "realistic"``: the gust
+#: drive (``q_gust``: the paper's model cannot follow turbulence, module docstring) and
+#: the noise of real sensors (a GPS to a metre, a probe to 0.5 m/s, an autopilot attitude to
+#: 0.01 rad), ``q_omega`` for the differentiated moment. On the helix (tuning seeds 0-1):
+#: wind 0.68 / 0.76 / 0.74 m/s over every IMU row against 3.1 / 3.2 / 4.0 (paper), NEES 2.4,
+#: NIS/dim 0.5-1.3 for every kind.
+SE3_PRESETS: dict[str, dict] = {
+    "paper": {
+        "q_omega": 0.001, "q_gust": 0.0, "gps_pos_std": (0.01, 0.01, 0.01),
+        "attitude_std": 0.01, "vr_std": 0.01, "gyro_std": 0.01,
+    },
+    "realistic": {
+        "q_omega": 0.1, "q_gust": 8.0, "gps_pos_std": (1.0, 1.0, 1.0), "attitude_std": 0.01,
+        "vr_std": 0.5, "gyro_std": 0.005,
+    },
+}  # fmt: skip
 
 
 # ----------------------------------------------------------------------------- profile
