@@ -971,6 +971,28 @@ def angle_noise_moments(k, u, v, p):
 
 
 @njit(cache=True, error_model="numpy")
+def measurement_row(k, r, gvel, gpos, mag, baro, pitot, alpha, beta, y):
+    """``y`` <- the values of row ``r`` of measurement kind ``k`` (1-7, :data:`MEASUREMENTS`
+    order), zero-padded to 3: the loop of every fixed-wing kernel reads its rows here."""
+    src = gvel
+    if k == 2:
+        src = gpos
+    elif k == 3:
+        src = mag
+    elif k == 4:
+        src = baro
+    elif k == 5:
+        src = pitot
+    elif k == 6:
+        src = alpha
+    elif k == 7:
+        src = beta
+    nc = src.shape[1] - 1
+    for i in range(3):
+        y[i] = src[r, 1 + i] if i < nc else 0.0
+
+
+@njit(cache=True, error_model="numpy")
 def lowpass_airspeed(lp, y, dt, tau):
     """One step of the flight-establishment low-pass (Section IV) of the pitot reading y (m/s)
     after dt s, time constant tau s (exact first-order hold); NaN ``lp`` starts it at y."""

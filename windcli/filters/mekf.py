@@ -211,6 +211,7 @@ usual first-order choice). The kernel stops at the first non-finite state or cov
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -435,7 +436,6 @@ def _prepare_auto(flight, calibration, config: Config) -> Prepared:
     healthy there (flags on under :data:`AUTO_MAX_FLAGGED` of the rows: its model fits these
     sensors), else prepare the realistic model. The choice and why are in
     ``prep.info["attrs"]`` (the estimates' metadata)."""
-    import dataclasses
     import sys
 
     from windcli.filters import health, runner
@@ -479,8 +479,6 @@ def params_array(config: Config, b_ref=(2.4e-5, 0.0, 4.0e-5), has_pitot=True) ->
     ``"auto"`` model, not chosen yet (no log here), is taken as the realistic one."""
     config = config if config is not None else Config()
     if config.model == "auto":
-        import dataclasses
-
         config = dataclasses.replace(config, model="realistic")
     p = fw.params_array(config, b_ref, has_pitot, n_params=N_MEKF_PARAMS)
     p[P_QS] = config.sigma_airspeed_scale if config.airspeed_scale else 0.0
@@ -602,14 +600,10 @@ def initial_state(prep: Prepared, t0: float, config: Config) -> np.ndarray:
     scale = bool(config.airspeed_scale) and has_pitot
     cfg = config
     if cfg.turbulence_sigma == "auto":
-        import dataclasses
-
         cfg = dataclasses.replace(cfg, turbulence_sigma=turbulence_prior(prep, cfg))
     if scale != bool(config.airspeed_scale) or (
         (config.alpha_offset and "alpha" not in meas) or (config.beta_offset and "beta" not in meas)
     ):
-        import dataclasses
-
         # a state without its sensor is unobservable: frozen (no prior, no drive)
         cfg = dataclasses.replace(
             cfg,
@@ -1391,22 +1385,7 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
                 est = lp > vmin
             if k >= 5 and not est:
                 continue  # airspeed-related updates only once the flight is established
-            src = gvel
-            if k == 2:
-                src = gpos
-            elif k == 3:
-                src = mag
-            elif k == 4:
-                src = baro
-            elif k == 5:
-                src = pitot
-            elif k == 6:
-                src = alpha
-            elif k == 7:
-                src = beta
-            nc = src.shape[1] - 1
-            for i in range(3):
-                y[i] = src[r, 1 + i] if i < nc else 0.0
+            fw.measurement_row(k, r, gvel, gpos, mag, baro, pitot, alpha, beta, y)
             mk[im], mr[im], mo[im] = k, r, cur + 1
             m = _measure(k, xs, P, y, p, R, H, z, Rm, Wa)
             v, a, ok = _update(

@@ -508,23 +508,7 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
                 zoff[i] = 0.0
                 for j in range(3):
                     Rm[i, j] = 0.0
-            if k == 1:
-                for i in range(3):
-                    y[i] = gvel[r, 1 + i]
-            elif k == 2:
-                for i in range(3):
-                    y[i] = gpos[r, 1 + i]
-            elif k == 3:
-                for i in range(3):
-                    y[i] = mag[r, 1 + i]
-            elif k == 4:
-                y[0] = baro[r, 1]
-            elif k == 5:
-                y[0] = pitot[r, 1]
-            elif k == 6:
-                y[0] = alpha[r, 1]
-            else:
-                y[0] = beta[r, 1]
+            fw.measurement_row(k, r, gvel, gpos, mag, baro, pitot, alpha, beta, y)
             mk[im], mr[im], mo[im] = k, r, cur + 1
             gate = p[P_GATE + k - 1]
             if k == 2 or k == 4 or k == 5:  # linear: the UKF update is the Kalman update
