@@ -662,3 +662,8 @@ def test_realistic_model_divides_the_pitot_by_the_fitted_scale(name):
                       for c in "ned"])  # fmt: skip
         err[model] = float(np.sqrt(np.mean(e**2)))
     assert err["realistic"] < 0.5 * err["paper"], err
+    # and below what the true mean wind, output as a constant, scores (the turbulence's std,
+    # 0.81 m/s RMS over the axes here)
+    m = np.asarray(tr.t) > 30
+    wstd = math.sqrt(np.mean([np.var(np.asarray(tr[f"wind_{c}"])[m]) for c in "ned"]))
+    assert err["realistic"] < 0.85 * wstd, (err, wstd)
