@@ -83,7 +83,8 @@ def run_flight(flight, truth, duration):
     for name in ALL:
         a = np.full((n_grid, 3), np.nan)
         try:
-            est = runner.run(*_spec(name)[:1], flight, None, _spec(name)[1])
+            filt, cfg = _spec(name)
+            est = runner.run(filt, flight, None, cfg)
             t = est["t"]
             for k, c in enumerate("ned"):
                 # a filter's rows end where it diverged (NaN after); the triangle's at the
