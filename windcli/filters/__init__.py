@@ -15,6 +15,7 @@ FILTERS: dict[str, str] = {
     "va-ukf": "windcli.filters.va_ukf",
     "fw-iekf": "windcli.filters.fw_iekf",
     "fw-ekf": "windcli.filters.fw_ekf",
+    "fw-ekf-euler": "windcli.filters.fw_ekf_euler",
     "triangle": "windcli.filters.triangle",
 }
 
