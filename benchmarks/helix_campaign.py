@@ -1,6 +1,7 @@
 """Monte-Carlo campaign of paper 002 Section 5 on simulated helices: the shape of Fig. 3.
 
     python benchmarks/helix_campaign.py [-n 20] [--duration 60] [--workers 2] [--plot out.png]
+                                        [--seed0 1000] [--extra fw-ekf-euler]
 
 For each of ``n`` seeded ``fixedwing-helix`` flights (the MTD2 in level flight, then a
 descending helical turn at 20 m/s through 1-D von Karman turbulence, L = 20 ft, sigma = 10
@@ -38,6 +39,9 @@ FILTERS = ("fw-iekf", "fw-ekf")
 #: moment), from the paper's initial estimate too
 BASELINES = ("triangle", "fw-iekf-gust")
 ALL = FILTERS + BASELINES
+#: columns run only when asked (``--extra``): paper 002's EKF as printed, on Euler angles
+#: (:mod:`windcli.filters.fw_ekf_euler`), from the same initial estimate, Q and R
+OPTIONAL = ("fw-ekf-euler",)
 GUST = dict(
     gps_pos_std=(1.0, 1.0, 1.0), vr_std=0.1, attitude_std=0.005, gyro_std=0.005, q_gust=8.0,
     q_omega=0.1,
@@ -48,7 +52,7 @@ def _spec(label):
     """(filter name, Config or None) of a campaign column."""
     from windcli.filters import se3wind
 
-    if label in FILTERS:
+    if label in FILTERS + OPTIONAL:
         return label, paper_config()
     if label == "fw-iekf-gust":
         return "fw-iekf", se3wind.Config(**{**paper_config().__dict__, **GUST})
@@ -72,7 +76,7 @@ def paper_config():
     )  # fmt: skip
 
 
-def run_flight(flight, truth, duration):
+def run_flight(flight, truth, duration, names=ALL):
     """Both filters on one flight: dict filter -> (n_grid, 3) wind error N/E/D (NaN after a
     divergence) on the grid ``k DT_GRID``."""
     from windcli.filters import runner
@@ -80,7 +84,7 @@ def run_flight(flight, truth, duration):
     n_grid = int(duration / DT_GRID)
     tg = DT_GRID * np.arange(n_grid)
     out = {}
-    for name in ALL:
+    for name in names:
         a = np.full((n_grid, 3), np.nan)
         try:
             filt, cfg = _spec(name)
@@ -89,7 +93,7 @@ def run_flight(flight, truth, duration):
             for k, c in enumerate("ned"):
                 # a filter's rows end where it diverged (NaN after); the triangle's at the
                 # last GPS sample, a fraction of a second before the end: held
-                right = np.nan if name in FILTERS else None
+                right = np.nan if name in FILTERS + OPTIONAL else None
                 a[:, k] = np.interp(tg, t, est[f"wind_{c}"], right=right) - np.interp(
                     tg, truth.t, truth[f"wind_{c}"]
                 )
@@ -101,18 +105,19 @@ def run_flight(flight, truth, duration):
 
 def _job(args):
     seeds, duration = args[:2]
+    names = args[2] if len(args) > 2 else ALL
     from windcli.sim.scenarios import run_many
 
     flights = run_many("fixedwing-helix", seeds, duration=duration)
-    return [run_flight(r.to_flight(), r.truth_stream(), duration) for r in flights]
+    return [run_flight(r.to_flight(), r.truth_stream(), duration, names) for r in flights]
 
 
-def campaign(n=20, duration=60.0, workers=None, progress=None, batch=5, first_seed=0):
+def campaign(n=20, duration=60.0, workers=None, progress=None, batch=5, first_seed=0, names=ALL):
     """Run the campaign; dict filter -> (n, n_grid, 3) wind errors (runs stacked). Seeds
     ``first_seed`` .. ``first_seed + n - 1`` (tune on 0-99, report on 1000 and up)."""
     workers = workers or os.cpu_count() or 1
     seeds = list(range(first_seed, first_seed + n))
-    jobs = [(seeds[i : i + batch], duration) for i in range(0, n, batch)]
+    jobs = [(seeds[i : i + batch], duration, names) for i in range(0, n, batch)]
     per_run = []
     if workers == 1:
         for j in jobs:
@@ -125,7 +130,7 @@ def campaign(n=20, duration=60.0, workers=None, progress=None, batch=5, first_se
                 per_run.extend(r)
                 if progress:
                     progress(len(per_run), n)
-    return {f: np.stack([r[f] for r in per_run]) for f in ALL}
+    return {f: np.stack([r[f] for r in per_run]) for f in names}
 
 
 def summarise(res) -> dict:
@@ -163,12 +168,18 @@ def summarise(res) -> dict:
     out["iekf_wins_converged"] = int(np.sum(i["run_converged"][both] < e["run_converged"][both]))
     out["iekf_wins_transient"] = int(np.sum(i["run_transient"][both] < e["run_transient"][both]))
     out["compared"] = int(both.sum())
+    for o in (f for f in OPTIONAL if f in out):  # the IEKF against an optional EKF too
+        e = out[o]
+        both = np.isfinite(i["run_converged"]) & np.isfinite(e["run_converged"])
+        out[f"vs {o}"] = tuple(
+            int(np.sum(i[k][both] < e[k][both])) for k in ("run_converged", "run_transient")
+        ) + (int(both.sum()),)
     return out
 
 
 def format_report(s) -> str:
     lines = ["Fig. 3 shape: wind RMS error (3-D, m/s) over the runs vs time"]
-    names = [f for f in ALL if f in s]
+    names = [f for f in ALL + OPTIONAL if f in s]
     lines.append(f"{'t (s)':>7} " + " ".join(f"{f:>8}" for f in names))
     for tt in TIMES:
         k = int(round(tt / DT_GRID))
@@ -193,6 +204,12 @@ def format_report(s) -> str:
         f"{TRANSIENT:g} s; t_conv: RMSE(t) (1-s mean) stays below 1.5x its level after "
         f"{CONVERGED:g} s"
     )
+    for o in (f for f in OPTIONAL if f"vs {f}" in s):
+        w = s[f"vs {o}"]
+        lines.append(
+            f"IEKF lower than {o} in {w[0]}/{w[2]} runs after {CONVERGED:g} s, {w[1]}/{w[2]} "
+            f"over the first {TRANSIENT:g} s"
+        )
     return "\n".join(lines)
 
 
@@ -221,7 +238,7 @@ def save_plot(s, path, t_max=None):
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 4))
-    for f in (f for f in ALL if f in s):
+    for f in (f for f in ALL + OPTIONAL if f in s):
         r = s[f]["rmse_t"]
         t = DT_GRID * np.arange(len(r))
         ax.semilogy(t, r, label=f.upper().replace("FW-", ""))
@@ -246,13 +263,17 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--seed0", type=int, default=0, help="first seed (tune on 0-99, report on 1000 and up)"
     )
+    ap.add_argument(
+        "--extra", action="append", default=[], choices=OPTIONAL, help="an optional column"
+    )
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
 
     def progress(i, n):
         print(f"\r  {i}/{n} flights", end="", file=sys.stderr, flush=True)
 
-    s = summarise(campaign(a.n, a.duration, a.workers, progress, first_seed=a.seed0))
+    names = ALL + tuple(dict.fromkeys(a.extra))
+    s = summarise(campaign(a.n, a.duration, a.workers, progress, first_seed=a.seed0, names=names))
     print(file=sys.stderr)
     print(format_report(s))
     if a.plot:
