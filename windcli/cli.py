@@ -340,9 +340,9 @@ def calibrate(
     "filters",
     default=None,
     help="Comma-separated estimators: iekf, ekf, tekf, static (multirotor, paper 001), mekf, "
-    "v-ukf, va-ukf (fixed-wing, paper 000), fw-iekf, fw-ekf (fixed-wing, paper 002), triangle "
-    "(the direct wind triangle, the fixed-wing baseline). Default: every one the log's vehicle "
-    "type, streams and calibration allow.",
+    "v-ukf, va-ukf (fixed-wing, paper 000), fw-iekf, fw-ekf, fw-ekf-euler (fixed-wing, paper "
+    "002), triangle (the direct wind triangle, the fixed-wing baseline). Default: every one the "
+    "log's vehicle type, streams and calibration allow.",
 )
 @click.option("--start", type=float, help="Start time (s, log time).")
 @click.option("--end", type=float, help="End time (s, log time).")
