@@ -18,7 +18,11 @@ I`` and the paper's Q and R (the filters' defaults). Printed:
   transient) error is the lower one.
 
 Beside them ``triangle`` (the direct wind triangle, :mod:`windcli.filters.triangle`) runs on
-the same flights: the baseline the filters must beat.
+the same flights: the baseline the filters must beat; ``fw-iekf-gust`` (the gust drive and R
+set by hand to the helix's sensors) and ``fw-iekf-realistic`` (the default model: noise and
+gust drive read from the log, :mod:`windcli.filters.autotune`), from the same initial
+estimate. The table also gives, after ``CONVERGED`` s, the wind NEES per dof (3 dof from the
+per-axis stds, 1 when consistent) and each kind's mean NIS per dimension (1 when consistent).
 """
 
 from __future__ import annotations
@@ -37,7 +41,7 @@ FILTERS = ("fw-iekf", "fw-ekf")
 #: fw-iekf with the gust drive (se3wind.Config.q_gust) and R matched to the helix's sensors
 #: (GPS 1 m, probe 0.1 m/s, attitude and gyro 0.005; q_omega 0.1 for the differentiated
 #: moment), from the paper's initial estimate too
-BASELINES = ("triangle", "fw-iekf-gust")
+BASELINES = ("triangle", "fw-iekf-gust", "fw-iekf-realistic")
 ALL = FILTERS + BASELINES
 #: columns run only when asked (``--extra``): paper 002's EKF as printed, on Euler angles
 #: (:mod:`windcli.filters.fw_ekf_euler`), from the same initial estimate, Q and R
@@ -56,9 +60,15 @@ def _spec(label):
         return label, paper_config()
     if label == "fw-iekf-gust":
         return "fw-iekf", se3wind.Config(**{**paper_config().__dict__, **GUST})
+    if label == "fw-iekf-realistic":  # the default model: noise and gust drive from the log
+        unset = dict.fromkeys(se3wind.SE3_PRESETS["paper"])  # None: the realistic preset's
+        kw = {**paper_config().__dict__, **unset, "model": "realistic"}
+        return "fw-iekf", se3wind.Config(**kw)
     return label, None
 
 
+#: the kinds' short names in the report (se3wind.MEASUREMENTS order)
+MEAS_SHORT = ("gps", "att", "air", "gyro")
 DT_GRID = 0.02  # s: the probe (airdata) rate of the helix: scored where it measures
 TRANSIENT = 5.0  # s
 CONVERGED = 10.0  # s
@@ -71,7 +81,7 @@ def paper_config():
 
     pi = se3wind.PAPER_INITIAL
     return se3wind.Config(
-        x0_pos=pi["pos"], x0_euler=pi["euler"], x0_vr=pi["vr"], x0_omega=pi["omega"],
+        model="paper", x0_pos=pi["pos"], x0_euler=pi["euler"], x0_vr=pi["vr"], x0_omega=pi["omega"],
         x0_wind=pi["wind"],
     )  # fmt: skip
 
@@ -79,17 +89,20 @@ def paper_config():
 def run_flight(flight, truth, duration, names=ALL):
     """Both filters on one flight: dict filter -> (n_grid, 3) wind error N/E/D (NaN after a
     divergence) on the grid ``k DT_GRID``."""
-    from windcli.filters import runner
+    from windcli.filters import runner, se3wind
 
     n_grid = int(duration / DT_GRID)
     tg = DT_GRID * np.arange(n_grid)
     out = {}
     for name in names:
         a = np.full((n_grid, 3), np.nan)
+        nees = np.full(n_grid, np.nan)
+        nis = np.full(len(se3wind.MEASUREMENTS), np.nan)
         try:
             filt, cfg = _spec(name)
             est = runner.run(filt, flight, None, cfg)
             t = est["t"]
+            var = np.zeros(n_grid)
             for k, c in enumerate("ned"):
                 # a filter's rows end where it diverged (NaN after); the triangle's at the
                 # last GPS sample, a fraction of a second before the end: held
@@ -97,9 +110,22 @@ def run_flight(flight, truth, duration, names=ALL):
                 a[:, k] = np.interp(tg, t, est[f"wind_{c}"], right=right) - np.interp(
                     tg, truth.t, truth[f"wind_{c}"]
                 )
+                sd = np.interp(tg, t, est[f"wind_{c}_std"], right=right)
+                var += (a[:, k] / sd) ** 2
+            nees = var  # 3 dof (per-axis stds: the cross-covariances are not written)
+            # after convergence, as the errors: the bad initial estimate's first seconds give
+            # GPS innovations of hundreds of metres
+            late = t > CONVERGED
+            nis = np.full(len(se3wind.MEASUREMENTS), np.nan)
+            for j, (k, d) in enumerate(zip(se3wind.MEASUREMENTS, se3wind.MEAS_DIMS, strict=True)):
+                v = est[f"nis_{k}"][late] if f"nis_{k}" in est else np.array([])
+                if np.isfinite(v).any():
+                    nis[j] = float(np.nanmean(v)) / d
         except runner.FilterDiverged as e:  # keep NaN: counted as diverged
             print(f"  {name} diverged at {e.time:.2f} s", file=sys.stderr)
         out[name] = a
+        out[name + "/nees"] = nees
+        out[name + "/nis"] = nis
     return out
 
 
@@ -130,7 +156,7 @@ def campaign(n=20, duration=60.0, workers=None, progress=None, batch=5, first_se
                 per_run.extend(r)
                 if progress:
                     progress(len(per_run), n)
-    return {f: np.stack([r[f] for r in per_run]) for f in names}
+    return {f: np.stack([r[f] for r in per_run]) for f in per_run[0]}
 
 
 def summarise(res) -> dict:
@@ -139,6 +165,8 @@ def summarise(res) -> dict:
     out = {}
     k0, k1 = int(TRANSIENT / DT_GRID), int(CONVERGED / DT_GRID)
     for name, a in res.items():
+        if "/" in name:
+            continue
         ok = np.all(np.isfinite(a), axis=(1, 2))
         e = a[ok]
         rmse_t = np.sqrt(np.mean(np.sum(e**2, axis=2), axis=0))
@@ -163,6 +191,12 @@ def summarise(res) -> dict:
             "diverged": int((~ok).sum()),
             "runs": int(a.shape[0]),
         }
+        if name + "/nees" in res:
+            ne = res[name + "/nees"][ok][:, k1:]
+            out[name]["nees"] = float(np.nanmean(ne)) if ne.size else math.nan
+            # per kind: the mean over the runs of each run's mean NIS / dim
+            v = res[name + "/nis"][ok]
+            out[name]["nis"] = np.nanmean(v, axis=0) if np.isfinite(v).any() else None
     i, e = out["fw-iekf"], out["fw-ekf"]
     both = np.isfinite(i["run_converged"]) & np.isfinite(e["run_converged"])
     out["iekf_wins_converged"] = int(np.sum(i["run_converged"][both] < e["run_converged"][both]))
@@ -189,14 +223,18 @@ def format_report(s) -> str:
     lines.append(
         f"{'filter':8} {'0-' + format(TRANSIENT, 'g') + ' s N/E/D':>20} "
         f"{'>' + format(CONVERGED, 'g') + ' s N/E/D':>20} {'3-D':>6} {'t_conv':>7} {'div':>4}"
+        f" {'NEES/3':>8}  NIS/dim " + "/".join(MEAS_SHORT)
     )
     for f in names:
         r = s[f]
         tr = "/".join(f"{v:.2f}" for v in r["transient"])
         cv = "/".join(f"{v:.2f}" for v in r["converged"])
+        nis = r.get("nis")
+        nis = "-" if nis is None or not np.isfinite(nis).any() else "/".join(
+            f"{v:.3g}" for v in nis)  # fmt: skip
         lines.append(
             f"{f:8} {tr:>20} {cv:>20} {r['converged_3d']:6.2f} {r['t_converge']:6.2f}s "
-            f"{r['diverged']:4d}"
+            f"{r['diverged']:4d} {r.get('nees', math.nan) / 3:8.3g}  {nis}"
         )
     lines.append(
         f"IEKF lower than EKF in {s['iekf_wins_converged']}/{s['compared']} runs after "

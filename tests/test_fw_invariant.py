@@ -43,7 +43,7 @@ def _random_state(seed):
 
 
 def _params(mode, inertia=None):
-    return se3wind.params_array(se3wind.Config(), mode, inertia)
+    return se3wind.params_array(se3wind.Config(model="paper"), mode, inertia)
 
 
 def _act(xs, Xg, Rg):
@@ -170,7 +170,7 @@ def test_retract_inverts_error(name):
 @pytest.mark.parametrize("seed", range(3))
 def test_error_dynamics_jacobian_vs_central_differences(name, seed):
     mod = MODS[name]
-    p = mod.params_array(se3wind.Config())
+    p = mod.params_array(se3wind.Config(model="paper"))
     xh, fa, ma = _random_state(seed)
     err, h = ERRORS[name], 1e-5
 
@@ -187,8 +187,8 @@ def test_error_dynamics_jacobian_vs_central_differences(name, seed):
 
 def test_the_two_error_dynamics_differ():
     xh, _, _ = _random_state(0)
-    Ai = fw_iekf.error_jacobian(xh, fw_iekf.params_array(se3wind.Config()))
-    Ae = fw_ekf.error_jacobian(xh, fw_ekf.params_array(se3wind.Config()))
+    Ai = fw_iekf.error_jacobian(xh, fw_iekf.params_array(se3wind.Config(model="paper")))
+    Ae = fw_ekf.error_jacobian(xh, fw_ekf.params_array(se3wind.Config(model="paper")))
     assert np.abs(Ai - Ae).max() > 0.5
     assert np.all(Ai[6:9, 6:9] == 0)  # invariant: the v_r error does not feed itself
 
@@ -293,7 +293,7 @@ def test_missing_air_angles_named(helix_flight, name):
     # without a sideslip vane only when told to refuse (beta_missing_std = None)
     with pytest.raises(runner.FilterError, match="lacks beta"):
         runner.run(name, _without(f, "air_angles", "beta"), None,
-                   se3wind.Config(beta_missing_std=None))  # fmt: skip
+                   se3wind.Config(model="paper", beta_missing_std=None))  # fmt: skip
 
 
 @pytest.mark.parametrize("name", MODS)
@@ -304,7 +304,7 @@ def test_alpha_only_runs_and_says_so(helix_flight, name):
     measured, the probe NIS/dim 1.0; bound: better than the mean wind (1.0 x std) and a
     consistent probe NIS (0.3-3 x dim)."""
     f, tr = helix_flight
-    est = runner.run(name, _without(f, "air_angles", "beta"), None, se3wind.Config(**GUST,
+    est = runner.run(name, _without(f, "air_angles", "beta"), None, se3wind.Config(model="paper", **GUST,
                      q_gust=8.0, q_omega=0.1))  # fmt: skip
     assert any("no sideslip vane" in w for w in est.attrs["warnings"])
     rmse = _wind_rmse(est, tr, 10.0)
@@ -342,7 +342,7 @@ def test_helix_accuracy_from_the_paper_initial_estimate(helix_flight, name):
     and q_wind can follow). Measured (seed 5): N/E/D RMSE after 10 s about 2.4-3.0 m/s."""
     f, tr = helix_flight
     pi = se3wind.PAPER_INITIAL
-    cfg = se3wind.Config(
+    cfg = se3wind.Config(model="paper", 
         x0_pos=pi["pos"], x0_euler=pi["euler"], x0_vr=pi["vr"], x0_omega=pi["omega"],
         x0_wind=pi["wind"],
     )  # fmt: skip
@@ -376,7 +376,7 @@ def test_each_measurement_alone(helix_flight, kind):
     v_r, omega and the attitude unobserved, and the paper's 1 cm GPS noise then throws them
     off until the Euler term blows up: reported as a divergence with its time, never written."""
     f, _ = helix_flight
-    cfg = se3wind.Config(**_flags({kind}))
+    cfg = se3wind.Config(model="paper", **_flags({kind}))
     if kind == "gps_pos":
         with pytest.raises(runner.FilterDiverged, match=r"t = \d"):
             runner.run("fw-iekf", f, None, cfg, start=5.0, end=10.0)
@@ -405,14 +405,16 @@ LEFT_OUT = {
 def test_each_measurement_left_out(helix_flight, name, kind):
     f, tr = helix_flight
     others = set(se3wind.MEASUREMENTS) - {kind}
-    est = runner.run(name, f, None, se3wind.Config(**_flags(others)), start=5.0, end=45.0)
+    est = runner.run(
+        name, f, None, se3wind.Config(model="paper", **_flags(others)), start=5.0, end=45.0
+    )
     rm = _wind_rmse(est, tr, 15.0)
     assert np.all(rm < 1.5 * np.asarray(LEFT_OUT[(name, kind)])), (name, kind, rm)
 
 
 def test_iekf_copes_without_the_probe_and_the_ekf_does_not(helix_flight):
     f, tr = helix_flight
-    cfg = se3wind.Config(**_flags({"gps_pos", "attitude", "gyro"}))
+    cfg = se3wind.Config(model="paper", **_flags({"gps_pos", "attitude", "gyro"}))
     ri = _wind_rmse(runner.run("fw-iekf", f, None, cfg, start=5.0, end=45.0), tr, 15.0)
     re_ = _wind_rmse(runner.run("fw-ekf", f, None, cfg, start=5.0, end=45.0), tr, 15.0)
     assert np.linalg.norm(ri) < 0.5 * np.linalg.norm(re_), (ri, re_)
@@ -457,7 +459,7 @@ def test_gust_drive_lets_the_filter_track_turbulence(helix_flight, name):
     f, tr = helix_flight
     out = {}
     for label, kw in (("paper", {}), ("gust", {**GUST, "q_gust": 8.0})):
-        est = runner.run(name, f, None, se3wind.Config(**kw))
+        est = runner.run(name, f, None, se3wind.Config(model="paper", **kw))
         m = est["t"] > 10
         e = np.stack([est[f"wind_{c}"][m] - np.interp(est["t"][m], tr.t, tr[f"wind_{c}"])
                       for c in "ned"])  # fmt: skip
@@ -476,7 +478,7 @@ def test_realistic_preset_tracks_and_is_consistent(helix_flight, name):
     every kind's mean NIS within 0.3-3 x its dimension (the paper model: 100-30000 x)."""
     f, tr = helix_flight
     cfg = se3wind.Config(model="realistic")
-    assert cfg.q_gust > 0 and se3wind.Config().q_gust == 0.0
+    assert cfg.q_gust == "auto" and se3wind.Config(model="paper").q_gust == 0.0
     est = runner.run(name, f, None, cfg)
     rmse = _wind_rmse(est, tr, 10.0)
     wstd = np.array([np.std(np.asarray(tr[f"wind_{c}"])[np.asarray(tr.t) > 10]) for c in "ned"])

@@ -258,13 +258,15 @@ def test_fw_iekf_with_the_papers_noise_is_flagged_and_the_hint_cures_it(survey):
     pitot (NIS/dim ~ 1e4): flagged on every row; with the noise its hints suggest, healthy."""
     f = survey.to_flight()
     seg = _airborne(f)
-    paper = fw_iekf.Config(gps_pos_std=(0.01,) * 3, vr_std=0.01, attitude_std=0.01, gyro_std=0.01)
+    paper = fw_iekf.Config(
+        model="paper", gps_pos_std=(0.01,) * 3, vr_std=0.01, attitude_std=0.01, gyro_std=0.01
+    )
     est = runner.run("fw-iekf", f, None, paper, *seg)
     assert np.all(est["health"] & NIS_HIGH)
     assert est.attrs["health"]["kinds"]["gps_pos"]["mean_nis_per_dim"] > 1000
     assert any("gps_pos_std" in w for w in est.attrs["warnings"])
     hinted = fw_iekf.Config(
-        gps_pos_std=(1.0, 1.0, 2.0), vr_std=1.0, attitude_std=0.03, gyro_std=0.03
+        model="paper", gps_pos_std=(1.0, 1.0, 2.0), vr_std=1.0, attitude_std=0.03, gyro_std=0.03
     )
     est = runner.run("fw-iekf", f, None, hinted, *seg)
     assert np.mean(est["health"] != 0) < 0.01, est.attrs["warnings"]
@@ -292,7 +294,8 @@ def written(survey, tmp_path_factory):
     scenarios.write(survey, d)
     cfg = d / "paper_noise.toml"
     cfg.write_text(
-        "[fw-iekf]\ngps_pos_std = [0.01, 0.01, 0.01]\nvr_std = 0.01\nattitude_std = 0.01\n"
+        "[fw-iekf]\nmodel = \"paper\"\ngps_pos_std = [0.01, 0.01, 0.01]\nvr_std = 0.01\n"
+        "attitude_std = 0.01\n"
         "gyro_std = 0.01\n"
     )
     out = d / "est"

@@ -41,13 +41,36 @@ def fixedwing_filters() -> list[str]:
     return out
 
 
+#: the survey simulator's pitot reads the body-x air velocity (paper 000 eq. 15), which the
+#: MEKF and UKFs assume; the model-free filters take a total airspeed unless told
+SURVEY_SETTINGS = {"pitot": "body_x"}
+
+
+def _survey_configs(filters: list[str]) -> dict:
+    """Config per filter for the survey: :data:`SURVEY_SETTINGS` where the filter has them."""
+    import dataclasses
+    import importlib
+
+    from windcli.filters import FILTERS
+
+    out = {}
+    for name in filters:
+        cls = getattr(importlib.import_module(FILTERS[name]), "Config", None)
+        fields = {f.name for f in dataclasses.fields(cls)} if cls is not None else set()
+        kw = {k: v for k, v in SURVEY_SETTINGS.items() if k in fields}
+        if kw:
+            out[name] = cls(**kw)
+    return out
+
+
 def _estimate_survey(samples: str, filters: list[str]):
     """Estimates of the survey with ``filters`` (dict name -> Stream), or an error message.
     Runs in a worker process."""
     from windcli.estimate import estimate
 
     try:
-        return estimate(Path(samples) / SURVEY, None, filters=filters), None
+        cfg = _survey_configs(filters)
+        return estimate(Path(samples) / SURVEY, None, filters=filters, configs=cfg), None
     except WindcliError as e:
         return {}, str(e)
 

@@ -165,7 +165,12 @@ P_RPOS, P_RATT, P_RVR, P_ROM = 24, 27, 28, 29
 P_GATE, P_MAXSTEP, P_MODE, P_GATE_RECOVER, P_GATE_START = 30, 34, 35, 36, 37
 P_GUST = 38  # q_gust: the wind drive that also moves v_r (-R^T n_w), m/s/sqrt(s)
 P_RVRY = 39  # std of the probe's body-y component (vr_std, or larger without a beta vane)
-N_PARAMS = 40
+P_RVRZ = 40  # ... and body-z (the probe's body-x std is P_RVR)
+P_RVR_AXES = (P_RVR, P_RVRY, P_RVRZ)
+N_PARAMS = 41
+#: the realistic model's v_r drive (m/s/sqrt(s)): an accelerometer bias of ~0.2 m/s^2 (the
+#: survey's Table 2 drift, stationary std 0.22) with no state of its own
+REALISTIC_Q_VR = 0.3
 
 #: the MTD2 of paper 002 Appendix A, Table 1 (kg, kg m^2); also calibration/mtd2.toml
 MTD2_PROFILE = {"mass": 3.311, "Ixx": 0.319, "Iyy": 0.267, "Izz": 0.471, "Ixz": 0.024}
@@ -188,13 +193,16 @@ class Config:
     Attributes
     ----------
     model : str
-        ``"paper"`` (default) or ``"realistic"``: the defaults of ``q_omega``, ``q_gust``,
-        ``gps_pos_std``, ``attitude_std``, ``vr_std``, ``gyro_std`` left as None
-        (:data:`SE3_PRESETS`).
+        ``"realistic"`` (default) or ``"paper"``: the defaults of ``q_vr``, ``q_omega``,
+        ``q_gust``, ``gps_pos_std``, ``attitude_std``, ``vr_std``, ``gyro_std`` left as None
+        (:data:`SE3_PRESETS`). The paper's (Section 5: a 1 cm GPS, no gust drive) cannot
+        follow turbulence and flags every real log; the realistic one reads the noise levels
+        and the gust drive from the log (``"auto"``).
     q_pos, q_att : float
         Process noise on position (m/sqrt(s)) and attitude (rad/sqrt(s)); 0 in Section 5.
-    q_vr : float
-        On v_r (m/s/sqrt(s)), sigma_vr = 0.01.
+    q_vr : float or None
+        On v_r (m/s/sqrt(s)), sigma_vr = 0.01 (paper); the realistic model's
+        covers an accelerometer bias the model has no state for.
     q_omega : float
         On omega (rad/s/sqrt(s)), sigma_omega = 0.001.
     q_wind : float
@@ -202,16 +210,30 @@ class Config:
     q_gust : float
         A second wind drive, m/s/sqrt(s), that moves the air velocity too (``v_r`` by
         ``-R^T n_w``: a gust changes the air-relative velocity before any force acts; eq. 1c
-        holds only for a constant wind). 0: the paper's model.
-    gps_pos_std : tuple
-        GPS position noise N, E, D (m); sigma_v = 0.01.
+        holds only for a constant wind). 0: the paper's model. ``"auto"`` (the realistic
+        model): the direct wind triangle's random-walk rate at the filter's time scale
+        (:func:`windcli.filters.autotune.gust_intensity`): 0.1-0.3 in a steady wind, ~9 in the
+        helix's turbulence.
+    gps_pos_std : tuple or "auto"
+        GPS position noise N, E, D (m); sigma_v = 0.01. ``"auto"``: from the log, at least
+        :data:`AUTO_FLOORS` (a receiver's error is coloured: its white part understates it).
+    pitot : str
+        What the airspeed column measures: ``"airspeed"`` (default) the air-relative speed
+        ``V``; ``"body_x"`` its body-x component ``u = V cos(alpha) cos(beta)`` (paper 000
+        eq. 15: windcli's survey simulator).
     beta_missing_std : float or None
         Without a sideslip vane: beta = 0 in the probe's v_r and this std (rad) on it (the
         body-y noise becomes ``hypot(vr_std, V beta_missing_std)``), said in the warnings;
         None: refuse such a log.
-    attitude_std, vr_std, gyro_std : float
-        Noise of the attitude (rad, isotropic rotation vector), v_r (m/s) and gyro (rad/s)
-        measurements; sigma_v = 0.01 each.
+    attitude_std, gyro_std : float or "auto"
+        Noise of the attitude (rad, isotropic rotation vector) and gyro (rad/s) measurements;
+        sigma_v = 0.01 each. ``"auto"`` (the realistic model): the white-noise level read
+        from the log (:mod:`windcli.filters.autotune`, the RMS over the axes), at least
+        :data:`AUTO_FLOORS`.
+    vr_std : float, (x, y, z) or "auto"
+        Noise of the probe's v_r (m/s), one value or per body axis (the pitot sets x, the
+        vanes ``V sigma_beta`` y and ``V sigma_alpha`` z); sigma_v = 0.01. ``"auto"``: per
+        axis from the log.
     p0_std : tuple
         Initial std of the error blocks X (m), attitude (rad), v_r (m/s), omega (rad/s),
         V_w (m/s): P(0) = I.
@@ -246,18 +268,19 @@ class Config:
         Longest propagation step (s).
     """
 
-    model: str = "paper"
+    model: str = "realistic"
     q_pos: float = 0.0
     q_att: float = 0.0
-    q_vr: float = 0.01
+    q_vr: float | None = None  # type: ignore[assignment]
     q_omega: float | None = None  # type: ignore[assignment]
     q_wind: float = 0.05
-    q_gust: float | None = None  # type: ignore[assignment]
-    gps_pos_std: tuple[float, float, float] | None = None  # type: ignore[assignment]
-    attitude_std: float | None = None  # type: ignore[assignment]
-    vr_std: float | None = None  # type: ignore[assignment]
+    q_gust: float | str | None = None  # type: ignore[assignment]
+    gps_pos_std: tuple[float, float, float] | str | None = None  # type: ignore[assignment]
+    attitude_std: float | str | None = None  # type: ignore[assignment]
+    vr_std: float | tuple[float, float, float] | str | None = None  # type: ignore[assignment]
     beta_missing_std: float | None = math.radians(3.0)
-    gyro_std: float | None = None  # type: ignore[assignment]
+    pitot: str = "airspeed"
+    gyro_std: float | str | None = None  # type: ignore[assignment]
     p0_std: tuple[float, float, float, float, float] = (1.0, 1.0, 1.0, 1.0, 1.0)
     use_gps: bool = True
     use_attitude: bool = True
@@ -288,6 +311,16 @@ class Config:
         for k, v in SE3_PRESETS[self.model].items():
             if getattr(self, k) is None:
                 setattr(self, k, v)
+        if self.pitot not in ("airspeed", "body_x"):
+            raise FilterError(f"pitot must be 'airspeed' or 'body_x', not {self.pitot!r}")
+        for k in AUTO_SETTINGS:
+            v = getattr(self, k)
+            if isinstance(v, str) and v != "auto":
+                raise FilterError(f'{k} must be a number or "auto", not {v!r}')
+
+    def has_auto(self) -> bool:
+        """Whether a setting is still ``"auto"`` (resolved from the log by :func:`prepare`)."""
+        return any(getattr(self, k) == "auto" for k in AUTO_SETTINGS)
 
 
 #: ``model = "paper"`` (default): Section 5's Q and R. ``model = "realistic"``: the gust
@@ -298,14 +331,21 @@ class Config:
 #: NIS/dim 0.5-1.3 for every kind.
 SE3_PRESETS: dict[str, dict] = {
     "paper": {
-        "q_omega": 0.001, "q_gust": 0.0, "gps_pos_std": (0.01, 0.01, 0.01),
+        "q_vr": 0.01, "q_omega": 0.001, "q_gust": 0.0, "gps_pos_std": (0.01, 0.01, 0.01),
         "attitude_std": 0.01, "vr_std": 0.01, "gyro_std": 0.01,
     },
     "realistic": {
-        "q_omega": 0.1, "q_gust": 8.0, "gps_pos_std": (1.0, 1.0, 1.0), "attitude_std": 0.01,
-        "vr_std": 0.5, "gyro_std": 0.005,
+        "q_vr": REALISTIC_Q_VR, "q_omega": 0.1, "q_gust": "auto", "gps_pos_std": "auto",
+        "attitude_std": "auto", "vr_std": "auto", "gyro_std": "auto",
     },
 }  # fmt: skip
+#: the settings that may be "auto"
+AUTO_SETTINGS = ("q_gust", "gps_pos_std", "attitude_std", "vr_std", "gyro_std")
+#: the least noise "auto" assumes: where the signal is far rougher than the noise (turbulence
+#: at the probe rate) the nugget is unresolved (near 0); a GPS's white part understates its
+#: coloured error. Probe m/s, attitude rad, gyro rad/s, GPS m (N, E, D).
+AUTO_FLOORS = {"vr_std": 0.1, "attitude_std": 0.005, "gyro_std": 0.003,
+               "gps_pos_std": (0.5, 0.5, 1.0)}  # fmt: skip
 
 
 # ----------------------------------------------------------------------------- profile
@@ -336,6 +376,11 @@ def inertia_matrix(config: Config) -> np.ndarray:
 
 def params_array(config: Config, mode: int, inertia=None) -> np.ndarray:
     """The kernel's float64 parameter array (``inertia`` overrides the config's tensor)."""
+    if config.has_auto():
+        raise FilterError(
+            'params_array needs numbers: resolve the "auto" settings first '
+            "(resolve_auto, done by prepare)"
+        )
     p = np.zeros(N_PARAMS)
     p[P_G] = G
     J = inertia_matrix(config) if inertia is None else np.asarray(inertia, dtype=np.float64)
@@ -346,14 +391,15 @@ def params_array(config: Config, mode: int, inertia=None) -> np.ndarray:
     p[P_QPOS], p[P_QATT], p[P_QVR] = config.q_pos, config.q_att, config.q_vr
     p[P_QOM], p[P_QWIND] = config.q_omega, config.q_wind
     p[P_RPOS : P_RPOS + 3] = config.gps_pos_std
-    p[P_RATT], p[P_RVR], p[P_ROM] = config.attitude_std, config.vr_std, config.gyro_std
+    vr = np.broadcast_to(np.asarray(config.vr_std, dtype=np.float64), (3,))
+    p[P_RATT], p[P_RVR], p[P_ROM] = config.attitude_std, vr[0], config.gyro_std
     p[P_GATE : P_GATE + 4] = gate_threshold(config.gate_probability)
     p[P_MAXSTEP] = config.max_step
     p[P_MODE] = mode
     p[P_GATE_RECOVER] = config.gate_recover
     p[P_GATE_START] = config.gate_start
     p[P_GUST] = config.q_gust
-    p[P_RVRY] = config.vr_std
+    p[P_RVRY], p[P_RVRZ] = vr[1], vr[2]
     return p
 
 
@@ -405,14 +451,15 @@ def _stack(stream, cols):
     return np.stack([np.asarray(stream[c], dtype=np.float64) for c in cols], -1)
 
 
-def airdata_vr(flight, beta_missing_std=None) -> np.ndarray:
+def airdata_vr(flight, beta_missing_std=None, pitot: str = "airspeed") -> np.ndarray:
     """``(t, v_r)`` rows from the probe: airspeed and both air angles (eq. 4's v_r).
 
     ``v_r = V (cos a cos b, sin b, sin a cos b)`` (body FRD, alpha = atan(w/u), beta =
     asin(v/V)); the airspeed is interpolated to the air-angle times, and an angle sample
     farther than two airspeed intervals from any airspeed sample is dropped. Without a beta
     column and with ``beta_missing_std`` (rad) given, beta = 0 (the caller widens the body-y
-    noise by ``V beta_missing_std``).
+    noise by ``V beta_missing_std``). ``pitot = "body_x"``: the airspeed column is ``u``, and
+    ``V = u / (cos a cos b)``.
     """
     ang = flight["air_angles"]
     no_beta = "beta" not in ang and "alpha" in ang and beta_missing_std is not None
@@ -442,6 +489,8 @@ def airdata_vr(flight, beta_missing_std=None) -> np.ndarray:
         gap = np.minimum(np.abs(ta - tv[j - 1]), np.abs(tv[j] - ta))
         Vi[gap > 2.0 * float(np.median(np.diff(tv)))] = np.nan
     a, b = ab[:, 0], ab[:, 1]
+    if pitot == "body_x":
+        Vi = Vi / (np.cos(a) * np.cos(b))
     vr = Vi[:, None] * np.stack([np.cos(a) * np.cos(b), np.sin(b), np.sin(a) * np.cos(b)], -1)
     return np.column_stack([ta, vr])
 
@@ -495,7 +544,7 @@ def prepare(flight, calibration, config: Config, mode: int) -> Prepared:
     raw = {
         "gps_pos": np.column_stack([tg, pos]),
         "attitude": attitude_quat(flight),
-        "airdata": airdata_vr(flight, config.beta_missing_std),
+        "airdata": airdata_vr(flight, config.beta_missing_std, config.pitot),
         "gyro": np.column_stack([t_imu, gyro]),
     }
     use = {
@@ -517,12 +566,16 @@ def prepare(flight, calibration, config: Config, mode: int) -> Prepared:
         gv = np.column_stack([gps.t] + [gps[f"vel_{c}"] for c in "ned"]).astype(np.float64)
         gv = gv[np.all(np.isfinite(gv), axis=1)]
     info = {"dropped": dropped, "raw": raw, "gps_v": gv, "mode": int(mode), "inertia": inertia}
-    params = params_array(config, mode, inertia)
     info["warnings"] = []
-    if "beta" not in flight["air_angles"] and len(raw["airdata"]):
+    no_beta = "beta" not in flight["air_angles"]
+    if config.has_auto():
+        config, info["attrs"], warn = resolve_auto(config, raw, gv, no_beta)
+        info["warnings"] += warn
+    params = params_array(config, mode, inertia)
+    if no_beta and len(raw["airdata"]):
         # beta = 0: the body-y air velocity V sin(beta) is unknown to V beta_missing_std
         v_med = float(np.median(np.linalg.norm(raw["airdata"][:, 1:4], axis=1)))
-        params[P_RVRY] = math.hypot(config.vr_std, v_med * config.beta_missing_std)
+        params[P_RVRY] = math.hypot(params[P_RVRY], v_med * config.beta_missing_std)
         info["warnings"].append(
             f"no sideslip vane: beta = 0 in the probe's v_r, its body-y std "
             f"{params[P_RVRY]:.2f} m/s (beta_missing_std "
@@ -532,6 +585,132 @@ def prepare(flight, calibration, config: Config, mode: int) -> Prepared:
     prep.info = info
     prep.x0 = initial_state(prep, float(t[0]), config)
     return prep
+
+
+def triangle_wind(raw: dict, gv, mean: bool = True) -> np.ndarray | None:
+    """``(t, w)`` rows: the direct wind triangle ``v_gps - R v_r`` at the probe times (GPS
+    velocity and attitude interpolated), averaged over the GPS intervals.
+
+    Why the means: interpolated GPS velocity errs alike on neighbouring probe rows, which
+    :func:`autotune.gust_intensity` would read as wind, while over one GPS interval they are
+    one error; the mean also shrinks the probe's and the attitude's white noise, so that the
+    structure function of the 5 Hz series resolves a slow drive. None without GPS velocity,
+    attitude or probe. ``mean=False``: the rows at the probe times.
+    """
+    from windcli.geometry import quat_to_rotmat
+
+    a, q = raw["airdata"], raw["attitude"]
+    if gv is None or len(gv) < 3 or len(q) < 2 or len(a) < 2:
+        return None
+    t = a[:, 0]
+    m = (t >= max(gv[0, 0], q[0, 0])) & (t <= min(gv[-1, 0], q[-1, 0]))
+    t, vr = t[m], a[m, 1:4]
+    if len(t) < 2:
+        return None
+    # q and -q are one attitude: make neighbours agree in sign before interpolating
+    d = np.sign(np.sum(q[1:, 1:5] * q[:-1, 1:5], axis=1))
+    d[d == 0] = 1.0
+    qs = q[:, 1:5] * np.concatenate([[1.0], np.cumprod(d)])[:, None]
+    qi = np.stack([np.interp(t, q[:, 0], qs[:, i]) for i in range(4)], -1)
+    qi /= np.linalg.norm(qi, axis=1, keepdims=True)
+    R = np.asarray(quat_to_rotmat(qi), dtype=np.float64).reshape(-1, 3, 3)
+    vg = np.stack([np.interp(t, gv[:, 0], gv[:, 1 + i]) for i in range(3)], -1)
+    w = vg - np.einsum("nij,nj->ni", R, vr)
+    if not mean:
+        return np.column_stack([t, w])
+    b = np.searchsorted(gv[:, 0], t, side="right")  # GPS interval of each probe row
+    n = np.bincount(b)
+    keep = n > 0
+    tb = np.bincount(b, t)[keep] / n[keep]
+    wb = np.stack([np.bincount(b, w[:, i])[keep] / n[keep] for i in range(3)], -1)
+    return np.column_stack([tb, wb])
+
+
+def _triangle_noise(raw: dict, gv, got: dict, mean: bool = True) -> float:
+    """Std (m/s per axis) of the white noise on :func:`triangle_wind`'s GPS-interval means
+    (``mean=False``: its probe-rate rows), from the probe's, the attitude's and the GPS
+    velocity's own nuggets."""
+    from windcli.filters import autotune as at
+
+    a, q = raw["airdata"], raw["attitude"]
+    T = float(np.median(np.diff(gv[:, 0])))
+    n_air = max(1.0, T / float(np.median(np.diff(a[:, 0])))) if mean else 1.0
+    n_att = max(1.0, T / float(np.median(np.diff(q[:, 0])))) if mean else 1.0
+    vr = np.asarray(got.get("vr_std", at.white_noise_std(a[:, 1:4])), dtype=np.float64)
+    att = got.get("attitude_std", float(np.sqrt(np.nanmean(at.attitude_noise_std(q[:, 1:5]) ** 2))))
+    V = float(np.median(np.linalg.norm(a[:, 1:4], axis=1)))
+    sgv = at.white_noise_std(gv[:, 1:4])
+    var = (
+        np.nanmean(vr**2) / n_air
+        + (2.0 / 3.0) * (V * att) ** 2 / n_att  # a rotation error moves two of three axes
+        + np.nanmean(sgv**2) * (2.0 / 3.0)  # linear interpolation: (1-f)^2 + f^2 on average
+    )
+    return float(np.sqrt(var)) if np.isfinite(var) else 0.0
+
+
+def resolve_auto(config: Config, raw: dict, gv, no_beta: bool = False):
+    """The config with its ``"auto"`` settings read from the log (:mod:`autotune`).
+
+    Returns the resolved config, the values as metadata (``auto``: name -> value) and warnings
+    (a setting that could not be read falls back to the paper-independent default and says
+    so).
+    """
+    import dataclasses
+
+    from windcli.filters import autotune as at
+
+    fl, got, warn = AUTO_FLOORS, {}, []
+
+    def rms(v):
+        v = np.asarray(v, dtype=np.float64)
+        return float(np.sqrt(np.nanmean(v * v))) if np.isfinite(v).any() else math.nan
+
+    def need(name):
+        return getattr(config, name) == "auto"
+
+    if need("vr_std"):
+        s = at.white_noise_std(raw["airdata"][:, 1:4]) if len(raw["airdata"]) > 20 else [np.nan] * 3
+        s = np.where(np.isfinite(s), np.maximum(s, fl["vr_std"]), 0.5)
+        if no_beta:
+            s[1] = fl["vr_std"]  # beta = 0 is constant: its nugget says nothing
+        got["vr_std"] = tuple(float(x) for x in s)
+    if need("attitude_std"):
+        q = raw["attitude"][:, 1:5]
+        v = rms(at.attitude_noise_std(q)) if len(q) > 20 else math.nan
+        got["attitude_std"] = max(v, fl["attitude_std"]) if math.isfinite(v) else 0.01
+    if need("gyro_std"):
+        g = raw["gyro"][:, 1:4]
+        v = rms(at.white_noise_std(g)) if len(g) > 20 else math.nan
+        got["gyro_std"] = max(v, fl["gyro_std"]) if math.isfinite(v) else 0.01
+    if need("gps_pos_std"):
+        g = raw["gps_pos"][:, 1:4]
+        s = at.white_noise_std(g) if len(g) > 20 else [np.nan] * 3
+        got["gps_pos_std"] = tuple(
+            float(max(x, f)) if math.isfinite(x) else 2.0 * f
+            for x, f in zip(s, fl["gps_pos_std"], strict=True)
+        )
+    if need("q_gust"):
+        tw = triangle_wind(raw, gv)
+        if tw is None or len(tw) < 50:
+            got["q_gust"] = 8.0
+            warn.append("q_gust = auto needs GPS velocity, attitude and probe together: using 8.0")
+        else:
+            dt = float(np.median(np.diff(tw[:, 0])))
+            sw = rms(at.white_noise_std(tw[:, 1:4]))
+            # the nugget of a 5 Hz series is loose (a few hundred rows): not below what the
+            # sensors' own nuggets (resolved at their rates) put into one GPS interval's mean
+            sw = max(sw if math.isfinite(sw) else 0.0, _triangle_noise(raw, gv, got))
+            q, tau = at.gust_intensity(tw[:, 1:4], dt, sw)
+            if tau <= 1.01 * dt:
+                # the filter's time scale is shorter than a GPS interval (turbulence): read
+                # the drive off the probe-rate triangle instead, the noise from the sensors
+                tp = triangle_wind(raw, gv, mean=False)
+                dtp = float(np.median(np.diff(tp[:, 0])))
+                q, tau = at.gust_intensity(tp[:, 1:4], dtp, _triangle_noise(raw, gv, got, False))
+            got["q_gust"] = float(q)
+            got["q_gust_timescale_s"] = tau
+    cfg = dataclasses.replace(config, **{k: v for k, v in got.items() if k in AUTO_SETTINGS})
+    return cfg, {"auto": got}, warn
 
 
 def _at(a, t0):
@@ -847,7 +1026,7 @@ def _propagate(xs, P, fa, ma, p, dt, mode, F, Y, nzc, nnz, R, M, wk):
 @njit(cache=True, error_model="numpy")
 def _update(xs, P, k, y, p, gate, innov_out, mode, R, U, wk, Si):
     """Update of kind k with measurement y, Joseph form expanded (see
-    :mod:`windcli.filters.quadrotor`). Returns (nis, accepted, ok). Work: U (15 x 12), wk (>= 27),
+    :mod:`windcli.filters.quadrotor`). Returns (nis, accepted, ok). Work: U (15 x 12), wk (>= 36),
     Si (3 x 3)."""
     quat_rot_into(xs[3:7], R)
     z, Sm, xi = wk[0:3], wk[3:12], wk[12:27]
@@ -860,29 +1039,31 @@ def _update(xs, P, k, y, p, gate, innov_out, mode, R, U, wk, Si):
     else:
         r0 = p[P_RATT + k - 2] ** 2
         r1 = r2 = r0
-    # the probe without a beta vane: a wider body-y noise, ry, about the body y axis c
-    # (NED in the invariant innovation R_hat (y - v_hat): r0 I + (ry - r0) c c^T)
-    dry = p[P_RVRY] ** 2 - r0 if k == 3 else 0.0
-    c_0, c_1, c_2 = 0.0, 1.0, 0.0
-    if dry != 0.0 and mode == MODE_INVARIANT:
-        c_0, c_1, c_2 = R[0, 1], R[1, 1], R[2, 1]
+    # the probe's noise is per body axis (pitot on x, the vanes V sigma_beta on y and
+    # V sigma_alpha on z): diag(rx, ry, rz) in the body frame, C diag C^T with C = R_hat in
+    # the invariant (NED) innovation R_hat (y - v_hat); r0 I + sum_a (r_a - r0) c_a c_a^T
     for i in range(3):
         innov_out[i] = z[i]
     PHt, K, Yh, KR = U[:, 0:3], U[:, 3:6], U[:, 6:9], U[:, 9:12]
     for i in range(NE):
         for j in range(3):
             PHt[i, j] = P[i, c0 + j]
+    Rm = wk[27:36]
+    for i in range(9):
+        Rm[i] = 0.0
+    Rm[0], Rm[4], Rm[8] = r0, r1, r2
+    if k == 3:
+        for a in range(3):
+            da = p[P_RVR_AXES[a]] ** 2 - r0
+            if da != 0.0:
+                for i in range(3):
+                    ci = R[i, a] if mode == MODE_INVARIANT else (1.0 if i == a else 0.0)
+                    for j in range(3):
+                        cj = R[j, a] if mode == MODE_INVARIANT else (1.0 if j == a else 0.0)
+                        Rm[3 * i + j] += da * ci * cj
     for i in range(3):
         for j in range(3):
-            Sm[3 * i + j] = P[c0 + i, c0 + j]
-    Sm[0] += r0
-    Sm[4] += r1
-    Sm[8] += r2
-    cv = (c_0, c_1, c_2)
-    if dry != 0.0:
-        for i in range(3):
-            for j in range(3):
-                Sm[3 * i + j] += dry * cv[i] * cv[j]
+            Sm[3 * i + j] = P[c0 + i, c0 + j] + Rm[3 * i + j]
     Sinv = Si
     det = _inv3_into(Sm, Sinv)
     if not (det > 0.0) or not np.isfinite(det):
@@ -902,12 +1083,8 @@ def _update(xs, P, k, y, p, gate, innov_out, mode, R, U, wk, Si):
             Yh[i, j] = PHt[i, j] - (
                 K[i, 0] * P[c0, c0 + j] + K[i, 1] * P[c0 + 1, c0 + j] + K[i, 2] * P[c0 + 2, c0 + j]
             )
-        KR[i, 0], KR[i, 1], KR[i, 2] = K[i, 0] * r0, K[i, 1] * r1, K[i, 2] * r2
-        if dry != 0.0:
-            kc = dry * (K[i, 0] * c_0 + K[i, 1] * c_1 + K[i, 2] * c_2)
-            KR[i, 0] += kc * c_0
-            KR[i, 1] += kc * c_1
-            KR[i, 2] += kc * c_2
+        for j in range(3):
+            KR[i, j] = K[i, 0] * Rm[j] + K[i, 1] * Rm[3 + j] + K[i, 2] * Rm[6 + j]
     for i in range(NE):
         xi[i] = K[i, 0] * z[0] + K[i, 1] * z[1] + K[i, 2] * z[2]
     _retract_into(xs, xi, mode, R)
@@ -981,7 +1158,7 @@ def kernel(t, kind, index, f_a, m_a, gps_pos, attitude, airdata, gyro, x0, P0, p
     U = np.empty((NE, 12))
     R = np.empty((3, 3))
     M = np.empty((3, 3))
-    wk = np.empty(32)
+    wk = np.empty(36)
     nzc = np.empty((NE, NE), np.int64)
     nnz = np.empty(NE, np.int64)
     _pattern(params, mode, nzc, nnz)

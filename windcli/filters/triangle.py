@@ -64,6 +64,8 @@ MEASUREMENTS: tuple[str, ...] = ()
 MEAS_DIMS: tuple[int, ...] = ()
 STATES = ("wind_n", "wind_e", "wind_d")
 STATE_UNITS = ("m/s", "m/s", "m/s")
+#: what an airspeed column may measure (Config.pitot)
+PITOT_KINDS = ("airspeed", "body_x")
 
 
 @dataclass
@@ -88,6 +90,11 @@ class Config:
         (:func:`windcli.filters.fixedwing.estimate_airspeed_factor`).
     airspeed_min : float
         Rows with a lower airspeed (on the ground, stalled) are left out, m/s.
+    pitot : str
+        What the airspeed column measures: ``"airspeed"`` (default) the air-relative speed
+        ``V`` (a pitot-static tube reads it within a fraction of a percent to +-15 deg of
+        incidence); ``"body_x"`` its body-x component ``u = V cos(alpha) cos(beta)`` (paper
+        000 eq. 15, windcli's survey simulator).
     """
 
     window: float = 0.0
@@ -103,8 +110,11 @@ class Config:
     gps_latency: float | str = 0.0
     pitot_scale: float | str = 1.0
     airspeed_min: float = 8.0
+    pitot: str = "airspeed"
 
     def __post_init__(self):
+        if self.pitot not in PITOT_KINDS:
+            raise FilterError(f"[triangle] pitot must be one of {PITOT_KINDS}, not {self.pitot!r}")
         for k in ("window", "gps_vel_std", "airspeed_std", "alpha_std", "beta_std"):
             v = getattr(self, k)
             if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
@@ -257,6 +267,8 @@ def estimate(flight, calibration, config: Config, start=None, end=None):
         if fit["warning"]:
             warnings.append(fit["warning"].replace("airspeed_scale0", "pitot_scale"))
     V = V / float(scale)
+    if config.pitot == "body_x":
+        V = V / (np.cos(alpha) * np.cos(beta))  # u = V cos(alpha) cos(beta)
 
     from windcli.geometry import euler_to_rotmat
 
