@@ -304,8 +304,8 @@ def test_alpha_only_runs_and_says_so(helix_flight, name):
     measured, the probe NIS/dim 1.0; bound: better than the mean wind (1.0 x std) and a
     consistent probe NIS (0.3-3 x dim)."""
     f, tr = helix_flight
-    est = runner.run(name, _without(f, "air_angles", "beta"), None, se3wind.Config(model="paper", **GUST,
-                     q_gust=8.0, q_omega=0.1))  # fmt: skip
+    cfg = se3wind.Config(model="paper", **GUST, q_gust=8.0, q_omega=0.1)
+    est = runner.run(name, _without(f, "air_angles", "beta"), None, cfg)
     assert any("no sideslip vane" in w for w in est.attrs["warnings"])
     rmse = _wind_rmse(est, tr, 10.0)
     wstd = np.array([np.std(np.asarray(tr[f"wind_{c}"])[np.asarray(tr.t) > 10]) for c in "ned"])
@@ -337,31 +337,38 @@ def test_constant_wind_noiseless_is_exact(name):
 
 @pytest.mark.parametrize("name", MODS)
 def test_helix_accuracy_from_the_paper_initial_estimate(helix_flight, name):
-    """The paper's deliberately bad start (Section 5): converged within a few seconds to
-    the turbulence-limited level (the 0.3 s von Karman gusts are faster than the 5 Hz GPS
-    and q_wind can follow). Measured (seed 5): N/E/D RMSE after 10 s about 2.4-3.0 m/s."""
+    """The paper's deliberately bad start (Section 5), the default (realistic) model: after
+    10 s the wind error is under 0.3 x the wind's std per axis (predicting the mean wind
+    scores 1.0 x, the paper's model 0.95-1.05 x: test_gust_drive_...), and the wind NEES over
+    3 dof (from the per-axis stds) within 1-6 (its 95 % band for one run of ~30 independent
+    gust intervals is about 1.9-4.3; the wider band allows the cross-covariances the per-axis
+    stds leave out). Helix report seeds 1000-1019: 0.40 m/s 3-D at the probe rate."""
     f, tr = helix_flight
     pi = se3wind.PAPER_INITIAL
-    cfg = se3wind.Config(model="paper", 
+    cfg = se3wind.Config(
         x0_pos=pi["pos"], x0_euler=pi["euler"], x0_vr=pi["vr"], x0_omega=pi["omega"],
         x0_wind=pi["wind"],
     )  # fmt: skip
+    assert cfg.model == "realistic"
     est = runner.run(name, f, None, cfg)
     rm = _wind_rmse(est, tr, 10.0)
-    std = np.array([np.std(tr[f"wind_{c}"]) for c in "ned"])
-    assert np.all(rm < 1.5 * std), (rm, std)
-    assert np.linalg.norm(rm) < 7.0, rm
+    m = est["t"] > 10.0
+    std = np.array([np.std(np.asarray(tr[f"wind_{c}"])[np.asarray(tr.t) > 10]) for c in "ned"])
+    assert np.all(rm < 0.3 * std), (rm, std)
+    z = np.stack([(est[f"wind_{c}"][m] - np.interp(est["t"][m], tr.t, tr[f"wind_{c}"]))
+                  / est[f"wind_{c}_std"][m] for c in "ned"])  # fmt: skip
+    nees = float(np.mean(np.sum(z**2, axis=0)))
+    assert 1.0 < nees < 6.0, nees
     # started ~36 m/s off
     w0 = np.array([est["wind_n"][0], est["wind_e"][0], est["wind_d"][0]])
     assert np.linalg.norm(w0 - np.asarray(pi["wind"])) < 1e-9
-    # the ~180 deg attitude error is gone at the first attitude update; afterwards the
-    # paper's zero attitude process noise lets the attitude gain decay and the estimate follows
-    # the integrated gyro bias (2e-3 rad/s in the simulator): measured 5-7 deg RMS per angle
+    # the ~180 deg attitude error is gone at the first attitude updates: the attitude follows
+    # the logged one (0.2-0.5 deg noise) to within a degree
     t = est["t"]
     m = t > 1.0
     for c in ("roll", "pitch", "yaw"):
         e = np.angle(np.exp(1j * (est[c][m] - np.interp(t[m], tr.t, np.unwrap(tr[c])))))
-        assert np.degrees(np.sqrt(np.mean(e**2))) < 11.0, c
+        assert np.degrees(np.sqrt(np.mean(e**2))) < 1.0, c
 
 
 def _flags(on):
@@ -421,11 +428,19 @@ def test_iekf_copes_without_the_probe_and_the_ekf_does_not(helix_flight):
 
 
 # ----------------------------------------------------------------------------- CLI end to end
-#: measured on sample_logs/fixedwing_helix.bin (airborne part 3-66 s): speed, N, E, D RMSE
-MEASURED = {"fw-iekf": (2.42, 2.87, 2.89, 4.04), "fw-ekf": (2.44, 2.93, 3.11, 4.00)}
+def _compare_rows(output: str) -> dict:
+    """N, E, D RMSE per estimator from ``compare --json``."""
+    import json
+
+    d = json.loads(output)
+    return {e["estimator"]: np.array([e[f"{c}_rmse"] for c in "ned"]) for e in d["estimators"]}
 
 
 def test_cli_estimate_and_compare(tmp_path):
+    """The sample helix (seed 404, sigma 3 m/s turbulence) through the CLI with the defaults:
+    each SE(3) filter's N/E/D RMSE under 0.3 x the truth's std (the mean wind scores 1.0 x;
+    the paper model 0.95-1.05 x) and its 3-D RMSE within 2 x the direct wind triangle's (the
+    issue's bar), every kind's mean NIS within 0.3-3 x its dimension."""
     from click.testing import CliRunner
 
     from windcli.cli import main
@@ -433,18 +448,45 @@ def test_cli_estimate_and_compare(tmp_path):
     out = tmp_path / "est"
     cr = CliRunner()
     log = str(ROOT / "sample_logs" / "fixedwing_helix.bin")
-    r = cr.invoke(main, ["estimate", log, "--filter", "fw-iekf,fw-ekf", "-o", str(out)])
+    names = ("fw-iekf", "fw-ekf", "triangle")
+    r = cr.invoke(main, ["estimate", log, "--filter", ",".join(names), "-o", str(out)])
     assert r.exit_code == 0, r.output
+    for ln in (ln for ln in r.output.splitlines() if "mean NIS" in ln):
+        nis, dim = map(float, re.search(r"mean NIS ([\d.]+) \(expected (\d+)\)", ln).groups())
+        assert 0.3 * dim < nis < 3.0 * dim, ln
     truth = str(ROOT / "sample_logs" / "fixedwing_helix_truth.parquet")
-    r = cr.invoke(main, ["compare", str(out), "--truth", truth])
+    r = cr.invoke(main, ["compare", str(out), "--truth", truth, "--json"])
     assert r.exit_code == 0, r.output
-    for name, ref in MEASURED.items():
-        line = next(ln for ln in r.output.splitlines() if ln.startswith(name + " "))
-        v = [float(x) for x in re.findall(r"[-+]?\d+\.\d+", line)]
-        # columns: duration lag speedME speedRMSE NME NRMSE EME ERMSE DME DRMSE ...
-        got = (v[3], v[5], v[7], v[9])
-        for g, m in zip(got, ref, strict=True):
-            assert g < 1.5 * m, (name, got)
+    rows = _compare_rows(r.stdout)
+    import pandas as pd
+
+    tr = pd.read_parquet(truth)
+    std = np.array([tr[f"wind_{c}"].std() for c in "ned"])
+    for name in ("fw-iekf", "fw-ekf"):
+        assert np.all(rows[name] < 0.3 * std), (name, rows[name], std)
+        assert np.linalg.norm(rows[name]) <= 2.0 * np.linalg.norm(rows["triangle"]), rows
+
+
+def test_sample_survey_bar():
+    """The sample survey (constant wind; Table 2 noise: 0.1 rad vanes) with the demo's
+    settings: fw-iekf's horizontal speed RMSE against the truth <= 0.15 m/s (the issue's bar;
+    the direct wind triangle scores 0.95, the paper model 1.34), every kind's mean NIS within
+    0.3-3 x its dimension and no health flag."""
+    import pandas as pd
+
+    from windcli import io
+    from windcli.demo import _survey_configs
+
+    f = io.read(ROOT / "sample_logs" / "fixedwing_survey.data")
+    tr = pd.read_parquet(ROOT / "sample_logs" / "fixedwing_survey_truth.parquet")
+    est = runner.run("fw-iekf", f, None, _survey_configs(["fw-iekf"])["fw-iekf"])
+    t = est["t"]
+    w = {c: np.interp(t, tr.t, tr[f"wind_{c}"]) for c in "ne"}
+    sp = np.hypot(est["wind_n"], est["wind_e"]) - np.hypot(w["n"], w["e"])
+    assert np.sqrt(np.mean(sp**2)) <= 0.15, np.sqrt(np.mean(sp**2))
+    for kind, m in est.attrs["measurements"].items():
+        assert 0.3 < m["mean_nis"] / m["dim"] < 3.0, (kind, m)
+    assert np.all(est["health"] == 0)
 
 
 @pytest.mark.parametrize("name", ["fw-iekf", "fw-ekf"])

@@ -133,19 +133,19 @@ MEASUREMENTS = ("gps_pos", "attitude", "airdata", "gyro")
 MEAS_DIMS = (3, 3, 3, 3)
 #: what to try when a kind is flagged (windcli.filters.health): the paper's noise defaults
 #: (sigma_v = 0.01 for every measurement, its simulated 1 cm GPS) are far below real sensors';
-#: on the simulated survey gps_pos_std = [1, 1, 2], vr_std = 1, attitude_std = gyro_std = 0.03
-#: bring every kind's NIS/dim near 1
+#: the realistic model (the default) reads them from the log
 HEALTH_HINTS = {
-    "gps_pos": "the GPS noise gps_pos_std (0.01 m by default: the paper's simulated GPS) is far "
-    "below a real receiver's: set it in --config (e.g. gps_pos_std = [1.0, 1.0, 2.0]); else "
-    "GPS latency",
-    "attitude": "the logged attitude is noisier than attitude_std (0.01 rad by default): set a "
-    "larger attitude_std (e.g. 0.03) or use_attitude = false in --config",
-    "airdata": "the probe's air-relative velocity is noisier than vr_std (0.01 m/s by default), "
-    "or the pitot has a scale error or a vane an offset: set a larger vr_std (e.g. 1.0) in "
-    "--config, or use_airdata = false",
-    "gyro": "the gyro is noisier than gyro_std (0.01 rad/s by default) or the moment model "
-    "misses: set a larger gyro_std (e.g. 0.03) in --config",
+    "gps_pos": "the GPS noise gps_pos_std (0.01 m in the paper model: its simulated GPS) is far "
+    'below a real receiver\'s: use model = "realistic" or set it in --config (e.g. '
+    "gps_pos_std = [1.0, 1.0, 2.0]); else GPS latency",
+    "attitude": "the logged attitude is noisier than attitude_std (0.01 rad in the paper "
+    'model): set a larger attitude_std (e.g. 0.03), "auto", or use_attitude = false in '
+    "--config",
+    "airdata": "the probe's air-relative velocity is noisier than vr_std (0.01 m/s in the paper "
+    "model), or the pitot has a scale error or a vane an offset: set a larger vr_std (e.g. "
+    '1.0), "auto", pitot_scale = "auto" in --config, or use_airdata = false',
+    "gyro": "the gyro is noisier than gyro_std (0.01 rad/s in the paper model) or the moment "
+    'model misses: set a larger gyro_std (e.g. 0.03) or "auto" in --config',
 }
 STATES = ("pos_n", "pos_e", "pos_d", "roll", "pitch", "yaw", "vr_x", "vr_y", "vr_z") + (
     "omega_x",
@@ -221,6 +221,11 @@ class Config:
         What the airspeed column measures: ``"airspeed"`` (default) the air-relative speed
         ``V``; ``"body_x"`` its body-x component ``u = V cos(alpha) cos(beta)`` (paper 000
         eq. 15: windcli's survey simulator).
+    pitot_scale : float or "auto"
+        The pitot reads ``pitot_scale`` times the airspeed: its rows are divided by it (1 in
+        the paper model). ``"auto"`` (the realistic model): the batch wind-triangle fit of the
+        whole log (:func:`windcli.filters.fixedwing.estimate_airspeed_factor`; real pitots
+        read 10-30 % low), reported in the estimates' ``auto`` metadata.
     beta_missing_std : float or None
         Without a sideslip vane: beta = 0 in the probe's v_r and this std (rad) on it (the
         body-y noise becomes ``hypot(vr_std, V beta_missing_std)``), said in the warnings;
@@ -280,6 +285,7 @@ class Config:
     vr_std: float | tuple[float, float, float] | str | None = None  # type: ignore[assignment]
     beta_missing_std: float | None = math.radians(3.0)
     pitot: str = "airspeed"
+    pitot_scale: float | str | None = None  # type: ignore[assignment]
     gyro_std: float | str | None = None  # type: ignore[assignment]
     p0_std: tuple[float, float, float, float, float] = (1.0, 1.0, 1.0, 1.0, 1.0)
     use_gps: bool = True
@@ -323,24 +329,24 @@ class Config:
         return any(getattr(self, k) == "auto" for k in AUTO_SETTINGS)
 
 
-#: ``model = "paper"`` (default): Section 5's Q and R. ``model = "realistic"``: the gust
-#: drive (``q_gust``: the paper's model cannot follow turbulence, module docstring) and
-#: the noise of real sensors (a GPS to a metre, a probe to 0.5 m/s, an autopilot attitude to
-#: 0.01 rad), ``q_omega`` for the differentiated moment. On the helix (tuning seeds 0-1):
-#: wind 0.68 / 0.76 / 0.74 m/s over every IMU row against 3.1 / 3.2 / 4.0 (paper), NEES 2.4,
-#: NIS/dim 0.5-1.3 for every kind.
+#: ``model = "paper"``: Section 5's Q and R. ``model = "realistic"`` (default): the gust
+#: drive (``q_gust``: the paper's model cannot follow turbulence, module docstring), a v_r
+#: drive for the accelerometer bias, and every noise level, the gust drive and the pitot
+#: scale read from the log (``"auto"``, :func:`resolve_auto`). Helix report seeds
+#: 1000-1019 (benchmarks/helix_campaign.py, probe rate, after 10 s): 0.22 / 0.23 / 0.26 m/s
+#: N/E/D against 2.96 / 3.19 / 3.80 (paper); NEES 1.2 (3 dof); NIS/dim 0.9 / 2.2 / 1.0 / 1.6.
 SE3_PRESETS: dict[str, dict] = {
     "paper": {
         "q_vr": 0.01, "q_omega": 0.001, "q_gust": 0.0, "gps_pos_std": (0.01, 0.01, 0.01),
-        "attitude_std": 0.01, "vr_std": 0.01, "gyro_std": 0.01,
+        "attitude_std": 0.01, "vr_std": 0.01, "gyro_std": 0.01, "pitot_scale": 1.0,
     },
     "realistic": {
         "q_vr": REALISTIC_Q_VR, "q_omega": 0.1, "q_gust": "auto", "gps_pos_std": "auto",
-        "attitude_std": "auto", "vr_std": "auto", "gyro_std": "auto",
+        "attitude_std": "auto", "vr_std": "auto", "gyro_std": "auto", "pitot_scale": "auto",
     },
 }  # fmt: skip
 #: the settings that may be "auto"
-AUTO_SETTINGS = ("q_gust", "gps_pos_std", "attitude_std", "vr_std", "gyro_std")
+AUTO_SETTINGS = ("q_gust", "gps_pos_std", "attitude_std", "vr_std", "gyro_std", "pitot_scale")
 #: the least noise "auto" assumes: where the signal is far rougher than the noise (turbulence
 #: at the probe rate) the nugget is unresolved (near 0); a GPS's white part understates its
 #: coloured error. Probe m/s, attitude rad, gyro rad/s, GPS m (N, E, D).
@@ -451,7 +457,9 @@ def _stack(stream, cols):
     return np.stack([np.asarray(stream[c], dtype=np.float64) for c in cols], -1)
 
 
-def airdata_vr(flight, beta_missing_std=None, pitot: str = "airspeed") -> np.ndarray:
+def airdata_vr(
+    flight, beta_missing_std=None, pitot: str = "airspeed", scale: float = 1.0
+) -> np.ndarray:
     """``(t, v_r)`` rows from the probe: airspeed and both air angles (eq. 4's v_r).
 
     ``v_r = V (cos a cos b, sin b, sin a cos b)`` (body FRD, alpha = atan(w/u), beta =
@@ -489,6 +497,7 @@ def airdata_vr(flight, beta_missing_std=None, pitot: str = "airspeed") -> np.nda
         gap = np.minimum(np.abs(ta - tv[j - 1]), np.abs(tv[j] - ta))
         Vi[gap > 2.0 * float(np.median(np.diff(tv)))] = np.nan
     a, b = ab[:, 0], ab[:, 1]
+    Vi = Vi / scale
     if pitot == "body_x":
         Vi = Vi / (np.cos(a) * np.cos(b))
     vr = Vi[:, None] * np.stack([np.cos(a) * np.cos(b), np.sin(b), np.sin(a) * np.cos(b)], -1)
@@ -541,10 +550,16 @@ def prepare(flight, calibration, config: Config, mode: int) -> Prepared:
     if len(t) == 0:
         raise FilterError("no finite input sample (accelerometer / angular acceleration)")
     tg, pos = gps_ned(flight)
+    gps = flight["gps"]
+    gv = None
+    if all(f"vel_{c}" in gps for c in "ned"):
+        gv = np.column_stack([gps.t] + [gps[f"vel_{c}"] for c in "ned"]).astype(np.float64)
+        gv = gv[np.all(np.isfinite(gv), axis=1)]
+    scale, scale_info, scale_warn = _pitot_scale(flight, config, gv)
     raw = {
         "gps_pos": np.column_stack([tg, pos]),
         "attitude": attitude_quat(flight),
-        "airdata": airdata_vr(flight, config.beta_missing_std, config.pitot),
+        "airdata": airdata_vr(flight, config.beta_missing_std, config.pitot, scale),
         "gyro": np.column_stack([t_imu, gyro]),
     }
     use = {
@@ -560,17 +575,14 @@ def prepare(flight, calibration, config: Config, mode: int) -> Prepared:
         raw[k] = a[okm]
         if use[k]:
             meas[k] = raw[k]
-    gps = flight["gps"]
-    gv = None
-    if all(f"vel_{c}" in gps for c in "ned"):
-        gv = np.column_stack([gps.t] + [gps[f"vel_{c}"] for c in "ned"]).astype(np.float64)
-        gv = gv[np.all(np.isfinite(gv), axis=1)]
     info = {"dropped": dropped, "raw": raw, "gps_v": gv, "mode": int(mode), "inertia": inertia}
-    info["warnings"] = []
+    info["warnings"] = list(scale_warn)
     no_beta = "beta" not in flight["air_angles"]
     if config.has_auto():
         config, info["attrs"], warn = resolve_auto(config, raw, gv, no_beta)
         info["warnings"] += warn
+    if scale_info is not None:
+        info.setdefault("attrs", {}).setdefault("auto", {})["pitot_scale"] = scale_info
     params = params_array(config, mode, inertia)
     if no_beta and len(raw["airdata"]):
         # beta = 0: the body-y air velocity V sin(beta) is unknown to V beta_missing_std
@@ -585,6 +597,37 @@ def prepare(flight, calibration, config: Config, mode: int) -> Prepared:
     prep.info = info
     prep.x0 = initial_state(prep, float(t[0]), config)
     return prep
+
+
+def _pitot_scale(flight, config: Config, gv):
+    """(scale, fit metadata or None, warnings) of ``config.pitot_scale``."""
+    scale = config.pitot_scale
+    if scale != "auto":
+        if not (math.isfinite(scale) and 0.2 <= scale <= 5.0):
+            raise FilterError(f"pitot_scale must be between 0.2 and 5, not {scale!r}")
+        return float(scale), None, []
+    from windcli.filters.fixedwing import estimate_airspeed_factor
+
+    asp = flight["airspeed"]
+    py = np.column_stack([asp.t, asp["airspeed"]]).astype(np.float64)
+    py = py[np.all(np.isfinite(py), axis=1)]
+    ang = flight["air_angles"]
+    al = be = None
+    if config.pitot == "body_x":  # the fit's c_i turns u into |v_a| with the vanes (eq. 10)
+        al = _stack_t(ang, "alpha")
+        be = _stack_t(ang, "beta")
+    fit = estimate_airspeed_factor(gv, py, al, be)
+    warn = [fit["warning"].replace("airspeed_scale0", "pitot_scale")] if fit["warning"] else []
+    meta = {"value": 1.0 / fit["factor"], "std": fit["std"], "heading_span": fit["heading_span"]}
+    return 1.0 / fit["factor"], meta, warn
+
+
+def _stack_t(stream, col):
+    """``(t, col)`` finite rows, or None where the column is absent."""
+    if col not in stream:
+        return None
+    a = np.column_stack([stream.t, stream[col]]).astype(np.float64)
+    return a[np.all(np.isfinite(a), axis=1)]
 
 
 def triangle_wind(raw: dict, gv, mean: bool = True) -> np.ndarray | None:
@@ -710,6 +753,8 @@ def resolve_auto(config: Config, raw: dict, gv, no_beta: bool = False):
             got["q_gust"] = float(q)
             got["q_gust_timescale_s"] = tau
     cfg = dataclasses.replace(config, **{k: v for k, v in got.items() if k in AUTO_SETTINGS})
+    if cfg.pitot_scale == "auto":  # applied to the probe rows by prepare already
+        cfg = dataclasses.replace(cfg, pitot_scale=1.0)
     return cfg, {"auto": got}, warn
 
 
