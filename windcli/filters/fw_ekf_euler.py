@@ -64,6 +64,15 @@ their derivatives are 2 pi-periodic, so neither the model nor P changes). The ou
 [-pi/2, pi/2]), comparable with the truth; their ``*_std`` are those of the Euler-angle
 errors (the same on either branch).
 
+Measured (Fig. 3's set-up: the paper's start, Q, R; report seeds 1000-1019, 60 s helices,
+``python benchmarks/helix_campaign.py -n 20 --seed0 1000 --extra fw-ekf-euler``): 3-D wind
+RMSE after 10 s 5.69 m/s against fw-iekf's 5.78 and fw-ekf's 5.84, lower than fw-iekf's in
+20/20 runs, transient (0-5 s) lower in 19/20: in turbulence the paper's "IEKF lower than the
+EKF" does not reproduce against this EKF either. With the attitude information equalised
+(entries' std 0.01 sqrt(2)) it ties with fw-iekf (10/20 runs each way); on noiseless
+constant-wind helices fw-iekf converges about ten times faster (RMS over 0.2-5 s 0.036 vs
+0.34 m/s, 20/20 runs): ``benchmarks/fig3_euler_checks.py``.
+
 Everything else is fw-ekf's (:mod:`windcli.filters.se3wind`): the config (``model =
 "paper"`` / ``"realistic"``, ``q_gust``, the noises, P(0)), :func:`se3wind.prepare` (inputs
 f_A, m_A, the four kinds), Q (``P += Q dt``, the gust drive correlating dv and dV by ``-R^T``
