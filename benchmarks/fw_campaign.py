@@ -11,7 +11,9 @@ filters it runs ``mekf-realistic`` (``[mekf] model = "realistic"``: airspeed sca
 offsets, turbulence, GPS latency) and ``mekf-auto`` (windcli's default: the paper's filter
 where it is healthy on the flight, else the realistic model), ``v-ukf-realistic`` and
 ``va-ukf-realistic`` (the UKFs' ``model = "realistic"``: fitted pitot scale, faster wind
-random walk, GPS latency; their state has no room for more), and scores the wind also as
+random walk, GPS latency; their state has no room for more), ``fw-iekf`` (paper 002's
+model-free filter, its default model: noise, gust drive and pitot scale read from the log;
+no velocity state, so no ``v`` row), and scores the wind also as
 ``w30``: the 30 s running mean
 of the estimate against that of the true wind (what a user who averages the output gets; a
 perfect tracker of the turbulence scores 0 there, as it should).
@@ -47,7 +49,7 @@ import numpy as np
 
 FILTERS = (
     "mekf", "v-ukf", "va-ukf", "mekf-realistic", "mekf-auto", "v-ukf-realistic",
-    "va-ukf-realistic",
+    "va-ukf-realistic", "fw-iekf",
 )  # fmt: skip
 PAPER_FILTERS = FILTERS[:3]  #: the paper's three (Table 3)
 MODULES = {
@@ -58,6 +60,7 @@ MODULES = {
     "mekf-auto": "windcli.filters.mekf",
     "v-ukf-realistic": "windcli.filters.v_ukf",
     "va-ukf-realistic": "windcli.filters.va_ukf",
+    "fw-iekf": "windcli.filters.fw_iekf",
 }
 #: Config keyword arguments per campaign filter (the paper's defaults otherwise)
 CONFIGS = {
@@ -66,6 +69,9 @@ CONFIGS = {
     "mekf-auto": {"model": "auto"},  # windcli's default: the paper's when healthy, else realistic
     "v-ukf-realistic": {"model": "realistic"},  # the UKFs' default is the paper's
     "va-ukf-realistic": {"model": "realistic"},
+    # paper 002's model-free filter, its default (realistic) model; this simulator's pitot
+    # reads the body-x air velocity (eq. 15), as the paper-000 filters assume
+    "fw-iekf": {"pitot": "body_x"},
 }
 #: state group -> (filter state columns, truth columns); ``None``: not in that filter's state
 GROUPS = {

@@ -171,6 +171,8 @@ N_PARAMS = 41
 #: the realistic model's v_r drive (m/s/sqrt(s)): an accelerometer bias of ~0.2 m/s^2 (the
 #: survey's Table 2 drift, stationary std 0.22) with no state of its own
 REALISTIC_Q_VR = 0.3
+#: pitot_scale = "auto" applies the fitted scale only when it is this many stds from 1
+PITOT_SCALE_SIGNIFICANCE = 2.0
 
 #: the MTD2 of paper 002 Appendix A, Table 1 (kg, kg m^2); also calibration/mtd2.toml
 MTD2_PROFILE = {"mass": 3.311, "Ixx": 0.319, "Iyy": 0.267, "Izz": 0.471, "Ixz": 0.024}
@@ -225,7 +227,8 @@ class Config:
         The pitot reads ``pitot_scale`` times the airspeed: its rows are divided by it (1 in
         the paper model). ``"auto"`` (the realistic model): the batch wind-triangle fit of the
         whole log (:func:`windcli.filters.fixedwing.estimate_airspeed_factor`; real pitots
-        read 10-30 % low), reported in the estimates' ``auto`` metadata.
+        read 10-30 % low), applied where it is more than :data:`PITOT_SCALE_SIGNIFICANCE`
+        stds from 1, reported in the estimates' ``auto`` metadata.
     beta_missing_std : float or None
         Without a sideslip vane: beta = 0 in the probe's v_r and this std (rad) on it (the
         body-y noise becomes ``hypot(vr_std, V beta_missing_std)``), said in the warnings;
@@ -618,8 +621,14 @@ def _pitot_scale(flight, config: Config, gv):
         be = _stack_t(ang, "beta")
     fit = estimate_airspeed_factor(gv, py, al, be)
     warn = [fit["warning"].replace("airspeed_scale0", "pitot_scale")] if fit["warning"] else []
-    meta = {"value": 1.0 / fit["factor"], "std": fit["std"], "heading_span": fit["heading_span"]}
-    return 1.0 / fit["factor"], meta, warn
+    value = 1.0 / fit["factor"]
+    std = fit["std"] * value**2  # of 1 / k, to first order
+    # this filter has no scale state to carry the fit's error (the MEKF's consider state): a
+    # scale within PITOT_SCALE_SIGNIFICANCE stds of 1 would add its error (2-9 % in the
+    # helix's turbulence, 1-2 % on a survey) to an airspeed that is likely right
+    applied = bool(math.isfinite(std) and abs(value - 1.0) > PITOT_SCALE_SIGNIFICANCE * std)
+    meta = {"value": value, "std": std, "heading_span": fit["heading_span"], "applied": applied}
+    return (value if applied else 1.0), meta, warn
 
 
 def _stack_t(stream, col):
