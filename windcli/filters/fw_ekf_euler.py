@@ -134,8 +134,8 @@ DESCRIPTION = (
 MODE_EULER = 2  # se3wind's modes are 0 (invariant) and 1 (multiplicative)
 MEAS_DIMS = (3, 9, 3, 3)
 MAX_DIM = 9
-#: the probe's body-z std (se3wind keeps one per body axis where it has P_RVRZ; else x's)
-P_RVRZ = getattr(_s, "P_RVRZ", P_RVR)
+#: the probe's body-z std (se3wind keeps one per body axis: x P_RVR, y P_RVRY, z P_RVRZ)
+P_RVRZ = _s.P_RVRZ
 NX = NE = 15  # X, Theta, v_r, omega, V_w (state and additive error alike)
 #: |cos(pitch)| floor in L(Theta) and its Jacobian: cos(89.5 deg) (module docstring)
 COS_MIN = math.cos(math.radians(89.5))
