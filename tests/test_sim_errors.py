@@ -151,6 +151,12 @@ def test_bad_profiles(tmp_path, text, words):
     assert words in str(ei.value)
 
 
-def test_quad_refuses():
-    with pytest.raises(WindcliError, match="only the fixed-wing scenarios"):
-        run("quad-hover", seed=0, duration=5.0, sensor_errors="realistic")
+def test_quad_takes_its_own_entries(tmp_path):
+    """The quad scenarios take the profiles too (tests/test_sim_quad_errors.py), with their
+    own entries: a fixed-wing entry in a quad profile is named in a one-line error."""
+    e = errors.draw("realistic", 0, kind="quad", flight="hover")
+    assert isinstance(e, errors.QuadErrors) and not e.is_ideal()
+    p = tmp_path / "q.toml"
+    p.write_text("pitot_scale = 0.8\n")
+    with pytest.raises(WindcliError, match="unknown quad sensor error 'pitot_scale'"):
+        run("quad-hover", seed=0, duration=5.0, sensor_errors=p)

@@ -39,6 +39,14 @@ the realistic ranges (``base = "realistic"``; default ``"ideal"``, all zero)::
     pitot_scale = 0.8                     # fixed
     gps_latency = {uniform = [0.0, 0.1]}  # s
     alpha_offset_deg = {normal = [0.0, 1.0]}
+
+The quad scenarios (``quad-hover``, ``quad-calibration``) take the same ``ideal`` /
+``realistic`` / TOML profiles with their own entries (:class:`QuadErrors`,
+:data:`QUAD_REALISTIC`, ``kind="quad"`` in :func:`load_profile` / :func:`draw`): model
+mismatch (a true drag and thrust that eq. 7 and eq. 34 do not match), IMU biases, coloured
+GPS errors and the calibration mast away from the hover point. The physics part enters in
+:mod:`windcli.sim.quad` (the drag inside the time loop, the ESC curve and the mast when the
+streams are assembled), the IMU and GPS part in :func:`apply_quad`. See :class:`QuadErrors`.
 """
 
 from __future__ import annotations
@@ -80,7 +88,6 @@ REALISTIC: dict[str, tuple[str, float, float]] = {
     "turbulence": ("uniform", 0.0, 1.5),  # m/s
     "turbulence_length": ("uniform", 50.0, 200.0),  # m
 }
-_VECTOR = ("imu_misalignment_deg", "gyro_bias", "accel_bias", "mag_hard_iron")
 
 
 @dataclass
@@ -149,12 +156,185 @@ class SensorErrors:
         return out
 
 
+#: per-flight draws of the quad ``realistic`` profile (see :class:`QuadErrors` for each
+#: entry's meaning, range and reason). The entries of :data:`QUAD_PER_FLIGHT` are drawn anew
+#: for every flight of a seed (power-up to power-up); the others describe the vehicle and the
+#: calibration site and are the same for the seed's calibration and test flights.
+QUAD_REALISTIC: dict[str, tuple[str, float, float]] = {
+    # the vehicle
+    "drag_scale": ("uniform", 0.85, 1.15),  # per body axis, x SK8 D2 at drag_ref_speed
+    "drag_linear_fraction": ("uniform", 0.2, 0.5),  # per body axis, at drag_ref_speed
+    "translational_lift": ("uniform", 0.05, 0.20),
+    "axial_inflow": ("uniform", 0.2, 0.5),
+    "esc_expo": ("uniform", 0.55, 0.80),
+    "esc_volt_exponent": ("uniform", 1.5, 2.0),
+    "hover_throttle": ("uniform", 0.45, 0.60),
+    "motor_gain": ("normal", 0.0, 0.03),  # per motor
+    # the calibration site
+    "mast_distance": ("fixed", 20.0, 0.0),  # m (a TOML sets e.g. {uniform = [10, 30]})
+    "mast_bearing_deg": ("uniform", 0.0, 360.0),
+    "anemometer_noise": ("uniform", 0.08, 0.15),  # m/s per component
+    "anemometer_heading_deg": ("normal", 0.0, 2.0),
+    # each flight
+    "gyro_bias": ("normal", 0.0, 2e-3),  # rad/s per axis
+    "accel_bias": ("normal", 0.0, 0.1),  # m/s^2 per axis
+    "gyro_drift": ("uniform", 5e-4, 2e-3),  # rad/s
+    "accel_drift": ("uniform", 0.01, 0.05),  # m/s^2
+    "bias_drift_tau": ("uniform", 300.0, 1200.0),  # s
+    "gps_latency": ("uniform", 0.0, 0.2),
+    "gps_pos_sigma": ("uniform", 0.3, 1.0),
+    "gps_pos_tau": ("uniform", 30.0, 120.0),
+    "gps_vel_sigma": ("uniform", 0.0, 0.05),
+    "gps_vel_tau": ("uniform", 1.0, 5.0),
+}
+QUAD_PER_FLIGHT = frozenset(
+    ("gyro_bias", "accel_bias", "gyro_drift", "accel_drift", "bias_drift_tau")
+    + ("gps_latency", "gps_pos_sigma", "gps_pos_tau", "gps_vel_sigma", "gps_vel_tau")
+)
+
+
+@dataclass
+class QuadErrors:
+    """One quad flight's drawn errors: what makes the simulated SK8 differ from the models
+    the filters fit (paper 001 eqs. 7 and 34) and from ideal sensors.
+
+    Defaults are ``ideal``: the simulator as it is without a profile, bit for bit.
+
+    The true vehicle (same values for a seed's calibration and test flights, so that a
+    calibration fitted on the seed's ``quad-calibration`` flight mismatches its ``quad-hover``
+    flight as a real calibration does: the form is wrong, not the coefficients drawn anew):
+
+    drag_scale : (3,)
+        The true drag at ``drag_ref_speed`` is ``drag_scale`` times the SK8's quadratic
+        eq. 7 drag, per body axis. Realistic 0.85-1.15: the SK8's paper coefficients come from
+        one vehicle and one fit; another airframe of the type, or the same with a different
+        payload, camera or battery mount, differs by +-10-20 % in drag area (the issue's
+        +-20 % test cases).
+    drag_linear_fraction : (3,)
+        Share ``phi`` of that drag at ``drag_ref_speed`` that is linear in the air-relative
+        velocity (induced drag and blade flapping, proportional to the rotor speed):
+        ``f_d,i = -k_i [(1 - phi_i) |v_r| v_r,i + phi_i V_ref (w / w_hover) v_r,i]`` with
+        ``k_i = drag_scale_i D2_i`` and ``w / w_hover = sqrt(T / m g)`` the rotor-speed ratio.
+        No diagonal eq. 7 form (linear, quadratic, or both with a fixed rotor speed) matches
+        it. Realistic 0.2-0.5: rotor (H-force / blade-flapping) drag is linear in the speed
+        and dominates small quads at low speed (Martin and Salaun, ICRA 2010; Leishman,
+        Macdonald, Beard and McLain, IEEE CSM 2014: ``mu / m`` of 0.2-0.6 1/s), parasitic
+        drag of the frame is quadratic; for a 7.9 kg quad with 20 inch rotors at 3-9 m/s
+        both matter, and paper 001 finds the quadratic form better, so the linear part is
+        the minor one.
+    drag_ref_speed : float
+        V_ref, m/s (default 7, the mean wind of the test hovers).
+    translational_lift, axial_inflow : float
+        The thrust at a given rotor speed depends on the air-relative velocity:
+        ``T = T_static (1 + c_tl v_h^2 / (v_h^2 + v_i^2)) (1 + c_ax v_r,z / v_i)`` with
+        ``v_h`` the in-plane air speed, ``v_r,z`` the body-z air speed (positive: descending
+        through the air, more thrust) and ``v_i = sqrt(T / (2 rho A))`` the hover induced
+        velocity (four 20 inch MF2009 rotors, about 6.3 m/s). Realistic ``c_tl`` 0.05-0.20
+        (translational lift: edgewise-flow rotor tests show 5-20 % more thrust at constant
+        rpm by advance ratios of a 7 m/s wind; Theys et al. 2016, Hoffmann et al. 2007) and
+        ``c_ax`` 0.2-0.5 (momentum theory gives dT/T = -dV_c / (2 v_i) ... -dV_c / v_i for a
+        fixed-pitch rotor at constant rpm). Eq. 34 has no airspeed term.
+    esc_expo, esc_volt_exponent, hover_throttle, motor_gain :
+        The ESC and rotor curve replacing eq. 34 (None: eq. 34 stays the truth). Per motor
+        ``T_i = (1 + g_i) T_max / 4 (V / 23.85 V)^beta ((1 - e) u_i + e u_i^2)``, ``u_i =
+        (PWM_i - 1000) / 1000``, ``T_max`` such that the vehicle hovers at ``u =
+        hover_throttle`` at 23.85 V. Realistic ``e`` 0.55-0.80 (ArduPilot's MOT_THST_EXPO
+        defaults 0.65, 0.75 and more for large rotors), ``beta`` 1.5-2 (rotor speed about
+        proportional to the voltage x duty, thrust to its square, less under load),
+        hover throttle 0.45-0.60 (a well sized quad), motor-to-motor gains +-3 % (motor Kv
+        and propeller tolerances). Eq. 34 is quadratic in PWM with a linear voltage term: it
+        fits this over a calibration's range of PWM and voltage but not exactly.
+
+    The calibration site (same for both flights of a seed):
+
+    mast_distance, mast_bearing_deg : float
+        The TriSonica sits on a mast ``mast_distance`` m from the hover point, at the hover
+        height, bearing ``mast_bearing_deg`` (clockwise from north). It samples the frozen
+        turbulence where it is: the along-wind separation becomes a time shift of d cos / U
+        (Taylor), the cross-wind separation a partial decorrelation (coherence ``exp(-d_lat /
+        L)``, the field's own length). Realistic 20 m (a mast beside the hover point, clear of
+        the rotor wash: 10-30 m is usual; set e.g. ``{uniform = [10, 30]}``), bearing
+        uniform.
+    anemometer_noise : float
+        Std of the anemometer's white noise per component, m/s (the simulator's own: 0.05).
+        Realistic 0.08-0.15: the TriSonica Mini's stated accuracy is +-0.1 m/s (0-10 m/s)
+        at its 5 Hz output, plus mast vibration.
+    anemometer_heading_deg : float
+        Alignment error of the instrument's N mark (its readings rotated by it), deg.
+        Realistic N(0, 2 deg): aligned by hand-held compass or sight line.
+
+    Each flight (drawn per power-up: the calibration's d0 absorbs the calibration flight's
+    biases, not the test flight's):
+
+    gyro_bias, accel_bias : (3,)
+        Turn-on biases (rad/s, m/s^2) after the autopilot's own calibration, on top of the
+        simulator's small Gauss-Markov biases. Realistic N(0, 0.002 rad/s) and N(0, 0.1
+        m/s^2): ICM-20xxx / BMI088 turn-on repeatability of a few mg to 10 mg and residuals
+        of the accelerometer calibration and board levelling (0.5 deg is 0.09 m/s^2).
+    gyro_drift, accel_drift, bias_drift_tau : float
+        Slow temperature drift: first-order Gauss-Markov, std (rad/s, m/s^2) and time
+        constant (s). Realistic 0.0005-0.002 rad/s, 0.01-0.05 m/s^2, 300-1200 s (boards
+        warming up over the first minutes of a flight).
+    gps_latency, gps_pos_sigma, gps_pos_tau, gps_vel_sigma, gps_vel_tau : float
+        As :class:`SensorErrors` (same ranges: u-blox M8 class receivers), on top of the
+        simulator's white noise.
+    profile : str
+        Which profile drew these.
+    """
+
+    drag_scale: tuple = (1.0, 1.0, 1.0)
+    drag_linear_fraction: tuple = (0.0, 0.0, 0.0)
+    drag_ref_speed: float = 7.0
+    translational_lift: float = 0.0
+    axial_inflow: float = 0.0
+    esc_expo: float | None = None
+    esc_volt_exponent: float = 2.0
+    hover_throttle: float = 0.5
+    motor_gain: tuple = (0.0, 0.0, 0.0, 0.0)
+    mast_distance: float = 0.0
+    mast_bearing_deg: float = 0.0
+    anemometer_noise: float = 0.05
+    anemometer_heading_deg: float = 0.0
+    gyro_bias: tuple = (0.0, 0.0, 0.0)
+    accel_bias: tuple = (0.0, 0.0, 0.0)
+    gyro_drift: float = 0.0
+    accel_drift: float = 0.0
+    bias_drift_tau: float = 600.0
+    gps_latency: float = 0.0
+    gps_pos_sigma: float = 0.0
+    gps_pos_tau: float = 60.0
+    gps_vel_sigma: float = 0.0
+    gps_vel_tau: float = 3.0
+    profile: str = "ideal"
+
+    def is_ideal(self) -> bool:
+        """True when these change nothing (the plain simulator's flight)."""
+        d, mine = dataclasses.asdict(QuadErrors()), dataclasses.asdict(self)
+        skip = ("profile", "drag_ref_speed", "bias_drift_tau", "gps_pos_tau", "gps_vel_tau")
+        skip += ("esc_volt_exponent", "hover_throttle", "motor_gain", "mast_bearing_deg")
+        if self.esc_expo is not None:
+            return False
+        return all(
+            np.allclose(np.asarray(mine[k], float), np.asarray(d[k], float))
+            for k in d
+            if k not in skip + ("esc_expo",)
+        )
+
+    def drag_is_ideal(self) -> bool:
+        """True when the true drag is the simulator's eq. 7 drag."""
+        return np.allclose(self.drag_scale, 1.0) and np.allclose(self.drag_linear_fraction, 0.0)
+
+    as_dict = SensorErrors.as_dict
+
+
 def _draw(spec, rng, size=None):
     kind, a, b = spec
     if kind == "uniform":
         return rng.uniform(a, b, size)
     if kind == "normal":
         return rng.normal(a, b, size)
+    if kind == "fixed":  # a table entry held at a (for QUAD_REALISTIC's mast distance)
+        return a if size is None else np.full(size, a)
     raise WindcliError(f"unknown distribution {kind!r} (uniform or normal)")
 
 
@@ -182,14 +362,35 @@ def _num(x) -> bool:
     return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
 
 
-def load_profile(profile) -> dict[str, Any]:
-    """The entries of a profile: ``"ideal"``, ``"realistic"``, a TOML path or a dict."""
-    if isinstance(profile, SensorErrors):
+_KINDS = {"fixedwing": "SensorErrors", "quad": "QuadErrors"}
+
+
+def _kind(kind: str):
+    """(errors class, realistic table) of a vehicle kind."""
+    if kind == "fixedwing":
+        return SensorErrors, REALISTIC
+    if kind == "quad":
+        return QuadErrors, QUAD_REALISTIC
+    raise ValueError(f"kind must be one of {', '.join(_KINDS)}, not {kind!r}")
+
+
+def load_profile(profile, kind: str = "fixedwing") -> dict[str, Any]:
+    """The entries of a profile: ``"ideal"``, ``"realistic"``, a TOML path or a dict.
+
+    ``kind`` (``"fixedwing"`` or ``"quad"``) picks the entries a profile may set and what
+    ``realistic`` means (:data:`REALISTIC` or :data:`QUAD_REALISTIC`).
+    """
+    cls, realistic = _kind(kind)
+    if isinstance(profile, SensorErrors | QuadErrors):
+        if not isinstance(profile, cls):
+            raise WindcliError(
+                f"{type(profile).__name__} given for a {kind} scenario (needs {cls.__name__})"
+            )
         return {"_fixed": profile}
     if profile is None or profile == "ideal":
         return {"_name": "ideal"}
     if profile == "realistic":
-        return {"_name": "realistic", **REALISTIC}
+        return {"_name": "realistic", **realistic}
     if isinstance(profile, dict):
         data, source = dict(profile), "sensor errors"
     else:
@@ -208,41 +409,63 @@ def load_profile(profile) -> dict[str, Any]:
         raise WindcliError(f"{source}: base must be 'ideal' or 'realistic', not {base!r}")
     out: dict[str, Any] = {"_name": Path(source).stem if source != "sensor errors" else "custom"}
     if base == "realistic":
-        out.update(REALISTIC)
-    known = {f.name for f in dataclasses.fields(SensorErrors)} - {"profile"}
+        out.update(realistic)
+    known = {f.name for f in dataclasses.fields(cls)} - {"profile"}
     for k, v in data.items():
         if k not in known:
-            raise WindcliError(
-                f"{source}: unknown sensor error {k!r}; known: {', '.join(sorted(known))}"
-            )
+            what = "sensor error" if kind == "fixedwing" else f"{kind} sensor error"
+            raise WindcliError(f"{source}: unknown {what} {k!r}; known: {', '.join(sorted(known))}")
         out[k] = _spec(k, v, source)
     return out
 
 
-def draw(profile, seed: int) -> SensorErrors:
+def _sizes(cls) -> dict[str, int]:
+    """Entries of ``cls`` that are vectors (tuples of numbers) and their length."""
+    out = {}
+    for f in dataclasses.fields(cls):
+        d = f.default_factory() if f.default is dataclasses.MISSING else f.default
+        if isinstance(d, tuple) and d and not isinstance(d[0], tuple):
+            out[f.name] = len(d)
+    return out
+
+
+def draw(profile, seed: int, kind: str = "fixedwing", flight: str | None = None):
     """The errors of flight ``seed`` under ``profile`` (same seed, same errors).
 
     Parameters
     ----------
-    profile : str, path, dict or SensorErrors
-        ``"ideal"`` (none), ``"realistic"`` (:data:`REALISTIC`), a TOML file or its dict
-        (module docstring), or fixed errors.
+    profile : str, path, dict, SensorErrors or QuadErrors
+        ``"ideal"`` (none), ``"realistic"`` (:data:`REALISTIC` / :data:`QUAD_REALISTIC`), a
+        TOML file or its dict (module docstring), or fixed errors.
     seed : int
         The flight's seed; the draws use their own random stream (the sensors' white noise
         is not disturbed).
+    kind : {"fixedwing", "quad"}
+        Which errors (:class:`SensorErrors` or :class:`QuadErrors`).
+    flight : str, optional
+        Quad only: which flight of the seed (``"calibration"``, ``"hover"``). The entries of
+        :data:`QUAD_PER_FLIGHT` (IMU biases, GPS) get a stream of their own per flight; the
+        vehicle's and the site's are the seed's, whatever the flight.
     """
-    spec = load_profile(profile)
+    cls, _ = _kind(kind)
+    spec = load_profile(profile, kind)
     if "_fixed" in spec:
         return spec["_fixed"]
+    sizes = _sizes(cls)
     kw: dict[str, Any] = {"profile": spec.pop("_name")}
     for k, s in spec.items():
         # each entry its own random stream: a profile that fixes one entry leaves the
         # others' draws as the realistic profile's for the same seed
-        rng = np.random.default_rng(
-            np.random.SeedSequence([int(seed), 0x5E5E, zlib.crc32(k.encode())])
-        )
+        key = [int(seed), 0x5E5E, zlib.crc32(k.encode())]
+        if kind == "quad" and flight and k in QUAD_PER_FLIGHT:
+            key.append(zlib.crc32(flight.encode()))
+        rng = np.random.default_rng(np.random.SeedSequence(key))
         if s[0] == "fixed":
-            v = s[1]
+            v = np.asarray(s[1], float)
+            if kind != "fixedwing" and k in sizes:
+                v = np.broadcast_to(v, (sizes[k],)) if v.ndim == 0 else v
+                if v.shape != (sizes[k],):
+                    raise WindcliError(f"{k} needs {sizes[k]} numbers, not {v.tolist()}")
             kw[k] = tuple(map(tuple, v)) if v.ndim == 2 else (tuple(v) if v.ndim else float(v))
             continue
         if k == "mag_soft_iron":
@@ -253,8 +476,8 @@ def draw(profile, seed: int) -> SensorErrors:
             S[0, 2] = S[2, 0] = o[1]
             S[1, 2] = S[2, 1] = o[2]
             kw[k] = tuple(map(tuple, S))
-        elif k in _VECTOR:
-            kw[k] = tuple(float(x) for x in _draw(s, rng, 3))
+        elif k in sizes:
+            kw[k] = tuple(float(x) for x in _draw(s, rng, sizes[k]))
         else:
             kw[k] = float(_draw(s, rng))
     if "pitot_scale" in kw and not kw["pitot_scale"] > 0:
@@ -262,7 +485,32 @@ def draw(profile, seed: int) -> SensorErrors:
     for k in ("gps_latency", "gps_pos_sigma", "gps_vel_sigma", "turbulence"):
         if k in kw and kw[k] is not None and kw[k] < 0:
             kw[k] = 0.0  # a normal draw of a non-negative quantity: clipped
-    return SensorErrors(**kw)
+    if kind == "quad":
+        _check_quad(kw)
+    return cls(**kw)
+
+
+def _check_quad(kw: dict) -> None:
+    """One-line errors for quad entries outside their physical range."""
+    for k in ("gyro_drift", "accel_drift", "anemometer_noise", "translational_lift"):
+        if k in kw and kw[k] < 0:
+            kw[k] = 0.0
+    rules = {
+        "drag_scale": (lambda v: min(v) > 0, "> 0"),
+        "drag_linear_fraction": (lambda v: 0 <= min(v) and max(v) <= 1, "within 0..1"),
+        "drag_ref_speed": (lambda v: v > 0, "> 0"),
+        "esc_expo": (lambda v: 0 <= v <= 1, "within 0..1"),
+        "hover_throttle": (lambda v: 0 < v < 1, "within 0..1 (exclusive)"),
+        "motor_gain": (lambda v: min(v) > -0.5 and max(v) < 0.5, "within -0.5..0.5"),
+        "mast_distance": (lambda v: 0 <= v <= 200, "within 0..200 m"),
+        "bias_drift_tau": (lambda v: v > 0, "> 0"),
+        "gps_pos_tau": (lambda v: v > 0, "> 0"),
+        "gps_vel_tau": (lambda v: v > 0, "> 0"),
+        "axial_inflow": (lambda v: 0 <= v <= 1, "within 0..1"),
+    }
+    for k, (ok, what) in rules.items():
+        if k in kw and not ok(kw[k]):
+            raise WindcliError(f"{k} must be {what}, not {kw[k]}")
 
 
 def _gm(rng, t, sigma, tau, size):
@@ -291,7 +539,7 @@ def apply(result, errors: SensorErrors, seed: int):
     seed : int
         The flight's seed (the coloured GPS errors' own random stream).
     """
-    from windcli.geometry import geodetic_to_ned, ned_to_geodetic, rotvec_to_rotmat
+    from windcli.geometry import rotvec_to_rotmat
 
     result.meta["sensor_errors"] = errors.as_dict()
     if errors.is_ideal():
@@ -313,7 +561,33 @@ def apply(result, errors: SensorErrors, seed: int):
                 x = C.T @ np.stack([s["aero"][f"{pre}_{a}"] for a in "xyz"])
                 for i, a in enumerate("xyz"):
                     s["aero"][f"{pre}_{a}"] = x[i]
-    # GPS: latency from the truth, then the coloured errors
+    _apply_gps(result, errors, rng)
+    # magnetometer (gauss): soft then hard iron
+    if "mag" in s:
+        m = np.stack([s["mag"][f"mag_{a}"] for a in "xyz"])
+        m = np.asarray(errors.mag_soft_iron, float) @ m + np.asarray(errors.mag_hard_iron)[:, None]
+        for i, a in enumerate("xyz"):
+            s["mag"][f"mag_{a}"] = m[i]
+    if "airspeed" in s:
+        s["airspeed"]["airspeed"] = (
+            errors.pitot_scale * np.asarray(s["airspeed"]["airspeed"]) + errors.pitot_offset
+        )
+    if "air_angles" in s:
+        for k, off in (("alpha", errors.alpha_offset_deg), ("beta", errors.beta_offset_deg)):
+            if k in s["air_angles"]:
+                s["air_angles"][k] = np.asarray(s["air_angles"][k]) + math.radians(off)
+    return result
+
+
+def _apply_gps(result, errors, rng) -> None:
+    """GPS latency (from the truth) then the coloured errors, in place (fixed-wing and quad).
+
+    ``errors`` has ``gps_latency``, ``gps_pos_sigma``/``_tau``, ``gps_vel_sigma``/``_tau``;
+    the position error is twice as large vertically.
+    """
+    from windcli.geometry import geodetic_to_ned, ned_to_geodetic
+
+    s, tr = result.streams, result.truth
     g = s["gps"]
     tg = np.asarray(g["t"], float)
     tt = np.asarray(tr["t"], float)
@@ -334,18 +608,49 @@ def apply(result, errors: SensorErrors, seed: int):
     for i, a in enumerate("ned"):
         if f"vel_{a}" in g:
             g[f"vel_{a}"] = np.asarray(g[f"vel_{a}"]) + dvel[i]
-    # magnetometer (gauss): soft then hard iron
-    if "mag" in s:
-        m = np.stack([s["mag"][f"mag_{a}"] for a in "xyz"])
-        m = np.asarray(errors.mag_soft_iron, float) @ m + np.asarray(errors.mag_hard_iron)[:, None]
+
+
+def _gm_even(rng, n: int, dt: float, sigma: float, tau: float, size: int = 3) -> np.ndarray:
+    """Stationary first-order Gauss-Markov sequences (size, n) on an even step ``dt``."""
+    from scipy.signal import lfilter
+
+    if sigma <= 0 or n == 0:
+        return np.zeros((size, n))
+    a = math.exp(-dt / tau)
+    w = rng.normal(0.0, sigma * math.sqrt(1.0 - a * a), (size, n))
+    w[:, 0] = rng.normal(0.0, sigma, size)
+    return lfilter([1.0], [1.0, -a], w, axis=1)
+
+
+def apply_quad(result, errors: QuadErrors, seed: int, flight: str = "hover"):
+    """The IMU and GPS part of ``errors`` on a simulated quad flight, in place.
+
+    The simulator (:func:`windcli.sim.quad.simulate` with ``errors``) calls it after it has
+    put the drag, thrust and mast errors into its streams. Turn-on biases plus Gauss-Markov
+    drift are added to the gyro and the accelerometer (and to the truth's bias columns); the
+    GPS gets the latency and the coloured errors of :func:`_apply_gps`. Random numbers from
+    a stream of the seed and the flight (never the simulator's white-noise stream).
+    """
+    result.meta["sensor_errors"] = errors.as_dict()
+    if errors.is_ideal():
+        return result
+    s, tr = result.streams, result.truth
+    rng = np.random.default_rng(
+        np.random.SeedSequence([int(seed), 0x6B5, zlib.crc32(flight.encode())])
+    )
+    t = np.asarray(s["imu"]["t"], float)
+    dt = float(np.median(np.diff(t))) if t.size > 1 else 1.0
+    tau = errors.bias_drift_tau
+    for name, bias, drift in (
+        ("gyro", errors.gyro_bias, errors.gyro_drift),
+        ("accel", errors.accel_bias, errors.accel_drift),
+    ):
+        b = np.asarray(bias, float)[:, None] + _gm_even(rng, t.size, dt, drift, tau)
+        if not np.any(b):
+            continue
         for i, a in enumerate("xyz"):
-            s["mag"][f"mag_{a}"] = m[i]
-    if "airspeed" in s:
-        s["airspeed"]["airspeed"] = (
-            errors.pitot_scale * np.asarray(s["airspeed"]["airspeed"]) + errors.pitot_offset
-        )
-    if "air_angles" in s:
-        for k, off in (("alpha", errors.alpha_offset_deg), ("beta", errors.beta_offset_deg)):
-            if k in s["air_angles"]:
-                s["air_angles"][k] = np.asarray(s["air_angles"][k]) + math.radians(off)
+            s["imu"][f"{name}_{a}"] = np.asarray(s["imu"][f"{name}_{a}"]) + b[i]
+            if f"{name}_bias_{a}" in tr:
+                tr[f"{name}_bias_{a}"] = np.asarray(tr[f"{name}_bias_{a}"]) + b[i]
+    _apply_gps(result, errors, rng)
     return result

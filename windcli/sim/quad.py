@@ -205,6 +205,25 @@ class _SteppedWind:
         w = self.base.advected(t, pos_ned)
         return w + self.e[:, None] * (self.level(t) - self.speed)
 
+    def mean_wind(self, t):
+        """The mean (without the turbulence) at times ``t``, (3, n) m/s."""
+        t = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        return _mean_wind(self.base, t) + self.e[:, None] * (self.level(t) - self.speed)
+
+
+def _mean_wind(wind, t):
+    """The mean part of a wind object at times ``t`` (3, n): its ``mean_wind`` or ``mean``."""
+    if hasattr(wind, "mean_wind"):
+        return np.asarray(wind.mean_wind(t), dtype=np.float64)
+    return np.repeat(np.asarray(wind.mean, dtype=np.float64).reshape(3, 1), np.size(t), axis=1)
+
+
+def _base_field(wind):
+    """The :class:`windcli.sim.wind.WindField` under a wind object, or None."""
+    while isinstance(wind, _SteppedWind):
+        wind = wind.base
+    return wind if hasattr(wind, "turbulence") and hasattr(wind, "sigma") else None
+
 
 def _default_wind(seed: int, duration: float, speed=7.0, from_deg=250.0, sigma=1.0):
     n, e = wind_from_speed_direction(speed, math.radians(from_deg))
@@ -242,8 +261,12 @@ def _gauss_markov(rng, n, dt, tau, sigma):
 
 
 # ------------------------------------------------------------------------- the loop
-def _integrate(t, dt, ref, idle, wind, drag_d, quadratic, yaw_d, battery, m=MASS):
+def _integrate(t, dt, ref, idle, wind, drag_d, quadratic, yaw_d, battery, mixed=None, m=MASS):
     """Closed-loop rigid-body integration at the IMU rate (scalar floats: ~10 us a step).
+
+    ``mixed``: None (eq. 7 with ``drag_d``) or the true drag of a sensor-error profile,
+    ``((k2x, k2y, k2z), (k1x, k1y, k1z), f_ref)``: ``f_d,i = -(k2_i |v_r| + k1_i
+    sqrt(f / f_ref)) v_r,i`` with ``f`` the rotor thrust (:func:`_true_drag`).
 
     Returns a dict of (n,) / (k, n) arrays of the state at each step and the forces used.
     """
@@ -264,6 +287,8 @@ def _integrate(t, dt, ref, idle, wind, drag_d, quadratic, yaw_d, battery, m=MASS
     a_f = 1.0 - math.exp(-dt / 0.04)  # first-order rotor (thrust) response
     tilt_max = math.radians(35.0)
     d1, d2, d3 = drag_d
+    if mixed is not None:
+        (q1, q2, q3), (l1, l2, l3), f_ref = mixed
     v_oc0, sag_per_ah, r_int = battery["v_full"], battery["sag_per_ah"], battery["r_int"]
     tan_max = math.tan(tilt_max)
     c0, c1 = battery["i_idle"], battery["i_coeff"]
@@ -292,7 +317,13 @@ def _integrate(t, dt, ref, idle, wind, drag_d, quadratic, yaw_d, battery, m=MASS
         bx = r11 * un + r21 * ue + r31 * ud
         by = r12 * un + r22 * ue + r32 * ud
         bz = r13 * un + r23 * ue + r33 * ud
-        if quadratic:
+        if mixed is not None:  # quadratic + rotor drag linear in v_r (sensor-error profile)
+            s = sqrt(bx * bx + by * by + bz * bz)
+            rr = sqrt(f / f_ref) if f > 0.0 else 0.0
+            fx = -(q1 * s + l1 * rr) * bx
+            fy = -(q2 * s + l2 * rr) * by
+            fz = -(q3 * s + l3 * rr) * bz
+        elif quadratic:
             s = sqrt(bx * bx + by * by + bz * bz)
             fx, fy, fz = -d1 * s * bx, -d2 * s * by, -d3 * s * bz
         else:
@@ -387,7 +418,7 @@ def _integrate(t, dt, ref, idle, wind, drag_d, quadratic, yaw_d, battery, m=MASS
     return np.array(rows).T
 
 
-def _integrate_many(t, dt, ref, idle, wind, drag_d, quadratic, yaw_d, battery, m=MASS):
+def _integrate_many(t, dt, ref, idle, wind, drag_d, quadratic, yaw_d, battery, mixed=None, m=MASS):
     """:func:`_integrate` for several flights at once: every state a (nf,) array.
 
     The flights share the reference, the idle schedule and the battery (they depend on the
@@ -395,6 +426,8 @@ def _integrate_many(t, dt, ref, idle, wind, drag_d, quadratic, yaw_d, battery, m
     expression is the one of :func:`_integrate`, in the same order, with the ``if`` branches
     as :func:`numpy.where` masks: IEEE arithmetic and sqrt are correctly rounded, so every
     flight gets the values of the scalar loop (sin/cos too where numpy's match libm's).
+
+    ``mixed``: as for :func:`_integrate`, its six coefficients (nf,) arrays (one per flight).
 
     Returns
     -------
@@ -415,6 +448,8 @@ def _integrate_many(t, dt, ref, idle, wind, drag_d, quadratic, yaw_d, battery, m
     a_f = 1.0 - math.exp(-dt / 0.04)
     tilt_max = math.radians(35.0)
     d1, d2, d3 = drag_d
+    if mixed is not None:
+        (q1, q2, q3), (l1, l2, l3), f_ref = mixed
     v_oc0, sag_per_ah, r_int = battery["v_full"], battery["sag_per_ah"], battery["r_int"]
     tan_max = math.tan(tilt_max)
     c0, c1 = battery["i_idle"], battery["i_coeff"]
@@ -441,7 +476,13 @@ def _integrate_many(t, dt, ref, idle, wind, drag_d, quadratic, yaw_d, battery, m
             bx = r11 * un + r21 * ue + r31 * ud
             by = r12 * un + r22 * ue + r32 * ud
             bz = r13 * un + r23 * ue + r33 * ud
-            if quadratic:
+            if mixed is not None:
+                s = sqrt(bx * bx + by * by + bz * bz)
+                rr = where(f > 0.0, sqrt(np.maximum(f, 0.0) / f_ref), 0.0)
+                fx = -(q1 * s + l1 * rr) * bx
+                fy = -(q2 * s + l2 * rr) * by
+                fz = -(q3 * s + l3 * rr) * bz
+            elif quadratic:
                 s = sqrt(bx * bx + by * by + bz * bz)
                 fx, fy, fz = -d1 * s * bx, -d2 * s * by, -d3 * s * bz
             else:
@@ -538,6 +579,7 @@ def simulate(
     heading_deg: float = 30.0,
     wind_levels=(3.0, 5.0, 7.0, 9.0),
     imu_noise: bool = True,
+    errors=None,
 ) -> SimResult:
     """Simulate an SK8-like quadcopter taking off, holding position in wind, and landing.
 
@@ -568,6 +610,13 @@ def simulate(
         Yaw held during the flight, deg.
     imu_noise : bool
         Add sensor noise and biases (False: the exact specific force and rates).
+    errors : windcli.sim.errors.QuadErrors, optional
+        Model mismatch and sensor errors (:func:`windcli.sim.errors.draw` with ``kind="quad"``;
+        None or an ideal one: the plain simulator, bit for bit): the true drag in the loop
+        (:func:`_true_drag`), the airspeed-dependent thrust and the ESC curve behind the
+        logged PWM (:func:`_pwm_true`), the mast away from the hover point
+        (:func:`_mast_anemometer`), IMU biases and coloured GPS errors
+        (:func:`windcli.sim.errors.apply_quad`). Recorded in ``meta["sensor_errors"]``.
 
     Returns
     -------
@@ -589,11 +638,16 @@ def simulate(
     )
     w_obj = _flight_wind(wind, seed, s)
     w = np.asarray(w_obj.advected(s["t"], s["ref"][0]), dtype=np.float64)  # along the reference
-    out = _integrate(s["t"], s["dt"], s["ref"], s["idle"], w, *_loop_args(s))
-    return _assemble(seed, out, w, w_obj, s)
+    errors = _active(errors)
+    mixed = _true_drag(s, [errors])
+    if mixed is not None:
+        mixed = (tuple(float(x[0]) for x in mixed[0]), tuple(float(x[0]) for x in mixed[1]),
+                 mixed[2])  # fmt: skip
+    out = _integrate(s["t"], s["dt"], s["ref"], s["idle"], w, *_loop_args(s), mixed)
+    return _assemble(seed, out, w, w_obj, s, errors)
 
 
-def simulate_many(seeds, wind=None, *, winds=None, **options) -> list[SimResult]:
+def simulate_many(seeds, wind=None, *, winds=None, errors=None, **options) -> list[SimResult]:
     """Several seeded flights at once, the time loop vectorised over the flights.
 
     For Monte-Carlo campaigns: the loop of :func:`simulate` costs ~17 us a step in Python
@@ -612,6 +666,8 @@ def simulate_many(seeds, wind=None, *, winds=None, **options) -> list[SimResult]
         ``simulate(seed)`` does.
     winds : sequence of objects, optional
         One wind object per seed (exclusive with ``wind``), e.g. the campaign's per-seed fields.
+    errors : sequence of QuadErrors (or None), optional
+        One per seed (``simulate(errors=...)``); default none.
     **options
         The keyword options of :func:`simulate` (``duration``, ``drag``, ``calibration`` ...),
         common to all flights.
@@ -633,7 +689,7 @@ def simulate_many(seeds, wind=None, *, winds=None, **options) -> list[SimResult]
     defaults = {
         k: v.default
         for k, v in inspect.signature(simulate).parameters.items()
-        if k not in ("seed", "wind")
+        if k not in ("seed", "wind", "errors")
     }
     unknown = set(options) - set(defaults)
     if unknown:
@@ -647,23 +703,30 @@ def simulate_many(seeds, wind=None, *, winds=None, **options) -> list[SimResult]
         raise ValueError(f"{len(winds)} winds for {len(seeds)} seeds")
     if not seeds:
         return []
+    errors = [None] * len(seeds) if errors is None else [_active(e) for e in errors]
+    if len(errors) != len(seeds):
+        raise ValueError(f"{len(errors)} errors for {len(seeds)} seeds")
     s = _setup(**{**defaults, **options})
     w_objs = [_flight_wind(wd, seed, s) for wd, seed in zip(winds, seeds, strict=True)]
     ws = [np.asarray(wo.advected(s["t"], s["ref"][0]), dtype=np.float64) for wo in w_objs]
     args = _loop_args(s)
+    mixed = _true_drag(s, errors)
     if len(seeds) == 1:
         # one flight: the scalar loop is faster than (1,) arrays, and gives the same values
-        outs = [_integrate(s["t"], s["dt"], s["ref"], s["idle"], ws[0], *args)]
+        if mixed is not None:
+            mixed = (tuple(float(x[0]) for x in mixed[0]), tuple(float(x[0]) for x in mixed[1]),
+                     mixed[2])  # fmt: skip
+        outs = [_integrate(s["t"], s["dt"], s["ref"], s["idle"], ws[0], *args, mixed)]
     else:
         # (n, 3, nf): the wind of step k for every flight is one contiguous block
         wt = np.ascontiguousarray(np.stack(ws, -1).transpose(1, 0, 2))
-        buf = _integrate_many(s["t"], s["dt"], s["ref"], s["idle"], wt, *args)
+        buf = _integrate_many(s["t"], s["dt"], s["ref"], s["idle"], wt, *args, mixed)
         del wt
         outs = [np.ascontiguousarray(buf[:, :, j].T) for j in range(len(seeds))]
         del buf
     return [
-        _assemble(seed, out, w, wo, s)
-        for seed, out, w, wo in zip(seeds, outs, ws, w_objs, strict=True)
+        _assemble(seed, out, w, wo, s, e)
+        for seed, out, w, wo, e in zip(seeds, outs, ws, w_objs, errors, strict=True)
     ]
 
 
@@ -750,6 +813,45 @@ def _loop_args(s: dict[str, Any]) -> tuple:
     return s["drag_d"], s["quadratic"], s["yaw_d"], s["battery"]
 
 
+def _active(errors):
+    """``errors`` unless it is None or ideal (then None: the plain simulator's code paths)."""
+    return None if errors is None or errors.is_ideal() else errors
+
+
+def _drag_coefficients(s: dict[str, Any], e) -> tuple[np.ndarray, np.ndarray]:
+    """True quadratic (kg/m) and linear (kg/s) coefficients per body axis of one flight.
+
+    The scenario's eq. 7 drag (quadratic D2 or linear D1 of the SK8) scaled by
+    ``e.drag_scale``, a share ``phi = e.drag_linear_fraction`` of it at ``V_ref =
+    e.drag_ref_speed`` moved to the other form: quadratic base ``k2 = (1 - phi) c``, ``k1 =
+    phi c V_ref``; linear base ``k1 = (1 - phi) c``, ``k2 = phi c / V_ref``.
+    """
+    c = np.asarray(s["drag_d"], float)
+    if e is None:
+        return (c, np.zeros(3)) if s["quadratic"] else (np.zeros(3), c)
+    c = c * np.asarray(e.drag_scale, float)
+    phi, v = np.asarray(e.drag_linear_fraction, float), e.drag_ref_speed
+    if s["quadratic"]:
+        return (1.0 - phi) * c, phi * c * v
+    return phi * c / v, (1.0 - phi) * c
+
+
+def _true_drag(s: dict[str, Any], errors: list):
+    """The ``mixed`` argument of the loops for these flights, or None (every flight's drag
+    is eq. 7 as the scenario says): ((k2x, k2y, k2z), (k1x, k1y, k1z), f_ref), each
+    coefficient an (nf,) array."""
+    plain = [e is None or e.drag_is_ideal() for e in errors]
+    if all(plain):
+        return None
+    if any(plain) and not s["quadratic"]:
+        # the linear form's rotor-speed factor would change the plain flights' drag
+        raise ValueError("linear drag: give every flight of a batch drag errors, or none")
+    k = [_drag_coefficients(s, None if p else e) for p, e in zip(plain, errors, strict=True)]
+    k2 = np.stack([a for a, _ in k], -1)  # (3, nf)
+    k1 = np.stack([b for _, b in k], -1)
+    return tuple(k2), tuple(k1), MASS * G
+
+
 def _flight_wind(wind, seed: int, s: dict[str, Any]):
     """The wind one flight meets: the default field of its seed, stepped for a calibration."""
     if wind is None:
@@ -759,8 +861,11 @@ def _flight_wind(wind, seed: int, s: dict[str, Any]):
     return wind
 
 
-def _assemble(seed: int, out: np.ndarray, w: np.ndarray, wind, s: dict[str, Any]) -> SimResult:
-    """Sensors, truth, anemometer and metadata of one integrated flight (``out`` (25, n))."""
+def _assemble(
+    seed: int, out: np.ndarray, w: np.ndarray, wind, s: dict[str, Any], errors=None
+) -> SimResult:
+    """Sensors, truth, anemometer and metadata of one integrated flight (``out`` (25, n));
+    ``errors`` (an active QuadErrors or None) as for :func:`simulate`."""
     rng = np.random.default_rng(np.random.SeedSequence([seed, 0]))
     t, dt, duration, imu_hz = s["t"], s["dt"], s["duration"], s["imu_hz"]
     n = t.size
@@ -836,18 +941,10 @@ def _assemble(seed: int, out: np.ndarray, w: np.ndarray, wind, s: dict[str, Any]
     jw = INERTIA[:, None] * omega
     tau = INERTIA[:, None] * wdot + np.cross(omega, jw, axis=0)
     per = _mixer_inverse() @ np.vstack([thrust, tau])  # (4, n) N
-    vnorm = (volt - THRUST_NORM["volt_mean"]) / THRUST_NORM["volt_std"]
-    pm0 = (pwm_for_thrust(thrust, volt).mean(axis=0) - THRUST_NORM["pwm_mean"]) / THRUST_NORM[
-        "pwm_std"
-    ]
-    slope = np.maximum(
-        -THRUST_COEFFS[1] + 2 * THRUST_COEFFS[3] * pm0 + THRUST_COEFFS[4] * vnorm, 0.5
-    )
-    delta = (per - thrust / 4.0) / slope  # normalised PWM differential, zero-sum
-    delta -= delta.mean(axis=0)
-    pwm = pwm_for_thrust(thrust, volt, delta)
-    pwm = np.clip(pwm, PWM_MIN, PWM_MAX)
-    pwm[:, thrust <= 0.0] = PWM_MIN
+    if errors is None:
+        pwm = _pwm_eq34(thrust, per, volt)
+    else:
+        pwm = _pwm_true(thrust, per, volt, v_r, errors)
     pwm_log = np.round(pwm[:, si])
     streams["motors"] = {
         "t": t[si],
@@ -882,14 +979,20 @@ def _assemble(seed: int, out: np.ndarray, w: np.ndarray, wind, s: dict[str, Any]
     }
     # anemometer: TriSonica on a mast at the hover point, 5 Hz, host clock +0.8 s
     ai = np.arange(0, n, max(1, int(round(imu_hz / 5.0))))
-    wa = np.asarray(wind.advected(t[ai], hover_pt), dtype=np.float64)
-    wa = wa + rng.normal(0, 0.05, wa.shape)
+    if errors is None:
+        mast_pt = hover_pt
+        wa = np.asarray(wind.advected(t[ai], hover_pt), dtype=np.float64)
+        wa = wa + rng.normal(0, 0.05, wa.shape)
+    else:
+        mast_pt, wa = _mast_anemometer(wind, t[ai], hover_pt, errors, seed)
+        # the simulator's own white draw, scaled to the profile's noise
+        wa = wa + rng.normal(0, 0.05, wa.shape) * (errors.anemometer_noise / 0.05)
     anemometer = {
         "kind": "trisonica",
         "t": utc_epoch + t[ai],  # true UTC; the capture's stamps add clock_offset
         "clock_offset": TRISONICA_CLOCK_OFFSET,
         "mount": "mast",
-        "point_ned": hover_pt.tolist(),
+        "point_ned": mast_pt.tolist(),
         "u": -wa[0],  # otsm: +U from north, +V from east, +W up
         "v": -wa[1],
         "w": -wa[2],
@@ -930,4 +1033,141 @@ def _assemble(seed: int, out: np.ndarray, w: np.ndarray, wind, s: dict[str, Any]
     }
     if calibration:
         meta["wind_levels"] = list(wind_levels)
-    return SimResult("quad-hover", streams, truth, params, anemometer, meta)
+    result = SimResult("quad-hover", streams, truth, params, anemometer, meta)
+    if errors is not None:
+        from windcli.sim import errors as _errors
+
+        k2, k1 = _drag_coefficients(s, errors)
+        meta["true_drag"] = {
+            "quadratic": [round(float(x), 6) for x in k2],  # kg/m
+            "linear_at_hover_rotor_speed": [round(float(x), 6) for x in k1],  # kg/s
+        }
+        meta["thrust_truth"] = (
+            "eq. 34" if errors.esc_expo is None else "ESC curve (see windcli.sim.errors)"
+        ) + (" x airspeed factor" if errors.translational_lift or errors.axial_inflow else "")
+        meta["description"] += " (true vehicle: sensor-error profile " + errors.profile + ")"
+        _errors.apply_quad(result, errors, seed, "calibration" if calibration else "hover")
+    return result
+
+
+def _pwm_eq34(thrust, per, volt):
+    """The four PWM (4, n) whose eq. 34 thrust is ``thrust`` with the per-motor split ``per``.
+
+    Eq. 34 is inverted with the differential of the mixer (it changes sum p_i^2)."""
+    vnorm = (volt - THRUST_NORM["volt_mean"]) / THRUST_NORM["volt_std"]
+    pm0 = (pwm_for_thrust(thrust, volt).mean(axis=0) - THRUST_NORM["pwm_mean"]) / THRUST_NORM[
+        "pwm_std"
+    ]
+    slope = np.maximum(
+        -THRUST_COEFFS[1] + 2 * THRUST_COEFFS[3] * pm0 + THRUST_COEFFS[4] * vnorm, 0.5
+    )
+    delta = (per - thrust / 4.0) / slope  # normalised PWM differential, zero-sum
+    delta -= delta.mean(axis=0)
+    pwm = pwm_for_thrust(thrust, volt, delta)
+    pwm = np.clip(pwm, PWM_MIN, PWM_MAX)
+    pwm[:, thrust <= 0.0] = PWM_MIN
+    return pwm
+
+
+#: rotor disk area of the SK8's four T-motor MF2009 (20 inch) propellers, m^2; air density
+ROTOR_AREA = 4.0 * math.pi * (0.254**2)
+RHO = 1.20  # kg/m^3
+
+
+def airspeed_thrust_factor(v_r, thrust, translational_lift, axial_inflow):
+    """Thrust at a rotor speed over the static thrust at that speed, (n,).
+
+    ``(1 + c_tl v_h^2 / (v_h^2 + v_i^2)) (1 + c_ax v_r,z / v_i)`` with ``v_h`` the in-plane
+    and ``v_r,z`` the body-z air-relative speed, ``v_i = sqrt(T / (2 rho A))`` the induced
+    velocity (about 6.3 m/s at hover); clipped to 0.5-2 (see
+    :class:`windcli.sim.errors.QuadErrors`).
+    """
+    v_r = np.asarray(v_r, dtype=np.float64)
+    vh2 = v_r[0] ** 2 + v_r[1] ** 2
+    vi = np.sqrt(np.maximum(np.asarray(thrust, dtype=np.float64), 1.0) / (2.0 * RHO * ROTOR_AREA))
+    f = (1.0 + translational_lift * vh2 / (vh2 + vi * vi)) * (1.0 + axial_inflow * v_r[2] / vi)
+    return np.clip(f, 0.5, 2.0)
+
+
+def esc_thrust(pwm, voltage, e):
+    """The true static rotor thrust (N, total) of four PWM (4, n) under an ESC curve ``e``.
+
+    ``T_i = (1 + g_i) T_max / 4 (V / 23.85)^beta ((1 - x) u_i + x u_i^2)``,
+    ``u_i = (PWM_i - MOT_PWM_MIN) / (MOT_PWM_MAX - MOT_PWM_MIN)`` (QuadErrors).
+    """
+    x = e.esc_expo
+    uh = e.hover_throttle
+    t_max = MASS * G / ((1.0 - x) * uh + x * uh * uh)
+    u = np.clip((np.asarray(pwm, dtype=np.float64) - PWM_MIN) / (PWM_MAX - PWM_MIN), 0.0, 1.0)
+    g = 1.0 + np.asarray(e.motor_gain, dtype=np.float64)[:, None]
+    vf = (np.asarray(voltage, dtype=np.float64) / THRUST_NORM["volt_mean"]) ** e.esc_volt_exponent
+    return (g * t_max / 4.0 * vf * ((1.0 - x) * u + x * u * u)).sum(axis=0)
+
+
+def _pwm_true(thrust, per, volt, v_r, e):
+    """The four PWM (4, n) that give the true thrust under the profile ``e``: the rotors'
+    static thrust is the thrust over :func:`airspeed_thrust_factor`, mapped to PWM through
+    eq. 34 (``e.esc_expo`` None) or the ESC curve of :func:`esc_thrust` (per motor)."""
+    lift = airspeed_thrust_factor(v_r, thrust, e.translational_lift, e.axial_inflow)
+    static, per_s = thrust / lift, per / lift
+    if e.esc_expo is None:
+        return _pwm_eq34(static, per_s, volt)
+    x, uh = e.esc_expo, e.hover_throttle
+    t_max = MASS * G / ((1.0 - x) * uh + x * uh * uh)
+    g = 1.0 + np.asarray(e.motor_gain, dtype=np.float64)[:, None]
+    vf = (volt / THRUST_NORM["volt_mean"]) ** e.esc_volt_exponent
+    y = np.clip(per_s / (g * t_max / 4.0 * vf), 0.0, None)
+    u = y if x == 0 else (-(1.0 - x) + np.sqrt((1.0 - x) ** 2 + 4.0 * x * y)) / (2.0 * x)
+    pwm = np.clip(PWM_MIN + u * (PWM_MAX - PWM_MIN), PWM_MIN, PWM_MAX)
+    pwm[:, thrust <= 0.0] = PWM_MIN
+    return pwm
+
+
+def mast_point(hover_pt, distance: float, bearing_deg: float) -> np.ndarray:
+    """The mast's position (NED, m): ``distance`` from the hover point at ``bearing_deg``
+    (clockwise from north), at the hover height."""
+    b = math.radians(bearing_deg)
+    return np.asarray(hover_pt, dtype=np.float64) + distance * np.array(
+        [math.cos(b), math.sin(b), 0.0]
+    )
+
+
+def _mast_anemometer(wind, t, hover_pt, e, seed: int):
+    """(mast position, (3, n) wind the mast instrument sees before its noise).
+
+    The wind field sampled at the mast (the along-wind offset becomes the frozen field's time
+    shift), the turbulence partly decorrelated by the cross-wind offset ``d_lat``: ``w = m +
+    rho u_mast + sqrt(1 - rho^2) u_indep`` with ``rho = exp(-d_lat / L)``, ``u_indep`` an
+    independent field of the same spectrum (only when the wind is a WindField, else rho = 1),
+    then rotated by the N-mark alignment error.
+    """
+    p = mast_point(hover_pt, e.mast_distance, e.mast_bearing_deg)
+    wa = np.asarray(wind.advected(t, p), dtype=np.float64)
+    field = _base_field(wind)
+    if field is not None and field.turbulent and e.mast_distance > 0:
+        m = np.asarray(field.mean[:2], dtype=np.float64)
+        sp = float(np.linalg.norm(m))
+        off = p[:2] - np.asarray(hover_pt, dtype=np.float64)[:2]
+        lat = abs(float(m[0] * off[1] - m[1] * off[0])) / sp if sp > 0 else float(np.hypot(*off))
+        rho = math.exp(-lat / float(np.min(field.length)))
+        if rho < 1.0:
+            from windcli.sim.wind import WindField
+
+            ind = WindField(
+                mean=field.mean,
+                sigma=field.sigma,
+                length=field.length,
+                model=field.model,
+                seed=np.random.SeedSequence([int(seed), 0xA7E]),
+                extent=field.extent,
+            )
+            mean = _mean_wind(wind, t)
+            u_ind = ind.advected(t, p) - ind.mean_wind(t)
+            wa = mean + rho * (wa - mean) + math.sqrt(1.0 - rho * rho) * u_ind
+    if e.anemometer_heading_deg:
+        c, s_ = (
+            math.cos(math.radians(e.anemometer_heading_deg)),
+            math.sin(math.radians(e.anemometer_heading_deg)),
+        )
+        wa = np.stack([c * wa[0] + s_ * wa[1], -s_ * wa[0] + c * wa[1], wa[2]])
+    return p, wa

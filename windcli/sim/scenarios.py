@@ -141,26 +141,44 @@ def run(
     sensor_errors
         ``"ideal"`` (default: the simulator's sensors, exactly the filters' models),
         ``"realistic"``, a TOML profile or a :class:`windcli.sim.errors.SensorErrors`
-        (:mod:`windcli.sim.errors`; fixed-wing scenarios). The drawn values are in
-        ``meta["sensor_errors"]``.
+        (fixed-wing) / :class:`windcli.sim.errors.QuadErrors` (quad scenarios: model
+        mismatch, IMU biases, GPS, the mast; see :mod:`windcli.sim.errors`). The drawn values
+        are in ``meta["sensor_errors"]``. A quad seed's ``quad-calibration`` and
+        ``quad-hover`` flights share the vehicle and site draws (the same true vehicle);
+        IMU biases and GPS errors are drawn per flight.
     **options
         Passed to the vehicle simulator.
     """
     sc = scenario(name)
     mod = importlib.import_module(sc.module)
-    errs, turbulence, length = _errors(sc, seed, sensor_errors, turbulence, length)
+    kw = _sim_options(sc, duration, options)
+    errs, turbulence, length = _errors(sc, seed, sensor_errors, turbulence, length, kw)
     wind = make_wind(sc, seed, duration, mean=wind_mean, sigma=turbulence, length=length)
-    result = mod.simulate(seed=seed, wind=wind, **_sim_options(sc, duration, options))
+    if _is_quad(sc):
+        result = mod.simulate(seed=seed, wind=wind, errors=errs, **kw)
+        return _label(result, sc, seed, wind, turbulence, length)
+    result = mod.simulate(seed=seed, wind=wind, **kw)
     return _finish(result, sc, seed, wind, turbulence, length, errs)
 
 
-def _errors(sc: Scenario, seed: int, profile, turbulence, length):
+def _is_quad(sc: Scenario) -> bool:
+    return sc.module == "windcli.sim.quad"
+
+
+def _errors(sc: Scenario, seed: int, profile, turbulence, length, options=None):
     """The flight's sensor errors, and the turbulence it flies in (the profile's for a
-    scenario without turbulence of its own, unless the caller gave one)."""
+    scenario without turbulence of its own, unless the caller gave one).
+
+    Quad scenarios: :class:`windcli.sim.errors.QuadErrors` drawn for the seed and the flight
+    (``"calibration"`` when the simulator's ``calibration`` option is on, else ``"hover"``),
+    handed to the simulator; their turbulence is the scenario's."""
     if profile is None or profile == "ideal":
         return None, turbulence, length
     from windcli.sim import errors
 
+    if _is_quad(sc):
+        flight = "calibration" if (options or {}).get("calibration") else "hover"
+        return errors.draw(profile, seed, kind="quad", flight=flight), turbulence, length
     if sc.module not in ("windcli.sim.fixedwing", "windcli.sim.helix"):
         raise WindcliError(
             f"--sensor-errors {profile if isinstance(profile, str) else 'profile'}: only the "
@@ -222,12 +240,19 @@ def run_many(
             run(name, s, duration, wind_mean, turbulence, length, sensor_errors, **options)
             for s in seeds
         ]
-    setup = [_errors(sc, s, sensor_errors, turbulence, length) for s in seeds]
+    kw = _sim_options(sc, duration, options)
+    setup = [_errors(sc, s, sensor_errors, turbulence, length, kw) for s in seeds]
     winds = [
         make_wind(sc, s, duration, mean=wind_mean, sigma=tb, length=ln)
         for s, (_, tb, ln) in zip(seeds, setup, strict=True)
     ]
-    results = mod.simulate_many(seeds, winds=winds, **_sim_options(sc, duration, options))
+    if _is_quad(sc):
+        results = mod.simulate_many(seeds, winds=winds, errors=[e for e, _, _ in setup], **kw)
+        return [
+            _label(r, sc, s, w, tb, ln)
+            for r, s, w, (_, tb, ln) in zip(results, seeds, winds, setup, strict=True)
+        ]
+    results = mod.simulate_many(seeds, winds=winds, **kw)
     return [
         _finish(r, sc, s, w, tb, ln, e)
         for r, s, w, (e, tb, ln) in zip(results, seeds, winds, setup, strict=True)
