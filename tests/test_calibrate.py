@@ -260,3 +260,88 @@ def test_plots(cal, tmp_path):
     paths = plot_calibration(cal, tmp_path)
     assert {p.name for p in paths} == {f"{cal.name}_thrust.png", f"{cal.name}_drag.png"}
     assert all(p.stat().st_size > 1000 for p in paths)
+
+
+# ----------------------------------------------------------------------------- validation
+def test_cross_validated_errors_reported_and_written(cal, tmp_path):
+    """Each fit's time-block cross-validated RMS: on the simulator (whose drag is eq. 7's own
+    form) at least the in-sample RMS and within 10 % of it (five blocks of ~1100 samples: a
+    fit of 2-6 coefficients loses ~k/n of its error); in the table and the TOML, read back."""
+    v = cal.validation
+    assert set(v["fits"]) >= {"drag_x", "drag_y", "thrust"}
+    for k, f in v["fits"].items():
+        assert f["rms"] <= f["cv_rms"] < 1.1 * f["rms"], (k, f)
+        assert f["cv_r2"] <= cal.fits[k].r2
+    a = v["airspeed"]
+    assert 0 < a["horizontal_p5_p95"][0] < a["horizontal_p5_p95"][1] <= a["horizontal_max"]
+    assert "cross-validated (5 time blocks)" in cal.table()
+    assert "air-relative speed covered" in cal.table()
+    back = read_toml(write_toml(cal, tmp_path / "x.toml"))
+    assert back.validation["fits"]["drag_x"]["cv_rms"] == v["fits"]["drag_x"]["cv_rms"]
+
+
+def test_cross_validation_sees_what_in_sample_fit_hides():
+    """A drag whose coefficient changes halfway through the hover (a model that does not
+    generalise): one fit of the whole log hides it in-sample, the time blocks expose it."""
+    from windcli.models.fit import kfold, least_squares
+
+    rng = np.random.default_rng(0)
+    n = 5000
+    v = 3.0 + 2.0 * np.sin(np.linspace(0, 40, n)) + rng.normal(0, 0.3, n)
+    k = np.where(np.arange(n) < n // 2, 0.25, 0.45)
+    y = k * v * np.abs(v) + rng.normal(0, 0.2, n)
+    X = np.column_stack([np.ones(n), v * np.abs(v)])
+    ins = least_squares(X, y).rms
+    cv = kfold(X, y, 5)
+    assert cv["rms"] > 1.15 * ins, (cv, ins)  # measured +25 %
+    # and where the model holds, the two agree (within the k/n optimism, ~1 %)
+    y2 = 0.3 * v * np.abs(v) + rng.normal(0, 0.2, n)
+    assert kfold(X, y2, 5)["rms"] < 1.02 * least_squares(X, y2).rms
+
+
+def test_hover_that_cannot_separate_drag_from_wind_is_refused(logs, tmp_path):
+    """A steady wind seen at a fixed heading leaves one air-relative velocity: drag and the
+    accelerometer offset are collinear. The truth replaced by its mean wind: refused, with what
+    to do; --allow-narrow fits anyway."""
+    from windcli.flight import Flight, Stream
+
+    hover, truth = logs
+    wt = truth["wind_truth"]
+    cols = {k: np.asarray(v).copy() for k, v in wt.columns.items()}
+    for c in ("wind_n", "wind_e"):
+        cols[c][:] = np.nanmean(cols[c])
+    steady = Flight(meta=truth.meta)
+    steady.add(Stream("wind_truth", cols, wt.units, wt.attrs))
+    # the sample hover turns its yaw; hold the attitude's yaw too (a fixed heading)
+    att = hover["attitude"]
+    acols = {k: np.asarray(v).copy() for k, v in att.columns.items()}
+    acols["yaw"][:] = np.nanmedian(acols["yaw"])
+    fixed = Flight(meta=hover.meta)
+    for name, s in hover.streams.items():
+        fixed.add(Stream(name, acols, att.units, att.attrs) if name == "attitude" else s)
+    kw = dict(mass=quad.MASS, clock_offset=quad.TRISONICA_CLOCK_OFFSET)
+    with pytest.raises(CalibrationError, match="cannot be told from the wind.*allow-narrow"):
+        calibrate(fixed, steady, **kw)
+    c = calibrate(fixed, steady, allow_narrow=True, **kw)
+    assert min(c.validation["airspeed"]["span_xy"]) < 1.0
+
+
+def test_estimate_warns_when_the_flight_leaves_the_calibrated_airspeeds(cal):
+    """The calibration covered up to p95 = P m/s: a flight at 1.1 P is within the 20 %
+    margin, one at 1.5 P is warned about, with both speeds."""
+    from windcli.calibrate import extrapolation_warning
+
+    top = cal.validation["airspeed"]["horizontal_p5_p95"][1]
+    n = 1000
+    for f, warned in ((1.1, False), (1.5, True)):
+        est = {"vr_x": np.full(n, f * top), "vr_y": np.zeros(n)}
+        w = extrapolation_warning(cal, est)
+        assert (w is not None) == warned, (f, w)
+        if warned:
+            assert f"{f * top:.1f} m/s" in w and f"{top:.1f} m/s" in w and "extrapolates" in w
+    # ground velocity minus wind (tekf) is read as well; no range (an old calibration): silent
+    est = {"vel_n": np.full(n, 2 * top), "vel_e": np.zeros(n), "wind_n": np.zeros(n),
+           "wind_e": np.zeros(n)}  # fmt: skip
+    assert extrapolation_warning(cal, est) is not None
+    old = Calibration(cal.name, cal.mass, cal.thrust, cal.drag)
+    assert extrapolation_warning(old, est) is None

@@ -65,6 +65,13 @@ from windcli.models.tilt import TiltMap, fit_tilt_map, tilt_angle
 DRAG_FORMS = {"linear": "linear", "quadratic": "quadratic", "both": "both"}
 #: below this range (m/s) of horizontal air-relative speed the drag fit is flagged
 MIN_WIND_RANGE = 3.0
+#: below this span (m/s, 5-95 %) of a horizontal body axis's air-relative velocity the drag
+#: of that axis cannot be separated from the wind and the offset: refused
+MIN_SEPARABLE_RANGE = 1.0
+#: folds of the time-block cross-validation
+CV_FOLDS = 5
+#: estimate warns when a flight's air-relative speed exceeds the calibration's by this factor
+EXTRAPOLATION_FACTOR = 1.2
 
 
 class CalibrationError(WindcliError, ValueError):
@@ -93,6 +100,9 @@ class Calibration:
         Logs, their sha256, clock offset, estimated lag, segment used.
     warnings
         Ill-conditioned fits, narrow wind range, lag, ...
+    validation
+        Time-block cross-validated errors of each fit (``fits``) and the air-relative speeds
+        the hover covered (``airspeed``); written to the TOML's ``[validation]``.
     samples
         The arrays used (t, v_r, f_d, thrust target...) for plots; not written to TOML.
     """
@@ -108,6 +118,7 @@ class Calibration:
     warnings: list[str] = field(default_factory=list)
     samples: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
     method: dict[str, Any] = field(default_factory=dict)
+    validation: dict[str, Any] = field(default_factory=dict)
 
     def table(self) -> str:
         """The printable report: coefficients with standard errors and fit statistics."""
@@ -128,6 +139,19 @@ class Calibration:
             lines.append(
                 f"{key:<8} R^2 {fr.r2:.4f}  residual RMS {fr.rms:.3g} N  cond {fr.cond:.3g}  "
                 f"samples {fr.n}"
+            )
+        val = self.validation or {}
+        for key, v in val.get("fits", {}).items():
+            lines.append(
+                f"{key:<8} cross-validated ({CV_FOLDS} time blocks): RMS {v['cv_rms']:.3g} N "
+                f"(in-sample {v['rms']:.3g}), R^2 {v['cv_r2']:.4f}"
+            )
+        if "airspeed" in val:
+            a = val["airspeed"]
+            lines.append(
+                f"air-relative speed covered: horizontal {a['horizontal_p5_p95'][0]:.1f}-"
+                f"{a['horizontal_p5_p95'][1]:.1f} m/s (5-95 %, max {a['horizontal_max']:.1f}), "
+                f"|vertical| <= {a['vertical_abs_p95']:.1f} m/s (95 %)"
             )
         if isinstance(self.thrust, ProjectionThrust):
             lines.append("thrust   projection model (eq. 33), no coefficients")
@@ -161,6 +185,8 @@ class Calibration:
             d["source"] = {k: v for k, v in self.source.items() if v is not None}
         if self.fits:
             d["fit"] = {k: v.summary() for k, v in self.fits.items()}
+        if self.validation:
+            d["validation"] = self.validation
         if self.warnings:
             d["warnings"] = list(self.warnings)
         return d
@@ -192,6 +218,7 @@ class Calibration:
             source=dict(d.get("source", {})),
             warnings=list(d.get("warnings", [])),
             method=dict(d.get("method", {})),
+            validation=dict(d.get("validation", {})),
         )
 
 
@@ -280,7 +307,7 @@ def _fit_joint(pwm, volt, v_r, fz_meas, form, norm, max_iter=20):
         if np.array_equal(new, sel) or new.sum() < 20:
             break
         sel = new
-    return model, res, dict(zip(dnames, res.coef[5:], strict=True)), sel
+    return model, res, dict(zip(dnames, res.coef[5:], strict=True)), sel, X
 
 
 def _fit_poly_rising(pwm, volt, target, norm, max_iter=20):
@@ -311,6 +338,7 @@ def calibrate(
     drag_offset: bool = True,
     apply_lag: bool = False,
     accel_smoothing: float = 0.0,
+    allow_narrow: bool = False,
 ) -> Calibration:
     """Fit the thrust and drag models on a calibration hover with anemometer truth.
 
@@ -344,6 +372,9 @@ def calibrate(
         the PWM times. Default 0: the sample at the same instant as the PWM and attitude
         (on the sample calibration a 0.1 s average biased a4, a5 and D_z by a few percent
         more, because the thrust changes within 0.1 s while PWM is an instantaneous sample).
+    allow_narrow
+        Fit even when a horizontal body axis's air-relative velocity spans less than
+        :data:`MIN_SEPARABLE_RANGE` (refused otherwise: its drag and offset are collinear).
 
     Returns
     -------
@@ -444,9 +475,11 @@ def calibrate(
     fits: dict[str, FitResult] = {}
     D = {lab: np.zeros((3, 3)) for lab in _labels(drag)}
     d0 = np.zeros(3)
+    cv_sets: dict[str, tuple] = {}  # fit -> (design matrix, target) for the cross-validation
     for ax in (0, 1):
         X, names = drag_design(v_r[use], drag, ax, True, drag_offset)
         fr = least_squares(X, f_d[use, ax], names)
+        cv_sets[f"drag_{'xyz'[ax]}"] = (X, f_d[use, ax])
         fits[f"drag_{'xyz'[ax]}"] = fr
         for nm, c in zip(names, fr.coef, strict=True):
             if nm.startswith("d0"):
@@ -469,9 +502,10 @@ def calibrate(
         norm = ThrustNormalisation.fit(pwm[:, ok], volt[ok])
         method["thrust_target"] = thrust_target
         if thrust_target == "accel":
-            model, fr, dz, sel = _fit_joint(
+            model, fr, dz, sel, Xj = _fit_joint(
                 pwm[:, ok], volt[ok], v_r[ok], -mass * acc[ok, 2], drag, norm
             )
+            cv_sets["thrust"] = (Xj[sel], -mass * acc[ok][sel, 2])
             for nm, c in dz.items():
                 D[nm.split("_")[0]][2, 2] = c
             f_c = model(pwm, volt)
@@ -483,6 +517,8 @@ def calibrate(
         else:
             model, fr, sel = _fit_poly_rising(pwm[:, ok], volt[ok], fc_proj[ok], norm)
             fits["thrust"] = fr
+            pn, vn = norm.apply(pwm[:, ok][:, sel], volt[ok][sel])
+            cv_sets["thrust"] = (poly_features(pn, vn), fc_proj[ok][sel])
             f_c = model(pwm, volt)
             f_d[:, 2] = mass * acc[:, 2] + f_c
         rising = np.zeros_like(use)
@@ -504,6 +540,7 @@ def calibrate(
         Xz, zn = drag_design(v_r[rising], drag, 2, True, False)
         fr = least_squares(Xz, f_d[rising, 2], zn)
         fits["drag_z"] = fr
+        cv_sets["drag_z"] = (Xz, f_d[rising, 2])
         for nm, c in zip(zn, fr.coef, strict=True):
             D[nm.split("_")[0]][2, 2] = c
     drag_model = DragModel(drag, D.get("D1"), D.get("D2"), d0, diagonal=True)
@@ -515,6 +552,22 @@ def calibrate(
             warnings.append(f"{k} fit is ill-conditioned (condition number {fr.cond:.3g})")
     vh = np.hypot(v_r[use, 0], v_r[use, 1])
     lo, hi = np.percentile(vh, [5, 95])
+    validation = _validation(fits, cv_sets, v_r[use], thrust_target if pwm is not None else None)
+    spans = validation["airspeed"]["span_xy"]
+    if min(spans) < MIN_SEPARABLE_RANGE and not allow_narrow:
+        ax = "xy"[int(np.argmin(spans))]
+        raise CalibrationError(
+            f"{hpath}: the air-relative velocity on body {ax} spans only {min(spans):.2f} m/s "
+            f"(5-95 %) over the hover: its drag cannot be told from the wind and the "
+            f"accelerometer offset (need >= {MIN_SEPARABLE_RANGE:g} m/s). Calibrate on a hover "
+            f"in a changing wind, or turning (yaw) through the wind; --allow-narrow fits anyway"
+        )
+    for k, v in validation["fits"].items():
+        if v["cv_r2"] < 0:
+            warnings.append(
+                f"{k}: held-out time blocks are predicted worse than by their mean (CV R^2 "
+                f"{v['cv_r2']:.2f}): the fit does not generalise"
+            )
     if hi - lo < MIN_WIND_RANGE:
         warnings.append(
             f"narrow wind range: horizontal airspeed {lo:.1f}-{hi:.1f} m/s (5-95 %); the drag "
@@ -581,10 +634,64 @@ def calibrate(
         warnings=warnings,
         samples=samples,
         method=method,
+        validation=validation,
     )
     if plot_dir is not None:
         plot_calibration(cal, plot_dir)
     return cal
+
+
+def _validation(fits: dict, cv_sets: dict, v_r: np.ndarray, thrust_target) -> dict:
+    """Time-block cross-validated errors of each fit and the air-relative speeds covered."""
+    from windcli.models.fit import kfold
+
+    out: dict[str, Any] = {
+        "method": f"{CV_FOLDS} contiguous time blocks, each predicted by the fit on the others",
+        "fits": {},
+    }
+    for k, (X, y) in cv_sets.items():
+        try:
+            cv = kfold(X, y, CV_FOLDS)
+        except ValueError:
+            continue
+        out["fits"][k] = {"cv_rms": cv["rms"], "cv_r2": cv["r2"], "rms": fits[k].rms}
+    if thrust_target == "accel" and "thrust" in out["fits"]:
+        out["fits"]["thrust"]["note"] = "jointly with the vertical drag (one fit)"
+    vh = np.hypot(v_r[:, 0], v_r[:, 1])
+    out["airspeed"] = {
+        "horizontal_p5_p95": [float(x) for x in np.percentile(vh, [5, 95])],
+        "horizontal_max": float(np.max(vh)),
+        "vertical_abs_p95": float(np.percentile(np.abs(v_r[:, 2]), 95)),
+        "span_xy": [float(np.subtract(*np.percentile(v_r[:, a], [95, 5]))) for a in (0, 1)],
+        "units": "m/s, body axes",
+    }
+    return out
+
+
+def extrapolation_warning(cal: Calibration, est) -> str | None:
+    """A warning when the estimated air-relative speed of a flight (95th percentile of the
+    horizontal speed) exceeds :data:`EXTRAPOLATION_FACTOR` times the calibration hover's, else
+    None. ``est`` is a filter's estimates (``vr_x/vr_y``, or ground velocity minus wind)."""
+    rng = (getattr(cal, "validation", None) or {}).get("airspeed")
+    if not rng:
+        return None
+    if "vr_x" in est and "vr_y" in est:
+        vh = np.hypot(est["vr_x"], est["vr_y"])
+    elif all(c in est for c in ("vel_n", "vel_e", "wind_n", "wind_e")):
+        vh = np.hypot(est["vel_n"] - est["wind_n"], est["vel_e"] - est["wind_e"])
+    else:
+        return None
+    vh = vh[np.isfinite(vh)]
+    if len(vh) == 0:
+        return None
+    top, cal_top = float(np.percentile(vh, 95)), float(rng["horizontal_p5_p95"][1])
+    if top <= EXTRAPOLATION_FACTOR * cal_top:
+        return None
+    return (
+        f"the flight's air-relative speed reaches {top:.1f} m/s (95th percentile), "
+        f"{100 * (top / cal_top - 1):.0f} % beyond the calibration hover's {cal_top:.1f} m/s: "
+        f"the drag model extrapolates (calibrate in a stronger wind or faster flight)"
+    )
 
 
 def _shifted(stream, dt: float):
@@ -596,6 +703,11 @@ def _shifted(stream, dt: float):
 
 
 # ----------------------------------------------------------------------------- plots
+def _cv_label(cal: Calibration, key: str) -> str:
+    v = (cal.validation or {}).get("fits", {}).get(key)
+    return "" if v is None else f", CV RMS {v['cv_rms']:.3g} N (in-sample {v['rms']:.3g})"
+
+
 def plot_calibration(cal: Calibration, folder) -> list[Path]:
     """PNGs of measured vs fitted thrust and drag into ``folder``; returns the paths."""
     import matplotlib
@@ -616,7 +728,7 @@ def plot_calibration(cal: Calibration, folder) -> list[Path]:
         ax.plot(lim, lim, "k-", lw=0.8)
         ax.set_xlabel("measured thrust (N)")
         ax.set_ylabel("eq. 34 fitted thrust (N)")
-        ax.set_title(f"{cal.name}: thrust")
+        ax.set_title(f"{cal.name}: thrust{_cv_label(cal, 'thrust')}")
         ax.legend()
         p = folder / f"{cal.name}_thrust.png"
         fig.savefig(p, dpi=110, bbox_inches="tight")
@@ -630,6 +742,7 @@ def plot_calibration(cal: Calibration, folder) -> list[Path]:
         ax.plot(s["v_r"][o, i], fit[o, i], ".", ms=1, label="model")
         ax.set_xlabel(f"v_r {'xyz'[i]} (m/s)")
         ax.set_ylabel(f"f_d {'xyz'[i]} (N)")
+        ax.set_title(_cv_label(cal, f"drag_{'xyz'[i]}").strip(", ") or None, fontsize=9)
         ax.legend()
     fig.suptitle(f"{cal.name}: drag ({cal.drag.form})")
     p = folder / f"{cal.name}_drag.png"

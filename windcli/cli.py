@@ -286,15 +286,24 @@ def info(path, fmt, **kw):
 @click.option("--end", type=float, help="End of the hover segment (s, log time).")
 @click.option("--plot", is_flag=True, help="Save PNGs of measured vs fitted thrust and drag.")
 @click.option("--force", is_flag=True, help="Replace an existing calibration file.")
+@click.option(
+    "--allow-narrow",
+    is_flag=True,
+    help="Fit even when the hover's air-relative velocity spans under 1 m/s on a horizontal "
+    "body axis (refused otherwise: drag and wind cannot be told apart).",
+)
 @guarded
 def calibrate(
-    hover_log, truth_log, mass, thrust, drag, name, out_path, clock_offset, start, end, plot, force
-):
+    hover_log, truth_log, mass, thrust, drag, name, out_path, clock_offset, start, end, plot, force,
+    allow_narrow,
+):  # fmt: skip
     """Fit thrust and drag models from a calibration hover and its anemometer (paper 001).
 
     Aligns the anemometer with the log (UTC epochs, --clock-offset, estimated lag reported),
     finds the hover, computes the body-frame drag force and the air-relative velocity, fits
-    by least squares and writes calibration/NAME.toml.
+    by least squares and writes calibration/NAME.toml, with each fit's error cross-validated
+    on 5 time blocks and the air-relative speeds the hover covered (estimate warns when a
+    flight goes 20 % beyond them).
 
     \b
     Examples:
@@ -320,6 +329,7 @@ def calibrate(
         start=start,
         end=end,
         plot_dir=target.parent if plot else None,
+        allow_narrow=allow_narrow,
     )
     click.echo(cal.table())
     click.echo(f"wrote {write_toml(cal, target)}")

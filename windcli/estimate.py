@@ -301,6 +301,12 @@ def estimate(
     results: dict[str, Stream] = {}
     for name in filters:
         est = runner.run(name, flight, cal, configs.get(name), start, end, health)
+        if cal is not None:
+            from windcli.calibrate import extrapolation_warning
+
+            w = extrapolation_warning(cal, est)
+            if w:
+                est.attrs.setdefault("warnings", []).append(f"{name}: {w}")
         est.name = name
         est.attrs["segment"] = segment
         est.attrs["summary"] = summarise(est)

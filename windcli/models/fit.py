@@ -153,7 +153,13 @@ def least_squares(X, y, names: Sequence[str] | None = None) -> FitResult:
 
 
 def kfold_rmse(X, y, k: int = 5, contiguous: bool = True, seed: int = 0) -> float:
-    """Cross-validated prediction RMS of the least-squares fit ``y ~ X c``.
+    """Cross-validated prediction RMS of the least-squares fit ``y ~ X c`` (:func:`kfold`)."""
+    return kfold(X, y, k, contiguous, seed)["rms"]
+
+
+def kfold(X, y, k: int = 5, contiguous: bool = True, seed: int = 0) -> dict:
+    """Cross-validated prediction errors of the least-squares fit ``y ~ X c``: each fold is
+    predicted by the fit on the others.
 
     Parameters
     ----------
@@ -166,6 +172,12 @@ def kfold_rmse(X, y, k: int = 5, contiguous: bool = True, seed: int = 0) -> floa
         neighbours are correlated); otherwise a seeded random partition.
     seed
         Seed of the random partition.
+
+    Returns
+    -------
+    dict
+        ``rms`` (units of y), ``r2`` (``1 - SS_cv / SS_tot``: below 0 when the held-out folds
+        are predicted worse than by their mean), ``folds`` and ``n``.
     """
     X = np.asarray(X, dtype=np.float64)
     y = np.asarray(y, dtype=np.float64)
@@ -184,4 +196,11 @@ def kfold_rmse(X, y, k: int = 5, contiguous: bool = True, seed: int = 0) -> floa
         c, *_ = np.linalg.lstsq(X[train], y[train], rcond=None)
         e = y[fold] - X[fold] @ c
         sq += float(e @ e)
-    return math.sqrt(sq / n)
+    dy = y - y.mean()
+    ss_tot = float(dy @ dy)
+    return {
+        "rms": math.sqrt(sq / n),
+        "r2": 1.0 - sq / ss_tot if ss_tot > 0 else math.nan,
+        "folds": int(k),
+        "n": int(n),
+    }
