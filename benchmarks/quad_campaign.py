@@ -1,6 +1,8 @@
 """Monte-Carlo campaign of paper 001 Section IV-E on simulated hovers: Tables VI-VIII shapes.
 
     python benchmarks/quad_campaign.py [-n 50] [--duration 90] [--workers 2]
+        [--seed0 1000] [--sensor-errors ideal|realistic|FILE.toml] [--calibration auto]
+        [--tables VI,VII,VIII]
 
 For each of ``n`` seeded ``quad-hover`` flights (7 m/s from 250 deg, 1 m/s von Karman
 turbulence, the SK8-like simulator with quadratic drag), the EKF, the IEKF and the TEKF run
@@ -23,11 +25,26 @@ and ~13 deg in tilt here) with ``attitude_std`` (default 0.6 rad) in P0, or abou
 attitude (``logged``). The TEKF draws position, ground velocity and wind the same way. The
 EKF and IEKF of one run start from the same draw. The filters' P0 is the draw's covariance.
 
+Seeds: the filters' noise settings (``q_wind`` ...) were tuned on seeds 0-99; report on
+held-out seeds, ``--seed0 1000`` (the default of the command; :func:`campaign` keeps 0). The
+printout says which set the seeds belong to.
+
+Sensor errors (``--sensor-errors``, :mod:`windcli.sim.errors`, ``kind="quad"``): ``ideal``
+is the simulator whose drag and thrust are the filters' models; ``realistic`` draws a true
+vehicle per seed (drag with a rotor share, airspeed-dependent thrust, an ESC curve), IMU
+biases, coloured GPS errors and a mast 20 m from the hover point. Calibration
+(``--calibration``): ``bundled`` (the sample calibration hover, one vehicle for all runs, as
+before) or ``per-seed`` (seed ``s``'s own ``quad-calibration`` flight with the same profile,
+i.e. the same true vehicle, calibrated by ``windcli.calibrate.calibrate`` on its log and its
+TriSonica capture, the hover segment given as 20 s .. end - 20 s); ``auto`` (default):
+bundled for ``ideal``, per-seed otherwise.
+
 Printed, per table: ``RMSE_i(t) = sqrt(mean_j (X_ij(t) - X_hat_ij(t))^2)`` over the runs
 (the paper's definition) of the north and east wind, averaged over the whole run, over its
 first 10 s (the transient) and after; and for every filter the NEES of each wind component
 (``mean_j e_ij^2 / sigma_ij^2``, 1 dof per run, so ``chi2(n)/n`` distributed) averaged after
-10 s, with the fraction of time steps inside the two-sided 95 % band.
+10 s, with the fraction of time steps inside the two-sided 95 % band; the same for the
+vertical wind (``v_wz``: RMSE and NEES after 10 s; ``wind_d`` is drawn with std 0.1 m/s).
 """
 
 from __future__ import annotations
@@ -35,6 +52,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -50,6 +68,11 @@ TABLES = {
 FILTERS = ("ekf", "iekf", "tekf")
 DT_GRID = 0.1  # s, the common time grid of the error series
 TRANSIENT = 10.0  # s
+TUNING_SEEDS = (0, 99)  # the seeds the filters' settings were tuned on
+#: hover segment given to calibrate() on the per-seed calibration flights (s from the start
+#: of the log, and before its end): the auto-detection needs the GPS height within 2 m of
+#: its median, which a realistic GPS's coloured vertical error (2 x 0.3-1 m) breaks
+CAL_MARGIN = 20.0
 
 
 def calibrations(tables=TABLES) -> dict:
@@ -68,6 +91,37 @@ def calibrations(tables=TABLES) -> dict:
             name=f"sim-{thrust}-{drag}",
         )
     return out
+
+
+def seed_calibrations(result, tables=TABLES) -> dict:
+    """Table -> Calibration fitted on one simulated ``quad-calibration`` flight (SimResult):
+    its log as the Flight a reader gives, its TriSonica capture written and read back."""
+    from windcli.calibrate import calibrate
+    from windcli.io import read
+    from windcli.sim.writers.trisonica import write_trisonica
+
+    a = result.anemometer
+    t_end = float(result.truth["t"][-1])
+    with tempfile.TemporaryDirectory() as d:
+        p = Path(d) / f"cal_{result.meta['seed']}_trisonica.txt"
+        write_trisonica(p, np.asarray(a["t"]) + a["clock_offset"], a["u"], a["v"], a["w"],
+                        temperature=a.get("temperature"), humidity=a.get("humidity"))  # fmt: skip
+        truth = read(p)
+    flight = result.to_flight()
+    return {
+        name: calibrate(
+            flight,
+            truth,
+            7.91,
+            thrust=thrust,
+            drag=drag,
+            clock_offset=a["clock_offset"],
+            name=f"seed{result.meta['seed']}-{thrust}-{drag}",
+            start=CAL_MARGIN,
+            end=t_end - CAL_MARGIN,
+        )  # fmt: skip
+        for name, (thrust, drag) in tables.items()
+    }
 
 
 def _draw(rng, attitude_std):
@@ -117,8 +171,9 @@ def _start(mod, name, flight, cal, seg, draw, attitude_init, attitude_std, cfg=N
 
 
 def run_flight(flight, truth, cals, seed, attitude_init="identity", attitude_std=0.6, gate=None):
-    """Every filter x table on one flight: dict (table, filter) -> (n_grid, 4) array of the
-    north/east wind errors and stds on the grid ``t0 + k DT_GRID`` (NaN after divergence)."""
+    """Every filter x table on one flight: dict (table, filter) -> (n_grid, 6) array of the
+    north/east/down wind errors and stds on the grid ``t0 + k DT_GRID`` (NaN after
+    divergence): columns err_n, err_e, std_n, std_e, err_d, std_d."""
     import importlib
 
     from windcli.estimate import airborne_segment
@@ -143,43 +198,64 @@ def run_flight(flight, truth, cals, seed, attitude_init="identity", attitude_std
             X, S = res["X"][rows], res["std"][rows]
             col = {s: j for j, s in enumerate(mod.STATES)}
             tg = t[0] + DT_GRID * np.arange(n_grid)
-            a = np.full((n_grid, 4), np.nan)
+            a = np.full((n_grid, 6), np.nan)
             if res["status"][0] != 0:  # diverged: keep what came before
                 ok = t < res["status"][2]
                 t, X, S = t[ok], X[ok], S[ok]
-            for k, c in enumerate("ne"):
+            for c, ke, ks in (("n", 0, 2), ("e", 1, 3), ("d", 4, 5)):
                 j = col[f"wind_{c}"]
-                a[:, k] = np.interp(tg, t, X[:, j], right=np.nan) - np.interp(
+                a[:, ke] = np.interp(tg, t, X[:, j], right=np.nan) - np.interp(
                     tg, truth.t, truth[f"wind_{c}"]
                 )
-                a[:, 2 + k] = np.interp(tg, t, S[:, j], right=np.nan)
+                a[:, ks] = np.interp(tg, t, S[:, j], right=np.nan)
             out[(table, name)] = a
     return out
 
 
 def _job(args):
-    seeds, duration, attitude_init, attitude_std, gate, cals = args
-    from windcli.sim.scenarios import run_many
+    seeds, duration, attitude_init, attitude_std, gate, cals, errs, tables = args
+    from windcli.sim.scenarios import run, run_many
 
-    flights = run_many("quad-hover", seeds, duration=duration)  # in the order of seeds
-    return [
-        run_flight(r.to_flight(), r.truth_stream(), cals, s, attitude_init, attitude_std, gate)
-        for s, r in zip(seeds, flights, strict=True)
-    ]
+    flights = run_many("quad-hover", seeds, duration=duration, sensor_errors=errs)
+    out = []
+    for s, r in zip(seeds, flights, strict=True):
+        c = cals
+        if c is None:  # per seed: the same true vehicle's calibration flight
+            c = seed_calibrations(run("quad-calibration", s, sensor_errors=errs), tables)
+        out.append(
+            run_flight(r.to_flight(), r.truth_stream(), c, s, attitude_init, attitude_std, gate)
+        )
+    return out
+
+
+def _calibration_mode(calibration: str, sensor_errors) -> str:
+    if calibration == "auto":
+        return "bundled" if sensor_errors in (None, "ideal") else "per-seed"
+    if calibration not in ("bundled", "per-seed"):
+        raise ValueError(f"calibration must be auto, bundled or per-seed, not {calibration!r}")
+    return calibration
 
 
 def campaign(n=50, duration=90.0, workers=None, attitude_init="identity", attitude_std=0.6,
-             gate=None, progress=None):  # fmt: skip
-    """Run the campaign; dict (table, filter) -> (n, n_grid, 4) array (runs stacked)."""
+             gate=None, progress=None, seed0=0, sensor_errors="ideal", calibration="auto",
+             tables=None):  # fmt: skip
+    """Run the campaign; dict (table, filter) -> (n, n_grid, 6) array (runs stacked).
+
+    Seeds ``seed0 .. seed0 + n - 1``; ``sensor_errors`` and ``calibration`` as the module
+    docstring says; ``tables``: a subset of :data:`TABLES` (names), default all.
+    """
     workers = workers or os.cpu_count() or 1
-    cals = calibrations()
-    seeds = list(range(n))
+    tabs = {k: TABLES[k] for k in (tables or TABLES)}
+    mode = _calibration_mode(calibration, sensor_errors)
+    cals = calibrations(tabs) if mode == "bundled" else None
+    seeds = list(range(seed0, seed0 + n))
     batches = [seeds[i::workers] for i in range(workers) if seeds[i::workers]]
     # small batches so progress moves and memory stays flat
     jobs = []
     for b in batches:
         for i in range(0, len(b), 5):
-            jobs.append((b[i : i + 5], duration, attitude_init, attitude_std, gate, cals))
+            jobs.append((b[i : i + 5], duration, attitude_init, attitude_std, gate, cals,
+                         sensor_errors, tabs))  # fmt: skip
     per_run = []
     if workers == 1:
         for j in jobs:
@@ -208,6 +284,14 @@ def summarise(res) -> dict:
         e, s = a[..., 0:2], a[..., 2:4]
         ok = np.all(np.isfinite(e), axis=(1, 2))
         e, s = e[ok], s[ok]
+        vert = {}
+        if a.shape[-1] >= 6:  # vertical wind
+            ed, sd = a[ok][..., 4], a[ok][..., 5]
+            vert = {
+                "rmse_d_steady": float(np.sqrt(np.mean(ed**2, axis=0))[k0:].mean()),
+                "bias_d_steady": float(np.mean(ed, axis=0)[k0:].mean()),
+                "nees_d": float(np.mean((ed / sd) ** 2, axis=0)[k0:].mean()),
+            }
         rmse_t = np.sqrt(np.mean(e**2, axis=0))  # (n_grid, 2)
         nees_t = np.mean((e / s) ** 2, axis=0)
         lo, hi = chi2.ppf([0.025, 0.975], ok.sum()) / ok.sum()
@@ -220,6 +304,7 @@ def summarise(res) -> dict:
             "band": (float(lo), float(hi)),
             "diverged": int(n - ok.sum()),
             "runs": int(n),
+            **vert,
         }
     return out
 
@@ -241,6 +326,11 @@ def format_tables(summary) -> str:
                     f"{name.upper():9} {c:5} {s['rmse'][k]:7.4f} {s['rmse_transient'][k]:7.4f} "
                     f"{s['rmse_steady'][k]:7.4f} {s['nees'][k]:6.2f} {s['nees_in_band'][k]:7.0%}"
                 )
+            if "nees_d" in s:
+                lines.append(
+                    f"{name.upper():9} {'v_wz':5} {'':7} {'':7} {s['rmse_d_steady']:7.4f} "
+                    f"{s['nees_d']:6.2f}   (bias {s['bias_d_steady']:+.3f})"
+                )
         s = summary[(table, FILTERS[0])]
         lines.append(
             f"  {s['runs']} runs; NEES per component after {TRANSIENT:g} s, 95% band "
@@ -251,11 +341,38 @@ def format_tables(summary) -> str:
     return "\n".join(lines)
 
 
+def seed_note(seed0: int, n: int) -> str:
+    """Which set the seeds belong to: held out, the tuning set, or overlapping it."""
+    lo, hi = seed0, seed0 + n - 1
+    t0, t1 = TUNING_SEEDS
+    if hi < t0 or lo > t1:
+        kind = "held out (the filters were tuned on seeds 0-99)"
+    elif lo >= t0 and hi <= t1:
+        kind = "the TUNING set (seeds 0-99): in-sample figures, report on --seed0 1000"
+    else:
+        kind = "partly the tuning set (seeds 0-99): in-sample figures"
+    return f"seeds {lo}-{hi}: {kind}"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("-n", type=int, default=50)
     ap.add_argument("--duration", type=float, default=90.0)
     ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument(
+        "--seed0", type=int, default=1000,
+        help="first seed (default 1000: held out; the filters were tuned on seeds 0-99)",
+    )  # fmt: skip
+    ap.add_argument(
+        "--sensor-errors", default="ideal", metavar="ideal|realistic|FILE.toml",
+        help="quad sensor-error profile of the hover (and per-seed calibration) flights",
+    )  # fmt: skip
+    ap.add_argument(
+        "--calibration", choices=("auto", "bundled", "per-seed"), default="auto",
+        help="bundled sample calibration, or each seed's own calibration flight (auto: "
+        "bundled for ideal, per-seed otherwise)",
+    )  # fmt: skip
+    ap.add_argument("--tables", default=",".join(TABLES), help="e.g. VI or VI,VIII")
     ap.add_argument("--attitude-init", choices=("identity", "logged"), default="identity")
     ap.add_argument("--attitude-std", type=float, default=0.6)
     ap.add_argument(
@@ -269,10 +386,19 @@ def main(argv=None) -> int:
     def progress(i, n):
         print(f"\r  {i}/{n} flights", end="", file=sys.stderr, flush=True)
 
-    res = campaign(a.n, a.duration, a.workers, a.attitude_init, a.attitude_std, a.gate, progress)
+    tables = [x.strip() for x in a.tables.split(",") if x.strip()]
+    unknown = [x for x in tables if x not in TABLES]
+    if unknown:
+        ap.error(f"unknown table(s) {', '.join(unknown)}; choose from {', '.join(TABLES)}")
+    res = campaign(a.n, a.duration, a.workers, a.attitude_init, a.attitude_std, a.gate, progress,
+                   seed0=a.seed0, sensor_errors=a.sensor_errors, calibration=a.calibration,
+                   tables=tables)  # fmt: skip
     print(file=sys.stderr)
     print(format_tables(summarise(res)))
-    print(f"({a.n} flights of {a.duration:g} s, attitude init {a.attitude_init}, gate "
+    print(seed_note(a.seed0, a.n))
+    print(f"(sensor errors {a.sensor_errors}, calibration "
+          f"{_calibration_mode(a.calibration, a.sensor_errors)}; {a.n} flights of "
+          f"{a.duration:g} s, attitude init {a.attitude_init}, gate "
           f"{'default' if a.gate is None else a.gate}, "
           f"{time.perf_counter() - t0:.0f} s)")  # fmt: skip
     return 0
