@@ -108,8 +108,9 @@ def seed_calibrations(result, tables=TABLES) -> dict:
                         temperature=a.get("temperature"), humidity=a.get("humidity"))  # fmt: skip
         truth = read(p)
     flight = result.to_flight()
-    return {
-        name: calibrate(
+    out = {}
+    for name, (thrust, drag) in tables.items():
+        cal = calibrate(
             flight,
             truth,
             7.91,
@@ -119,9 +120,12 @@ def seed_calibrations(result, tables=TABLES) -> dict:
             name=f"seed{result.meta['seed']}-{thrust}-{drag}",
             start=CAL_MARGIN,
             end=t_end - CAL_MARGIN,
-        )  # fmt: skip
-        for name, (thrust, drag) in tables.items()
-    }
+        )
+        bad = [w for w in cal.warnings if "below the vertex" in w or "does not generalise" in w]
+        if bad:  # a calibration a user should not trust: say so beside the figures
+            print(f"\n  seed {result.meta['seed']} table {name}: {'; '.join(bad)}", file=sys.stderr)
+        out[name] = cal
+    return out
 
 
 def _draw(rng, attitude_std):
@@ -293,6 +297,7 @@ def summarise(res) -> dict:
                 "nees_d": float(np.mean((ed / sd) ** 2, axis=0)[k0:].mean()),
             }
         rmse_t = np.sqrt(np.mean(e**2, axis=0))  # (n_grid, 2)
+        per_run = np.sqrt(np.mean(e[:, k0:] ** 2, axis=1))  # (runs, 2) after the transient
         nees_t = np.mean((e / s) ** 2, axis=0)
         lo, hi = chi2.ppf([0.025, 0.975], ok.sum()) / ok.sum()
         out[key] = {
@@ -304,6 +309,9 @@ def summarise(res) -> dict:
             "band": (float(lo), float(hi)),
             "diverged": int(n - ok.sum()),
             "runs": int(n),
+            # robust view: one bad calibration or run dominates the RMSE over the runs
+            "rmse_run_median": np.median(per_run, axis=0) if len(per_run) else np.full(2, np.nan),
+            "runs_over_2": int(np.sum(np.any(per_run > 2.0, axis=1))),
             **vert,
         }
     return out
@@ -326,6 +334,11 @@ def format_tables(summary) -> str:
                     f"{name.upper():9} {c:5} {s['rmse'][k]:7.4f} {s['rmse_transient'][k]:7.4f} "
                     f"{s['rmse_steady'][k]:7.4f} {s['nees'][k]:6.2f} {s['nees_in_band'][k]:7.0%}"
                 )
+            lines.append(
+                f"{'':9} {'':5} per-run RMSE after {TRANSIENT:g} s, median N/E "
+                f"{s['rmse_run_median'][0]:.3f} / {s['rmse_run_median'][1]:.3f}; runs over "
+                f"2 m/s: {s['runs_over_2']}"
+            )
             if "nees_d" in s:
                 lines.append(
                     f"{name.upper():9} {'v_wz':5} {'':7} {'':7} {s['rmse_d_steady']:7.4f} "

@@ -50,3 +50,48 @@ def test_campaign_50_runs():
     windcli.filters.quadrotor.Config and the closing note of issue 4)."""
     s = qc.summarise(qc.campaign(n=50, duration=90.0, workers=2))
     _check(s, steady_tol=0.03, transient_tol=0.0, tekf_ratio=0.7, nees_band=None)
+
+
+def test_seed_note_and_calibration_mode():
+    assert "held out" in qc.seed_note(1000, 50)
+    assert "TUNING set" in qc.seed_note(0, 50)
+    assert "partly" in qc.seed_note(90, 20)
+    assert qc._calibration_mode("auto", "ideal") == "bundled"
+    assert qc._calibration_mode("auto", "realistic") == "per-seed"
+    with pytest.raises(ValueError):
+        qc._calibration_mode("sometimes", "ideal")
+
+
+def test_per_seed_calibration_mismatches_the_true_vehicle():
+    """The seed's own calibration flight (same true vehicle) fitted by windcli calibrate: the
+    quadratic eq. 7 absorbs the rotor-drag share, so its D2 is neither the true quadratic
+    coefficient nor the drag at the reference speed over V^2 exactly."""
+    from windcli.sim.scenarios import run
+
+    r = run("quad-calibration", seed=1001, imu_hz=50.0, sensor_errors="realistic")
+    cal = qc.seed_calibrations(r, {"VI": qc.TABLES["VI"]})["VI"]
+    k2 = np.array(r.meta["true_drag"]["quadratic"])
+    k1 = np.array(r.meta["true_drag"]["linear_at_hover_rotor_speed"])
+    d2 = np.diag(np.asarray(cal.drag.D2))[:2]
+    # between the true quadratic part and the quadratic that matches the total at 3 m/s
+    assert np.all(d2 > k2[:2] * 1.05) and np.all(d2 < (k2 + k1 / 3.0)[:2]), (d2, k2, k1)
+
+
+def test_campaign_realistic_small():
+    s = qc.summarise(
+        qc.campaign(
+            n=2, duration=30.0, workers=2, seed0=1000, sensor_errors="realistic", tables=["VI"]
+        )  # fmt: skip
+    )
+    assert set(s) == {("VI", f) for f in qc.FILTERS}
+    for f in qc.FILTERS:
+        v = s[("VI", f)]
+        assert v["diverged"] == 0 and np.all(np.isfinite(v["rmse_steady"]))
+        assert np.isfinite(v["nees_d"]) and np.isfinite(v["rmse_d_steady"])
+    assert "v_wz" in qc.format_tables(s)
+
+
+def test_main_prints_the_seed_set(capsys):
+    qc.main(["-n", "2", "--duration", "30", "--workers", "2", "--tables", "VI", "--seed0", "0"])
+    out = capsys.readouterr().out
+    assert "seeds 0-1: the TUNING set" in out and "sensor errors ideal, calibration bundled" in out

@@ -168,7 +168,7 @@ QUAD_REALISTIC: dict[str, tuple[str, float, float]] = {
     "axial_inflow": ("uniform", 0.2, 0.5),
     "esc_expo": ("uniform", 0.55, 0.80),
     "esc_volt_exponent": ("uniform", 1.5, 2.0),
-    "hover_throttle": ("uniform", 0.45, 0.60),
+    "hover_throttle": ("uniform", 0.50, 0.60),
     "motor_gain": ("normal", 0.0, 0.03),  # per motor
     # the calibration site
     "mast_distance": ("fixed", 20.0, 0.0),  # m (a TOML sets e.g. {uniform = [10, 30]})
@@ -241,7 +241,10 @@ class QuadErrors:
         hover_throttle`` at 23.85 V. Realistic ``e`` 0.55-0.80 (ArduPilot's MOT_THST_EXPO
         defaults 0.65, 0.75 and more for large rotors), ``beta`` 1.5-2 (rotor speed about
         proportional to the voltage x duty, thrust to its square, less under load),
-        hover throttle 0.45-0.60 (a well sized quad), motor-to-motor gains +-3 % (motor Kv
+        hover throttle 0.50-0.60 (the SK8's eq. 34 hovers at
+        1510-1600 us over the battery's range, :mod:`windcli.sim.quad`; a lighter build
+        hovering at 1450 us breaks calibrate's rising-branch fit of eq. 34: seed 1002 with
+        0.457 left 5372 of 5610 samples below the fitted vertex), motor-to-motor gains +-3 % (motor Kv
         and propeller tolerances). Eq. 34 is quadratic in PWM with a linear voltage term: it
         fits this over a calibration's range of PWM and voltage but not exactly.
 

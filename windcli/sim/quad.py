@@ -21,6 +21,19 @@ so the accelerometer ``R^T (a - g e3)`` is consistent with the truth to rounding
 For campaigns :func:`simulate_many` runs the same loop once on arrays of one element per
 flight (same values; about 0.19 s per 150 s flight in batches of 100 instead of 0.75 s).
 
+Model mismatch (``errors``, a :class:`windcli.sim.errors.QuadErrors` drawn from the
+``ideal`` / ``realistic`` / TOML profiles; ``None`` or ideal leaves every code path and value
+above as it is): the true drag in the loop gets a rotor-drag share linear in ``v_r`` and
+proportional to the rotor speed (:func:`_true_drag`); the logged PWM is what a true ESC curve
+(not eq. 34) needs for the static thrust ``T / k(v_r)``, with ``k`` the airspeed factor
+(translational lift, inflow; :func:`airspeed_thrust_factor`, :func:`_pwm_true`); the
+TriSonica sits on a mast away from the hover point (:func:`_mast_anemometer`); IMU biases and
+coloured GPS errors come last (:func:`windcli.sim.errors.apply_quad`). Simplification: the
+thrust loop stays perfect (the rotors give the thrust the controller demands, the airspeed
+factor shows in the PWM it takes), so a vertical gust leaves the trajectory as it is and
+moves the PWM instead of the thrust; for the filters' thrust model the error is the same,
+``T (1 - 1 / k)``.
+
 Normalisation of eq. 34 (derived, the paper does not say): ``p_i = (PWM_i - pwm_mean) /
 pwm_std`` and ``volt = (V - volt_mean) / volt_std`` (regressors centred and scaled, as
 MATLAB's ``fit(..., 'Normalize', 'on')`` does). Why: with centred regressors the intercept
