@@ -81,7 +81,11 @@ def cal_flight():
 def test_true_drag_is_not_eq7(cal_flight):
     r, ideal, e = cal_flight
     tr, h = r.truth, _hover(r)
-    sp, rr = tr["airspeed"][h], np.sqrt(tr["thrust"][h] / (quad.MASS * G))
+    v_r = np.stack([tr[f"v_r_{a}"][h] for a in "xyz"])
+    static = tr["thrust"][h] / quad.airspeed_thrust_factor(
+        v_r, e.translational_lift, e.axial_inflow
+    )
+    sp, rr = tr["airspeed"][h], np.sqrt(static / (quad.MASS * G))  # rotor-speed ratio
     k2, k1 = quad._drag_coefficients(quad._setup(**_setup_kw()), e)
     for i, a in enumerate("xyz"):
         v, f = tr[f"v_r_{a}"][h], tr[f"drag_{a}"][h]
@@ -130,7 +134,7 @@ def test_thrust_depends_on_airspeed_and_the_esc_curve(cal_flight):
     pwm = np.stack([mo[f"pwm_{i}"] for i in range(1, 5)])[:, h]
     v_r = np.stack([tr[f"v_r_{a}"][si][h] for a in "xyz"])
     f = tr["thrust"][si][h]
-    lift = quad.airspeed_thrust_factor(v_r, f, e.translational_lift, e.axial_inflow)
+    lift = quad.airspeed_thrust_factor(v_r, e.translational_lift, e.axial_inflow)
     # the logged PWM and voltage through the ESC curve, times the airspeed factor, give the
     # true thrust (1 us PWM rounding: ~0.3 N)
     est = quad.esc_thrust(pwm, tr["voltage"][si][h], e) * lift
@@ -142,11 +146,10 @@ def test_thrust_depends_on_airspeed_and_the_esc_curve(cal_flight):
 
 
 def test_airspeed_factor_and_esc_curve():
-    f = np.full(3, 78.0)
     # edgewise 7 m/s: translational lift, c_tl v^2 / (v^2 + v_i^2) with v_i = 6.3 m/s
     v = np.array([[7.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, -1.0]]).T
-    k = quad.airspeed_thrust_factor(v, f, 0.15, 0.3)
-    vi = np.sqrt(78.0 / (2 * quad.RHO * quad.ROTOR_AREA))
+    k = quad.airspeed_thrust_factor(v, 0.15, 0.3)
+    vi = quad.VI_HOVER
     assert 6.0 < vi < 6.6
     np.testing.assert_allclose(k, [1 + 0.15 * 49 / (49 + vi**2), 1.0, 1 - 0.3 / vi])
     # the ESC curve hovers at hover_throttle at 23.85 V and is not eq. 34: a least-squares

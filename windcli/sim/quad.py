@@ -28,11 +28,10 @@ proportional to the rotor speed (:func:`_true_drag`); the logged PWM is what a t
 (not eq. 34) needs for the static thrust ``T / k(v_r)``, with ``k`` the airspeed factor
 (translational lift, inflow; :func:`airspeed_thrust_factor`, :func:`_pwm_true`); the
 TriSonica sits on a mast away from the hover point (:func:`_mast_anemometer`); IMU biases and
-coloured GPS errors come last (:func:`windcli.sim.errors.apply_quad`). Simplification: the
-thrust loop stays perfect (the rotors give the thrust the controller demands, the airspeed
-factor shows in the PWM it takes), so a vertical gust leaves the trajectory as it is and
-moves the PWM instead of the thrust; for the filters' thrust model the error is the same,
-``T (1 - 1 / k)``.
+coloured GPS errors come last (:func:`windcli.sim.errors.apply_quad`). The controller
+commands the rotors' static thrust (its first-order lag as above); the frame feels ``k(v_r)``
+times it, so a vertical gust moves the vehicle until the position loop catches it, and the
+PWM stays what the commanded static thrust needs.
 
 Normalisation of eq. 34 (derived, the paper does not say): ``p_i = (PWM_i - pwm_mean) /
 pwm_std`` and ``volt = (V - volt_mean) / volt_std`` (regressors centred and scaled, as
@@ -78,6 +77,11 @@ THRUST_NORM = {"pwm_mean": 1500.0, "pwm_std": 30.0, "volt_mean": 23.85, "volt_st
 DRAG_QUADRATIC = (0.36, 0.28, 0.35)  # kg/m
 DRAG_LINEAR = (2.74, 1.44, 2.67)  # kg/s
 PWM_MIN, PWM_MAX = 1000.0, 2000.0
+#: rotor disk area of the SK8's four T-motor MF2009 (20 inch) propellers, m^2; air density
+ROTOR_AREA = 4.0 * math.pi * (0.254**2)
+RHO = 1.20  # kg/m^3
+#: induced velocity at hover, sqrt(m g / (2 rho A)) = 6.3 m/s (momentum theory)
+VI_HOVER = math.sqrt(MASS * G / (2.0 * RHO * ROTOR_AREA))
 MAG_NED = np.array([0.183, 0.005, 0.445])  # gauss, the Earth's field near Delft
 DEFAULT_UTC = _dt.datetime(2026, 6, 15, 10, 0, 0, tzinfo=_dt.UTC)
 GPS_EPOCH_UNIX = 315964800.0
@@ -277,9 +281,12 @@ def _gauss_markov(rng, n, dt, tau, sigma):
 def _integrate(t, dt, ref, idle, wind, drag_d, quadratic, yaw_d, battery, mixed=None, m=MASS):
     """Closed-loop rigid-body integration at the IMU rate (scalar floats: ~10 us a step).
 
-    ``mixed``: None (eq. 7 with ``drag_d``) or the true drag of a sensor-error profile,
-    ``((k2x, k2y, k2z), (k1x, k1y, k1z), f_ref)``: ``f_d,i = -(k2_i |v_r| + k1_i
-    sqrt(f / f_ref)) v_r,i`` with ``f`` the rotor thrust (:func:`_true_drag`).
+    ``mixed``: None (eq. 7 with ``drag_d``, the thrust as commanded) or the true vehicle of
+    a sensor-error profile, ``((k2x, k2y, k2z), (k1x, k1y, k1z), f_ref, c_tl, c_ax)``: drag
+    ``f_d,i = -(k2_i |v_r| + k1_i sqrt(f / f_ref)) v_r,i`` with ``f`` the rotors' static
+    thrust (what the controller commands, through the rotor lag), and the thrust the frame
+    feels ``k(v_r) f`` (:func:`airspeed_thrust_factor`; :func:`_true_drag`). The recorded
+    thrust is ``k f``.
 
     Returns a dict of (n,) / (k, n) arrays of the state at each step and the forces used.
     """
@@ -300,8 +307,10 @@ def _integrate(t, dt, ref, idle, wind, drag_d, quadratic, yaw_d, battery, mixed=
     a_f = 1.0 - math.exp(-dt / 0.04)  # first-order rotor (thrust) response
     tilt_max = math.radians(35.0)
     d1, d2, d3 = drag_d
+    kk = 1.0
     if mixed is not None:
-        (q1, q2, q3), (l1, l2, l3), f_ref = mixed
+        (q1, q2, q3), (l1, l2, l3), f_ref, c_tl, c_ax = mixed
+    vi, vi2 = VI_HOVER, VI_HOVER * VI_HOVER
     v_oc0, sag_per_ah, r_int = battery["v_full"], battery["sag_per_ah"], battery["r_int"]
     tan_max = math.tan(tilt_max)
     c0, c1 = battery["i_idle"], battery["i_coeff"]
@@ -336,6 +345,9 @@ def _integrate(t, dt, ref, idle, wind, drag_d, quadratic, yaw_d, battery, mixed=
             fx = -(q1 * s + l1 * rr) * bx
             fy = -(q2 * s + l2 * rr) * by
             fz = -(q3 * s + l3 * rr) * bz
+            vh2 = bx * bx + by * by
+            kk = (1.0 + c_tl * vh2 / (vh2 + vi2)) * (1.0 + c_ax * bz / vi)
+            kk = 0.5 if kk < 0.5 else (2.0 if kk > 2.0 else kk)
         elif quadratic:
             s = sqrt(bx * bx + by * by + bz * bz)
             fx, fy, fz = -d1 * s * bx, -d2 * s * by, -d3 * s * bz
@@ -389,8 +401,9 @@ def _integrate(t, dt, ref, idle, wind, drag_d, quadratic, yaw_d, battery, mixed=
         erx, ery, erz = 0.5 * (m32 - m23), 0.5 * (m13 - m31), 0.5 * (m21 - m12)
         # rotor thrust: first-order lag of the demand
         f += a_f * (f_des - f)
+        ft = f if mixed is None else kk * f  # the thrust the frame feels
         # acceleration (eq. 1 with inertial velocity) and ground contact
-        gx, gy, gz = fx, fy, fz - f  # body force
+        gx, gy, gz = fx, fy, fz - ft  # body force
         acn = (r11 * gx + r12 * gy + r13 * gz) / m
         ace = (r21 * gx + r22 * gy + r23 * gz) / m
         acd = (r31 * gx + r32 * gy + r33 * gz) / m + G
@@ -401,7 +414,7 @@ def _integrate(t, dt, ref, idle, wind, drag_d, quadratic, yaw_d, battery, mixed=
             acn, ace = -vn / dt, -ve / dt
         rec(
             (pn, pe, pd, vn, ve, vd, qw, qx, qy, qz, ox, oy, oz, acn, ace, acd)
-            + (bx, by, bz, fx, fy, fz, f, volt, cur)
+            + (bx, by, bz, fx, fy, fz, ft, volt, cur)
         )
         # integrate: semi-implicit Euler for translation, exact exponential for attitude
         vn += acn * dt
@@ -440,7 +453,7 @@ def _integrate_many(t, dt, ref, idle, wind, drag_d, quadratic, yaw_d, battery, m
     as :func:`numpy.where` masks: IEEE arithmetic and sqrt are correctly rounded, so every
     flight gets the values of the scalar loop (sin/cos too where numpy's match libm's).
 
-    ``mixed``: as for :func:`_integrate`, its six coefficients (nf,) arrays (one per flight).
+    ``mixed``: as for :func:`_integrate`, its coefficients (nf,) arrays (one per flight).
 
     Returns
     -------
@@ -462,7 +475,8 @@ def _integrate_many(t, dt, ref, idle, wind, drag_d, quadratic, yaw_d, battery, m
     tilt_max = math.radians(35.0)
     d1, d2, d3 = drag_d
     if mixed is not None:
-        (q1, q2, q3), (l1, l2, l3), f_ref = mixed
+        (q1, q2, q3), (l1, l2, l3), f_ref, c_tl, c_ax = mixed
+    vi, vi2 = VI_HOVER, VI_HOVER * VI_HOVER
     v_oc0, sag_per_ah, r_int = battery["v_full"], battery["sag_per_ah"], battery["r_int"]
     tan_max = math.tan(tilt_max)
     c0, c1 = battery["i_idle"], battery["i_coeff"]
@@ -495,6 +509,8 @@ def _integrate_many(t, dt, ref, idle, wind, drag_d, quadratic, yaw_d, battery, m
                 fx = -(q1 * s + l1 * rr) * bx
                 fy = -(q2 * s + l2 * rr) * by
                 fz = -(q3 * s + l3 * rr) * bz
+                vh2 = bx * bx + by * by
+                kk = clip((1.0 + c_tl * vh2 / (vh2 + vi2)) * (1.0 + c_ax * bz / vi), 0.5, 2.0)
             elif quadratic:
                 s = sqrt(bx * bx + by * by + bz * bz)
                 fx, fy, fz = -d1 * s * bx, -d2 * s * by, -d3 * s * bz
@@ -535,7 +551,8 @@ def _integrate_many(t, dt, ref, idle, wind, drag_d, quadratic, yaw_d, battery, m
             m32 = z1 * r12 + z2 * r22 + z3 * r32
             erx, ery, erz = 0.5 * (m32 - m23), 0.5 * (m13 - m31), 0.5 * (m21 - m12)
             f = f + a_f * (f_des - f)
-            gx, gy, gz = fx, fy, fz - f
+            ft = f if mixed is None else kk * f
+            gx, gy, gz = fx, fy, fz - ft
             acn = (r11 * gx + r12 * gy + r13 * gz) / m
             ace = (r21 * gx + r22 * gy + r23 * gz) / m
             acd = (r31 * gx + r32 * gy + r33 * gz) / m + G
@@ -549,7 +566,7 @@ def _integrate_many(t, dt, ref, idle, wind, drag_d, quadratic, yaw_d, battery, m
             row[6], row[7], row[8], row[9] = qw, qx, qy, qz
             row[10], row[11], row[12], row[13], row[14], row[15] = ox, oy, oz, acn, ace, acd
             row[16], row[17], row[18], row[19], row[20], row[21] = bx, by, bz, fx, fy, fz
-            row[22], row[23], row[24] = f, volt, cur
+            row[22], row[23], row[24] = ft, volt, cur
             vn = vn + acn * dt
             ve = ve + ace * dt
             vd = vd + acd * dt
@@ -652,10 +669,7 @@ def simulate(
     w_obj = _flight_wind(wind, seed, s)
     w = np.asarray(w_obj.advected(s["t"], s["ref"][0]), dtype=np.float64)  # along the reference
     errors = _active(errors)
-    mixed = _true_drag(s, [errors])
-    if mixed is not None:
-        mixed = (tuple(float(x[0]) for x in mixed[0]), tuple(float(x[0]) for x in mixed[1]),
-                 mixed[2])  # fmt: skip
+    mixed = _scalar(_true_drag(s, [errors]))
     out = _integrate(s["t"], s["dt"], s["ref"], s["idle"], w, *_loop_args(s), mixed)
     return _assemble(seed, out, w, w_obj, s, errors)
 
@@ -726,9 +740,7 @@ def simulate_many(seeds, wind=None, *, winds=None, errors=None, **options) -> li
     mixed = _true_drag(s, errors)
     if len(seeds) == 1:
         # one flight: the scalar loop is faster than (1,) arrays, and gives the same values
-        if mixed is not None:
-            mixed = (tuple(float(x[0]) for x in mixed[0]), tuple(float(x[0]) for x in mixed[1]),
-                     mixed[2])  # fmt: skip
+        mixed = _scalar(mixed)
         outs = [_integrate(s["t"], s["dt"], s["ref"], s["idle"], ws[0], *args, mixed)]
     else:
         # (n, 3, nf): the wind of step k for every flight is one contiguous block
@@ -851,10 +863,11 @@ def _drag_coefficients(s: dict[str, Any], e) -> tuple[np.ndarray, np.ndarray]:
 
 def _true_drag(s: dict[str, Any], errors: list):
     """The ``mixed`` argument of the loops for these flights, or None (every flight's drag
-    is eq. 7 as the scenario says): ((k2x, k2y, k2z), (k1x, k1y, k1z), f_ref), each
-    coefficient an (nf,) array."""
+    is eq. 7 as the scenario says and its thrust as commanded): ((k2x, k2y, k2z), (k1x, k1y,
+    k1z), f_ref, c_tl, c_ax), each coefficient an (nf,) array."""
     plain = [e is None or e.drag_is_ideal() for e in errors]
-    if all(plain):
+    lift = [e is not None and bool(e.translational_lift or e.axial_inflow) for e in errors]
+    if all(plain) and not any(lift):
         return None
     if any(plain) and not s["quadratic"]:
         # the linear form's rotor-speed factor would change the plain flights' drag
@@ -862,7 +875,18 @@ def _true_drag(s: dict[str, Any], errors: list):
     k = [_drag_coefficients(s, None if p else e) for p, e in zip(plain, errors, strict=True)]
     k2 = np.stack([a for a, _ in k], -1)  # (3, nf)
     k1 = np.stack([b for _, b in k], -1)
-    return tuple(k2), tuple(k1), MASS * G
+    c_tl = np.array([e.translational_lift if e is not None else 0.0 for e in errors])
+    c_ax = np.array([e.axial_inflow if e is not None else 0.0 for e in errors])
+    return tuple(k2), tuple(k1), MASS * G, c_tl, c_ax
+
+
+def _scalar(mixed):
+    """``mixed`` of one flight as Python floats (the scalar loop)."""
+    if mixed is None:
+        return None
+    k2, k1, f_ref, c_tl, c_ax = mixed
+    return (tuple(float(x[0]) for x in k2), tuple(float(x[0]) for x in k1), f_ref,
+            float(c_tl[0]), float(c_ax[0]))  # fmt: skip
 
 
 def _flight_wind(wind, seed: int, s: dict[str, Any]):
@@ -1082,23 +1106,18 @@ def _pwm_eq34(thrust, per, volt):
     return pwm
 
 
-#: rotor disk area of the SK8's four T-motor MF2009 (20 inch) propellers, m^2; air density
-ROTOR_AREA = 4.0 * math.pi * (0.254**2)
-RHO = 1.20  # kg/m^3
-
-
-def airspeed_thrust_factor(v_r, thrust, translational_lift, axial_inflow):
+def airspeed_thrust_factor(v_r, translational_lift, axial_inflow):
     """Thrust at a rotor speed over the static thrust at that speed, (n,).
 
     ``(1 + c_tl v_h^2 / (v_h^2 + v_i^2)) (1 + c_ax v_r,z / v_i)`` with ``v_h`` the in-plane
-    and ``v_r,z`` the body-z air-relative speed, ``v_i = sqrt(T / (2 rho A))`` the induced
-    velocity (about 6.3 m/s at hover); clipped to 0.5-2 (see
-    :class:`windcli.sim.errors.QuadErrors`).
+    and ``v_r,z`` the body-z air-relative speed, ``v_i`` = :data:`VI_HOVER` the induced
+    velocity at hover; clipped to 0.5-2 (see :class:`windcli.sim.errors.QuadErrors`). The
+    same expression as in the loops (:func:`_integrate`).
     """
     v_r = np.asarray(v_r, dtype=np.float64)
-    vh2 = v_r[0] ** 2 + v_r[1] ** 2
-    vi = np.sqrt(np.maximum(np.asarray(thrust, dtype=np.float64), 1.0) / (2.0 * RHO * ROTOR_AREA))
-    f = (1.0 + translational_lift * vh2 / (vh2 + vi * vi)) * (1.0 + axial_inflow * v_r[2] / vi)
+    vh2 = v_r[0] * v_r[0] + v_r[1] * v_r[1]
+    vi, vi2 = VI_HOVER, VI_HOVER * VI_HOVER
+    f = (1.0 + translational_lift * vh2 / (vh2 + vi2)) * (1.0 + axial_inflow * v_r[2] / vi)
     return np.clip(f, 0.5, 2.0)
 
 
@@ -1121,7 +1140,7 @@ def _pwm_true(thrust, per, volt, v_r, e):
     """The four PWM (4, n) that give the true thrust under the profile ``e``: the rotors'
     static thrust is the thrust over :func:`airspeed_thrust_factor`, mapped to PWM through
     eq. 34 (``e.esc_expo`` None) or the ESC curve of :func:`esc_thrust` (per motor)."""
-    lift = airspeed_thrust_factor(v_r, thrust, e.translational_lift, e.axial_inflow)
+    lift = airspeed_thrust_factor(v_r, e.translational_lift, e.axial_inflow)
     static, per_s = thrust / lift, per / lift
     if e.esc_expo is None:
         return _pwm_eq34(static, per_s, volt)
