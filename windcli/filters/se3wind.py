@@ -167,10 +167,17 @@ P_GUST = 38  # q_gust: the wind drive that also moves v_r (-R^T n_w), m/s/sqrt(s
 P_RVRY = 39  # std of the probe's body-y component (vr_std, or larger without a beta vane)
 P_RVRZ = 40  # ... and body-z (the probe's body-x std is P_RVR)
 P_RVR_AXES = (P_RVR, P_RVRY, P_RVRZ)
-N_PARAMS = 41
+#: the attitude's noise per body axis (rad); P_RATT holds their RMS (the isotropic value)
+P_RATTX, P_RATTY, P_RATTZ = 41, 42, 43
+P_RATT_AXES = (P_RATTX, P_RATTY, P_RATTZ)
+N_PARAMS = 44
 #: the realistic model's v_r drive (m/s/sqrt(s)): an accelerometer bias of ~0.2 m/s^2 (the
 #: survey's Table 2 drift, stationary std 0.22) with no state of its own
 REALISTIC_Q_VR = 0.3
+#: ... and attitude drive (rad/sqrt(s)): with none (the paper's) the attitude gain decays
+#: while an unmodelled gyro bias (0.006 rad/s on the survey) drifts it; survey tuning seeds
+#: 0-9: attitude NEES 12 (3 dof) -> 1.9, Euler RMSE 0.33 -> 0.26 deg, the wind unchanged
+REALISTIC_Q_ATT = 0.01
 #: pitot_scale = "auto" applies the fitted scale only when it is this many stds from 1
 PITOT_SCALE_SIGNIFICANCE = 2.0
 
@@ -202,6 +209,8 @@ class Config:
         and the gust drive from the log (``"auto"``).
     q_pos, q_att : float
         Process noise on position (m/sqrt(s)) and attitude (rad/sqrt(s)); 0 in Section 5.
+        The realistic model's q_att (:data:`REALISTIC_Q_ATT`) covers a gyro bias the model
+        has no state for.
     q_vr : float or None
         On v_r (m/s/sqrt(s)), sigma_vr = 0.01 (paper); the realistic model's
         covers an accelerometer bias the model has no state for.
@@ -233,11 +242,13 @@ class Config:
         Without a sideslip vane: beta = 0 in the probe's v_r and this std (rad) on it (the
         body-y noise becomes ``hypot(vr_std, V beta_missing_std)``), said in the warnings;
         None: refuse such a log.
-    attitude_std, gyro_std : float or "auto"
-        Noise of the attitude (rad, isotropic rotation vector) and gyro (rad/s) measurements;
-        sigma_v = 0.01 each. ``"auto"`` (the realistic model): the white-noise level read
-        from the log (:mod:`windcli.filters.autotune`, the RMS over the axes), at least
-        :data:`AUTO_FLOORS`.
+    attitude_std : float, (x, y, z) or "auto"
+        Noise of the attitude (rad, rotation vector), one value or per body axis; sigma_v =
+        0.01. ``"auto"`` (the realistic model): per body axis from the log
+        (:mod:`windcli.filters.autotune`), each at least :data:`AUTO_FLOORS`.
+    gyro_std : float or "auto"
+        Noise of the gyro (rad/s); sigma_v = 0.01. ``"auto"``: the white-noise level read
+        from the log (the RMS over the axes), at least :data:`AUTO_FLOORS`.
     vr_std : float, (x, y, z) or "auto"
         Noise of the probe's v_r (m/s), one value or per body axis (the pitot sets x, the
         vanes ``V sigma_beta`` y and ``V sigma_alpha`` z); sigma_v = 0.01. ``"auto"``: per
@@ -278,13 +289,13 @@ class Config:
 
     model: str = "realistic"
     q_pos: float = 0.0
-    q_att: float = 0.0
+    q_att: float | None = None  # type: ignore[assignment]
     q_vr: float | None = None  # type: ignore[assignment]
     q_omega: float | None = None  # type: ignore[assignment]
     q_wind: float = 0.05
     q_gust: float | str | None = None  # type: ignore[assignment]
     gps_pos_std: tuple[float, float, float] | str | None = None  # type: ignore[assignment]
-    attitude_std: float | str | None = None  # type: ignore[assignment]
+    attitude_std: float | tuple[float, float, float] | str | None = None  # type: ignore[assignment]
     vr_std: float | tuple[float, float, float] | str | None = None  # type: ignore[assignment]
     beta_missing_std: float | None = math.radians(3.0)
     pitot: str = "airspeed"
@@ -340,12 +351,14 @@ class Config:
 #: N/E/D against 2.96 / 3.19 / 3.80 (paper); NEES 1.2 (3 dof); NIS/dim 0.9 / 2.2 / 1.0 / 1.6.
 SE3_PRESETS: dict[str, dict] = {
     "paper": {
-        "q_vr": 0.01, "q_omega": 0.001, "q_gust": 0.0, "gps_pos_std": (0.01, 0.01, 0.01),
-        "attitude_std": 0.01, "vr_std": 0.01, "gyro_std": 0.01, "pitot_scale": 1.0,
+        "q_att": 0.0, "q_vr": 0.01, "q_omega": 0.001, "q_gust": 0.0,
+        "gps_pos_std": (0.01, 0.01, 0.01), "attitude_std": 0.01, "vr_std": 0.01,
+        "gyro_std": 0.01, "pitot_scale": 1.0,
     },
     "realistic": {
-        "q_vr": REALISTIC_Q_VR, "q_omega": 0.1, "q_gust": "auto", "gps_pos_std": "auto",
-        "attitude_std": "auto", "vr_std": "auto", "gyro_std": "auto", "pitot_scale": "auto",
+        "q_att": REALISTIC_Q_ATT, "q_vr": REALISTIC_Q_VR, "q_omega": 0.1, "q_gust": "auto",
+        "gps_pos_std": "auto", "attitude_std": "auto", "vr_std": "auto", "gyro_std": "auto",
+        "pitot_scale": "auto",
     },
 }  # fmt: skip
 #: the settings that may be "auto"
@@ -401,7 +414,9 @@ def params_array(config: Config, mode: int, inertia=None) -> np.ndarray:
     p[P_QOM], p[P_QWIND] = config.q_omega, config.q_wind
     p[P_RPOS : P_RPOS + 3] = config.gps_pos_std
     vr = np.broadcast_to(np.asarray(config.vr_std, dtype=np.float64), (3,))
-    p[P_RATT], p[P_RVR], p[P_ROM] = config.attitude_std, vr[0], config.gyro_std
+    att = np.broadcast_to(np.asarray(config.attitude_std, dtype=np.float64), (3,))
+    p[P_RATT], p[P_RVR], p[P_ROM] = math.sqrt(float(np.mean(att**2))), vr[0], config.gyro_std
+    p[P_RATTX : P_RATTZ + 1] = att
     p[P_GATE : P_GATE + 4] = gate_threshold(config.gate_probability)
     p[P_MAXSTEP] = config.max_step
     p[P_MODE] = mode
@@ -689,7 +704,8 @@ def _triangle_noise(raw: dict, gv, got: dict, mean: bool = True) -> float:
     n_air = max(1.0, T / float(np.median(np.diff(a[:, 0])))) if mean else 1.0
     n_att = max(1.0, T / float(np.median(np.diff(q[:, 0])))) if mean else 1.0
     vr = np.asarray(got.get("vr_std", at.white_noise_std(a[:, 1:4])), dtype=np.float64)
-    att = got.get("attitude_std", float(np.sqrt(np.nanmean(at.attitude_noise_std(q[:, 1:5]) ** 2))))
+    att = got.get("attitude_std", at.attitude_noise_std(q[:, 1:5]))
+    att = float(np.sqrt(np.nanmean(np.square(att))))
     V = float(np.median(np.linalg.norm(a[:, 1:4], axis=1)))
     sgv = at.white_noise_std(gv[:, 1:4])
     var = (
@@ -728,8 +744,10 @@ def resolve_auto(config: Config, raw: dict, gv, no_beta: bool = False):
         got["vr_std"] = tuple(float(x) for x in s)
     if need("attitude_std"):
         q = raw["attitude"][:, 1:5]
-        v = rms(at.attitude_noise_std(q)) if len(q) > 20 else math.nan
-        got["attitude_std"] = max(v, fl["attitude_std"]) if math.isfinite(v) else 0.01
+        v = at.attitude_noise_std(q) if len(q) > 20 else np.full(3, np.nan)
+        got["attitude_std"] = tuple(
+            float(max(x, fl["attitude_std"])) if math.isfinite(x) else 0.01 for x in v
+        )
     if need("gyro_std"):
         g = raw["gyro"][:, 1:4]
         v = rms(at.white_noise_std(g)) if len(g) > 20 else math.nan
@@ -1094,8 +1112,10 @@ def _update(xs, P, k, y, p, gate, innov_out, mode, R, U, wk, Si):
         r0 = p[P_RATT + k - 2] ** 2
         r1 = r2 = r0
     # the probe's noise is per body axis (pitot on x, the vanes V sigma_beta on y and
-    # V sigma_alpha on z): diag(rx, ry, rz) in the body frame, C diag C^T with C = R_hat in
-    # the invariant (NED) innovation R_hat (y - v_hat); r0 I + sum_a (r_a - r0) c_a c_a^T
+    # V sigma_alpha on z), and so is the attitude's (an AHRS's yaw is noisier than its roll
+    # and pitch): diag(rx, ry, rz) in the body frame, C diag C^T with C = R_hat in the
+    # invariant (NED) innovations R_hat (y - v_hat) and log(y_R R_hat^T), C = I in the
+    # conventional (body) ones; r0 I + sum_a (r_a - r0) c_a c_a^T
     for i in range(3):
         innov_out[i] = z[i]
     PHt, K, Yh, KR = U[:, 0:3], U[:, 3:6], U[:, 6:9], U[:, 9:12]
@@ -1106,9 +1126,10 @@ def _update(xs, P, k, y, p, gate, innov_out, mode, R, U, wk, Si):
     for i in range(9):
         Rm[i] = 0.0
     Rm[0], Rm[4], Rm[8] = r0, r1, r2
-    if k == 3:
+    if k == 2 or k == 3:
+        axes = P_RATT_AXES if k == 2 else P_RVR_AXES
         for a in range(3):
-            da = p[P_RVR_AXES[a]] ** 2 - r0
+            da = p[axes[a]] ** 2 - r0
             if da != 0.0:
                 for i in range(3):
                     ci = R[i, a] if mode == MODE_INVARIANT else (1.0 if i == a else 0.0)
