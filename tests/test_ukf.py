@@ -322,6 +322,107 @@ def test_split_update_equals_the_full_transform(mod, k):
         np.testing.assert_array_equal(P1, P1.T)
 
 
+def _air_case(mod, seed):
+    """A state, covariance and this instant's pitot, alpha and beta values (the vanes' raw
+    angles) near the true ones."""
+    rng = np.random.default_rng(seed)
+    x, va = _state(seed)
+    if mod is va_ukf:
+        x[3:6] = va
+    P = _spd(rng, scale=0.02)
+    ym = np.array([va[0], math.atan2(va[2], va[0]), math.asin(va[1] / np.linalg.norm(va[:2]))])
+    return x, P, _params(), ym + rng.normal(0, [0.3, 0.02, 0.02])
+
+
+def _air_full(mod, x, P, p, gk, ym, gamma, Wm, Wc):
+    """The 37-point UKF update (unscented.ukf_update) of the rows gk stacked into one
+    measurement, along the air data's factor (UPD_PERM); (x, P, the S of the rows, nu)."""
+    ka = 5 if mod is v_ukf else 6
+    X = _sigma_along(x, P, mod.UPD_PERM[ka], gamma)
+    m = len(gk)
+    Z, y, zoff = np.zeros((len(X), 3)), np.zeros(3), np.zeros(3)
+    Rm, mang = np.zeros((3, 3)), np.zeros(3, np.bool_)
+    for i, k in enumerate(gk):
+        yk = ym[k - 5]  # (ym: pitot, alpha, beta)
+        if mod is v_ukf:
+            Z[:, i] = [v_ukf.meas_model(k, s, yk, p)[0] for s in X]
+            y1, z1, R1 = np.array([yk, 0, 0]), np.zeros(3), np.zeros((3, 3))
+            v_ukf.meas_noise(k, x, yk, p, np.zeros((3, 3)), np.zeros(12), y1, z1, R1)
+            y[i], zoff[i], Rm[i, i] = y1[0], z1[0], R1[0, 0]
+        else:
+            Z[:, i] = [va_ukf.meas_model(k, s, p)[0] for s in X]
+            y[i], mang[i] = yk, k >= 6
+            Rm[i, i] = p[(fw.P_RP, fw.P_RAL, fw.P_RBE)[k - 5]] ** 2
+    zm = Wm @ Z[:, :m]
+    dz = Z[:, :m] - zm
+    S = (dz * Wc[:, None]).T @ dz + Rm[:m, :m]
+    nu = y[:m] - (zm - zoff[:m])
+    x2, P2 = x.copy(), P.copy()
+    us.ukf_update(x2, P2, X, Z, m, y, zoff, Rm, mang, Wm, Wc, 1e9, np.zeros(3), N, 3,
+                  us.ukf_work(N))  # fmt: skip
+    return x2, P2, S, nu
+
+
+def _air_kernel(mod, x, P, p, gk, ym, gamma, Wm, Wc, gates=None):
+    """The kernel's update_air on copies; (x, P, nis, accepted, innovations, ok)."""
+    m = len(gk)
+    x1, P1 = x.copy(), P.copy()
+    nis, acc, inn = np.full(m, np.nan), np.zeros(m, np.int8), np.full((m, 3), np.nan)
+    gk_, ym_ = np.zeros(3, np.int64), np.zeros(3)
+    gk_[:m], ym_[:m] = gk, ym[np.array(gk) - 5]
+    if gates is not None:
+        p = p.copy()
+        for k, gv in zip(gk, gates, strict=True):
+            p[fw.P_GATE + k - 1] = gv
+    L, za, Z = np.zeros((N, N)), np.zeros(N), np.zeros((2 * N + 1, 3))
+    zoff, Rm, mang = np.zeros(3), np.zeros((3, 3)), np.zeros(3, np.bool_)
+    if mod is v_ukf:
+        w = (np.zeros((3, 3)), np.zeros((3, 3)), np.zeros(6), np.zeros(12), np.zeros(9),
+             np.zeros(3))  # fmt: skip
+    else:
+        w = (np.zeros(3),)
+    ok = mod.update_air(gk_, ym_, m, x1, P1, p, Wm, Wc, gamma, inn, 0, nis, acc, L, za, Z,
+                        *w, zoff, Rm, mang, us.split_work(N))  # fmt: skip
+    return x1, P1, nis, acc, inn, ok
+
+
+@pytest.mark.parametrize("mod", [v_ukf, va_ukf], ids=["v-ukf", "va-ukf"])
+def test_air_data_of_one_instant_is_one_update(mod):
+    """ "interval": pitot, alpha and beta of one instant (or any two, or one) as one m-row
+    update (update_air) equal the 37-point UKF update of the stacked measurement along the
+    air data's factor, to rounding; each row's NIS is its own innovation over its own
+    diagonal of S (chi-square, 1 dof), its innovation the prior one; a row the gate rejects
+    leaves the update of the others."""
+    Wm, Wc, gamma = us.ukf_weights(N, 1.0, 2.0, 0.0)
+    for seed in range(3):
+        x, P, p, ym = _air_case(mod, seed)
+        for gk in ([5, 6, 7], [6, 7], [5, 7], [5], [6], [7]):
+            x1, P1, nis, acc, inn, ok = _air_kernel(mod, x, P, p, gk, ym, gamma, Wm, Wc)
+            x2, P2, S, nu = _air_full(mod, x, P, p, gk, ym, gamma, Wm, Wc)
+            assert ok and np.all(acc == 1)
+            np.testing.assert_allclose(inn[:, 0], nu, rtol=1e-9, atol=1e-12)
+            np.testing.assert_allclose(nis, nu**2 / np.diag(S), rtol=1e-9)
+            np.testing.assert_allclose(x1, x2, rtol=0, atol=1e-12 * max(1.0, np.abs(x2).max()))
+            np.testing.assert_allclose(P1, P2, rtol=0, atol=1e-12 * np.abs(P).max())
+            np.testing.assert_array_equal(P1, P1.T)
+        # the gate: alpha rejected (a gate below its NIS), pitot and beta still update
+        _, _, nis, _, _, _ = _air_kernel(mod, x, P, p, [5, 6, 7], ym, gamma, Wm, Wc)
+        x1, P1, nis1, acc, _, ok = _air_kernel(
+            mod, x, P, p, [5, 6, 7], ym, gamma, Wm, Wc, gates=(1e9, 0.5 * nis[1], 1e9)
+        )
+        x2, P2, _, _ = _air_full(mod, x, P, p, [5, 7], ym, gamma, Wm, Wc)
+        assert ok and list(acc) == [1, 0, 1]
+        np.testing.assert_allclose(nis1, nis, rtol=1e-12)
+        np.testing.assert_allclose(x1, x2, rtol=0, atol=1e-12 * max(1.0, np.abs(x2).max()))
+        np.testing.assert_allclose(P1, P2, rtol=0, atol=1e-12 * np.abs(P).max())
+        # all rejected: nothing changes
+        x1, P1, _, acc, _, ok = _air_kernel(mod, x, P, p, [5, 6, 7], ym, gamma, Wm, Wc,
+                                            gates=(0.0, 0.0, 0.0))  # fmt: skip
+        assert ok and list(acc) == [0, 0, 0]
+        np.testing.assert_array_equal(x1, x)
+        np.testing.assert_array_equal(P1, P)
+
+
 def test_kf_select_fast_equals_the_joseph_form():
     """The "interval" linear update (P -= K C^T) is the Joseph form's, to rounding."""
     rng = np.random.default_rng(3)
@@ -516,19 +617,39 @@ def test_sample_scheme_is_the_previous_implementation(reference, mod, case, pito
     )
 
 
-@pytest.mark.parametrize("mod", [v_ukf, va_ukf], ids=["v-ukf", "va-ukf"])
-def test_interval_scheme_close_to_sample_on_the_reference_log(reference, mod):
-    """The two discretisations on the same 6 s log: every state within 5 % of its std once
-    the first second is past (measured: 0.4 % v-ukf, 0.7 % va-ukf), the stds within 1 %
-    (0.1 %, 0.2 %), the same measurements accepted."""
+@pytest.mark.parametrize(
+    "mod,tol_x,tol_std", [(v_ukf, 0.15, 0.03), (va_ukf, 0.05, 0.01)], ids=["v-ukf", "va-ukf"]
+)
+def test_interval_scheme_close_to_sample_on_the_reference_log(reference, mod, tol_x, tol_std):
+    """The two discretisations on the same 6 s log: every state within ``tol_x`` of its std
+    once the first second is past, the stds within ``tol_std``, the same measurements
+    accepted. Measured: v-ukf 9.5 % (the wind at 1.5 s, while it converges; 3.7 % from 2 s
+    on) and 1.9 %: "interval" takes the air data of one instant as one update where
+    "sample" takes three (update_air; 0.4 % and 0.1 % with three); va-ukf 0.7 % and 0.2 %
+    (its air data depend on v_a alone and the pitot is linear: nearly the same either way)."""
     a = _reference_run(reference, mod, "default", True)
     b = _reference_run(reference, mod, "default", True, ukf_scheme="sample")
     rows = reference["t_in"] > reference["t_in"][0] + 1.0
     d = np.abs(a[0] - b[0])
     d[:, :3] = np.abs(np.angle(np.exp(1j * (a[0][:, :3] - b[0][:, :3]))))
-    assert np.max(d[rows] / b[1][rows]) < 0.05
-    np.testing.assert_allclose(a[1][rows], b[1][rows], rtol=0.01)
+    assert np.max(d[rows] / b[1][rows]) < tol_x
+    np.testing.assert_allclose(a[1][rows], b[1][rows], rtol=tol_std)
     np.testing.assert_array_equal(a[6], b[6])
+
+
+def test_held_process_noise_is_the_per_sample_one():
+    """va-ukf's "interval" process noise (add_process_noise_held: each sine once) equals
+    add_process_noise (the "sample" scheme's, kept bit for bit) to rounding."""
+    p = _params()
+    for seed in range(3):
+        x, va = _state(seed)
+        x[3:6] = va
+        Pa, Pb = np.zeros((N, N)), np.zeros((N, N))
+        for wind_on in (True, False):
+            va_ukf.add_process_noise(Pa, x, p, 0.005, wind_on, np.zeros((3, 3)), np.zeros((3, 3)))
+            va_ukf.add_process_noise_held(Pb, x, p, 0.005, wind_on, np.zeros((3, 3)),
+                                          np.zeros((3, 3)))  # fmt: skip
+            np.testing.assert_allclose(Pb, Pa, rtol=0, atol=1e-14 * np.abs(Pa).max())
 
 
 @pytest.mark.parametrize("mod", [v_ukf, va_ukf], ids=["v-ukf", "va-ukf"])

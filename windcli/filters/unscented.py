@@ -41,6 +41,7 @@ __all__ = [
     "permute_into",
     "sigma_points_into",
     "split_update",
+    "split_update_rows",
     "split_work",
     "ukf_update",
     "ukf_weights",
@@ -431,22 +432,10 @@ def _downdate_t(P, KT, CT, n, m):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def split_update(x, P, L, A, k, na, Z, m, y, zoff, Rm, mang, Wm, Wc, gamma, gate, innov, im,
-                 n, nang, W):  # fmt: skip
-    """The UKF update of :func:`ukf_update` from the ``2 na + 1`` sigma points that differ
-    (module docstring), for a measurement that depends only on the states ``a = A[k, :na]``:
-    L the Cholesky factor of ``P[a][:, a]`` (:func:`chol_block_into`), ``Z[0]`` the
-    prediction at x, ``Z[1 + c]`` and ``Z[1 + na +
-    c]`` at ``x[a] +- gamma L[:, c]`` (c < na; these points' other states move by the rows
-    of the full factor ``P[:, a] L^-T``, which are not needed). The other ``2 (n - na)``
-    points count with the centre's value; their state deviations cancel in pairs in the
-    cross covariance ``C = P[:, a] L^-T gamma Wc (dZ+ - dZ-)``.
-
-    The sigma deviations of angle states are not wrapped here (``ukf_update`` wraps them):
-    the same unless a deviation ``gamma L`` reaches pi (a std above ~0.7 rad at n = 18). The
-    covariance update ``P -= K C^T`` is formed symmetric. The innovation goes to
-    ``innov[im]``; W: :func:`split_work`. Otherwise the arguments and returns of
-    :func:`ukf_update`."""
+def _split_moments(P, L, A, k, na, Z, m, y, zoff, Rm, mang, Wm, Wc, gamma, n, W):
+    """What :func:`split_update` and :func:`split_update_rows` share: from the ``2 na + 1``
+    predicted measurements Z, the innovation ``nu`` (W), its covariance ``S`` and the cross
+    covariance transposed ``CT`` (``C[:, r] = P[:, a] L^-T gamma Wc (dZ+ - dZ-)``)."""
     Dz, zm, S, Si, CT, KT, nu, u = W
     nsp = 2 * na + 1
     w = Wm[1]
@@ -466,7 +455,6 @@ def split_update(x, P, L, A, k, na, Z, m, y, zoff, Rm, mang, Wm, Wc, gamma, gate
             Dz[i, r] = wrap_angle(d) if mang[r] else d
         d = y[r] - (zm[r] - zoff[r])
         nu[r] = wrap_angle(d) if mang[r] else d
-        innov[im, r] = nu[r]
     for r in range(m):
         for c in range(r, m):
             s = 0.0
@@ -488,11 +476,81 @@ def split_update(x, P, L, A, k, na, Z, m, y, zoff, Rm, mang, Wm, Wc, gamma, gate
             ac, uc = A[k, c], u[c]
             for j in range(n):
                 CT[r, j] += P[ac, j] * uc
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def split_update(x, P, L, A, k, na, Z, m, y, zoff, Rm, mang, Wm, Wc, gamma, gate, innov, im,
+                 n, nang, W):  # fmt: skip
+    """The UKF update of :func:`ukf_update` from the ``2 na + 1`` sigma points that differ
+    (module docstring), for a measurement that depends only on the states ``a = A[k, :na]``:
+    L the Cholesky factor of ``P[a][:, a]`` (:func:`chol_block_into`), ``Z[0]`` the
+    prediction at x, ``Z[1 + c]`` and ``Z[1 + na +
+    c]`` at ``x[a] +- gamma L[:, c]`` (c < na; these points' other states move by the rows
+    of the full factor ``P[:, a] L^-T``, which are not needed). The other ``2 (n - na)``
+    points count with the centre's value; their state deviations cancel in pairs in the
+    cross covariance ``C = P[:, a] L^-T gamma Wc (dZ+ - dZ-)``.
+
+    The sigma deviations of angle states are not wrapped here (``ukf_update`` wraps them):
+    the same unless a deviation ``gamma L`` reaches pi (a std above ~0.7 rad at n = 18). The
+    covariance update ``P -= K C^T`` is formed symmetric. The innovation goes to
+    ``innov[im]``; W: :func:`split_work`. Otherwise the arguments and returns of
+    :func:`ukf_update`."""
+    Dz, zm, S, Si, CT, KT, nu, u = W
+    _split_moments(P, L, A, k, na, Z, m, y, zoff, Rm, mang, Wm, Wc, gamma, n, W)
+    for r in range(m):
+        innov[im, r] = nu[r]
     nis, accepted, ok = _gate_correct_t(x, nu, CT, S, Si, KT, gate, n, m, nang)
     if not accepted:
         return nis, 0, ok
     _downdate_t(P, KT, CT, n, m)
     return nis, 1, True
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def split_update_rows(x, P, L, A, k, na, Z, m, y, zoff, Rm, mang, Wm, Wc, gamma, gates,
+                      innov, im, nis, acc, n, nang, W):  # fmt: skip
+    """:func:`split_update` of ``m`` scalar measurements of different kinds taken at one
+    instant (the air data: pitot, alpha, beta) that depend on the same states ``A[k, :na]``,
+    as **one** m-row update (one factor, one set of points, one covariance update: the
+    sequential updates would each re-factor and re-evaluate). Row r is its own kind for the
+    gate and the health figures: its NIS is ``nu_r^2 / S_rr`` (its own innovation and
+    diagonal block: chi-square with 1 dof when consistent, as a lone update's), gated by
+    ``gates[r]``, into ``nis[im + r]``, ``acc[im + r]`` and ``innov[im + r, 0]``; the rows
+    the gate accepts update the state together (their joint S, their own noise, Rm diagonal
+    as the kinds' noises are independent). Rm's off-diagonal entries must be zero. Returns
+    ok (False: a non-positive S_rr or a non-finite NIS, as :func:`ukf_update`)."""
+    Dz, zm, S, Si, CT, KT, nu, u = W
+    _split_moments(P, L, A, k, na, Z, m, y, zoff, Rm, mang, Wm, Wc, gamma, n, W)
+    ma = 0  # accepted rows, compacted to the front (in order: never overwrites a later one)
+    for r in range(m):
+        innov[im + r, 0] = nu[r]
+        srr = S[r, r]
+        if not (srr > 0.0) or not np.isfinite(srr):
+            return False
+        v = nu[r] * nu[r] / srr
+        nis[im + r] = v
+        if not np.isfinite(v):
+            return False
+        if v <= gates[r]:
+            acc[im + r] = 1
+            nu[ma] = nu[r]
+            zm[ma] = r  # (zm free now: the accepted rows' original index)
+            for j in range(n):
+                CT[ma, j] = CT[r, j]
+            ma += 1
+        else:
+            acc[im + r] = 0
+    if ma == 0:
+        return True
+    for a in range(ma):  # S of the accepted rows (indices ascending: in place is safe)
+        ra = int(zm[a])
+        for b in range(ma):
+            S[a, b] = S[ra, int(zm[b])]
+    _, accepted, ok = _gate_correct_t(x, nu, CT, S, Si, KT, math.inf, n, ma, nang)
+    if not accepted:
+        return ok
+    _downdate_t(P, KT, CT, n, ma)
+    return True
 
 
 @njit(cache=True, error_model="numpy", inline="always")

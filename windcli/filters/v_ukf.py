@@ -76,6 +76,20 @@ state-ordered factor's transform itself (its first three columns, the others lea
 angles alone), for the air data again another square root. With ``"sample"`` all 37 points
 of the state-ordered factor.
 
+With ``"interval"`` the air data of one instant (pitot, alpha, beta: the log's 50 Hz air-data
+rows share their time stamps) are **one** unscented update of up to three rows
+(:func:`update_air`, :func:`windcli.filters.unscented.split_update_rows`): they depend on the
+same nine states, so one factor and one set of 19 points serve all three, where three
+sequential updates each re-factor, re-evaluate and down-date (about twice the cost). Each row
+stays its own kind for the gate and the health figures: its NIS is its own innovation squared
+over its own diagonal entry of S (1 dof, as a lone update's; the innovation the prior one),
+gated alone; the accepted rows update together. **Not identical** to three sequential updates
+(the second and third are not conditioned on a re-drawn transform; the same only for linear h
+with independent noises, as here): on the 6 s reference log within 10 % of a std of
+``"sample"`` while the wind converges, 4 % after (tests/test_ukf.py), the campaign's accuracy
+unchanged (benchmarks/fw_campaign.py). ``"sample"`` keeps three sequential updates (bit for
+bit the earlier implementation).
+
 Flight establishment, dead sensors, NaN rows, the initial state (mapped to Euler angles: the
 attitude covariance ``M P_eps M^T`` with ``M = d euler / d eps_q``) and the chi-square gate:
 as mekf (:mod:`windcli.filters.fixedwing`). The kernel stops at the first non-finite state,
@@ -891,6 +905,86 @@ def update_split(k, x, P, y, zoff, Rm, mang, p, Wm, Wc, gamma, gate, innov, im, 
     )  # fmt: skip
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def air_group(e, t, kind, n_ev):
+    """The number of air-data events (kinds 5 pitot, 6 alpha, 7 beta) from event ``e`` on
+    that share its time, each kind at most once (the schedule orders them by kind): those
+    one :func:`update_air` takes together."""
+    g = 1
+    while e + g < n_ev and t[e + g] == t[e] and kind[e + g - 1] < kind[e + g] <= 7:
+        g += 1
+    return g
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def update_air(gk, ym, m, x, P, p, Wm, Wc, gamma, innov, im, nis, acc, L, za, Z, R, Rc, CS,
+               Wa, aw, y, zoff, Rm, mang, sw):  # fmt: skip
+    """The air data of one instant (``m`` kinds ``gk`` in 5 pitot, 6 alpha, 7 beta, measured
+    values ``ym``) as one m-row unscented update ("interval"): the split transform on the
+    states they share (the angles, v and w: :data:`UPD_PERM`), each of the 19 points
+    evaluating all m rows, each row gated and reported as its own kind
+    (:func:`unscented.split_update_rows`). Instead of three updates that each re-factor and
+    re-draw (a different, equally valid approximation: the second and third not conditioned
+    on a re-drawn transform; the same for linear h, as the noises are independent). Returns
+    ok."""
+    na = UPD_NA[5]
+    if not us.chol_block_into(L, P, UPD_PERM, 5, na):
+        return False
+    for i in range(m):  # sines and cosines of the measured angles, once
+        aw[i], aw[3 + i] = (math.sin(ym[i]), math.cos(ym[i])) if gk[i] != 5 else (0.0, 0.0)
+    rot_cs_into(Rc, CS, x[0], x[1], x[2])
+    for r in range(na):
+        za[r] = x[UPD_PERM[5, r]]
+    _h_air(gk, m, za, Rc, p, aw, Z, 0)
+    for c in range(na):
+        for sg in range(2):
+            g = gamma if sg == 0 else -gamma
+            for r in range(na):
+                za[r] = x[UPD_PERM[5, r]] + g * L[r, c]  # (L[r, c] = 0 for r < c)
+            i = 1 + c + sg * na
+            if c < NANG:  # the angles move: (UPD_PERM puts them first)
+                rot_perturbed_into(R, CS, g * L[0, c], g * L[1, c], g * L[2, c])
+                _h_air(gk, m, za, R, p, aw, Z, i)
+            else:
+                _h_air(gk, m, za, Rc, p, aw, Z, i)
+    # the noise at the mean airspeed (meas_noise): v_a = R^T (v - w) at x
+    for i in range(3):
+        Wa[i] = x[3 + i] - x[15 + i]
+    for i in range(3):
+        Wa[3 + i] = Rc[0, i] * Wa[0] + Rc[1, i] * Wa[1] + Rc[2, i] * Wa[2]
+    for i in range(m):
+        k = gk[i]
+        mang[i] = False
+        for j in range(m):
+            Rm[i, j] = 0.0
+        zoff[i] = 0.0
+        y[i] = ym[i] if k == 5 else 0.0
+        if k == 5:
+            Rm[i, i] = p[P_RP] ** 2
+        elif p[P_BIASCORR] != 0.0:
+            zoff[i], Rm[i, i] = fw.angle_noise_moments(k, Wa[3], Wa[5] if k == 6 else Wa[4], p)
+        else:
+            sig = p[P_RAL] if k == 6 else p[P_RBE]
+            Rm[i, i] = (fw.noise_jacobian_w(Wa, k, ym[i], p) * sig) ** 2
+        aw[6 + i] = p[P_GATE + k - 1]
+    return us.split_update_rows(
+        x, P, L, UPD_PERM, 5, na, Z, m, y, zoff, Rm, mang, Wm, Wc, gamma, aw[6:9], innov, im,
+        nis, acc, N, NANG, sw,
+    )  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _h_air(gk, m, za, R, p, aw, Z, j):
+    """The m air-data rows of kinds gk into Z[j] from ``za`` (:data:`UPD_PERM` order: the
+    angles, v, w), R = R(za[0:3]); the body airspeed once for all rows."""
+    t0, t1, t2 = za[3] - za[6], za[4] - za[7], za[5] - za[8]
+    u = R[0, 0] * t0 + R[1, 0] * t1 + R[2, 0] * t2
+    v = R[0, 1] * t0 + R[1, 1] * t1 + R[2, 1] * t2
+    w = R[0, 2] * t0 + R[1, 2] * t1 + R[2, 2] * t2
+    for i in range(m):
+        Z[j, i] = _air_h(gk[i], u, v, w, aw[i], aw[3 + i], p)
+
+
 # ----------------------------------------------------------------------------- kernel
 @njit(cache=True, error_model="numpy")
 def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta, x0, P0, p):
@@ -942,6 +1036,10 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
     Qacc = H[HQ]
     sw = us.split_work(N)
     var = np.zeros(N)
+    gk = np.zeros(3, np.int64)  # the air data of one instant (update_air)
+    ym = np.zeros(3)
+    aw = np.zeros(9)
+    skip = 0  # events up to here taken by an update_air already
     active = False  # points held (x their mean, P stale until hold_moments)
     held = 0.0
     has_pitot = p[P_HASPITOT] != 0.0
@@ -1010,7 +1108,7 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
                 STD[cur, i] = math.sqrt(vi) if vi >= 0.0 else math.nan
                 if active and not (vi >= 0.0 and np.isfinite(vi)):
                     ok = False
-        elif ok:
+        elif ok and e >= skip:
             r = index[e]
             if k == 5:
                 lp = fw.lowpass_airspeed(lp, pitot[r, 1], t[e] - t_lp, lp_tau)
@@ -1021,8 +1119,23 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
             if active:  # the points' mean and covariance, for the update
                 hold_moments(x, H, Wc, False, True, P, var)
                 active = False
-            for i in range(3):
-                y[i] = 0.0
+            if interval and k >= 5:  # this instant's air data in one update
+                m = air_group(e, t, kind, n_ev)
+                for i in range(m):
+                    gk[i] = kind[e + i]
+                    fw.measurement_row(gk[i], index[e + i], gvel, gpos, mag, baro, pitot,
+                                       alpha, beta, y)  # fmt: skip
+                    ym[i] = y[0]
+                    mk[im + i], mr[im + i], mo[im + i] = gk[i], index[e + i], cur + 1
+                ok = update_air(gk, ym, m, x, P, p, Wm, Wc, gamma, innov, im, nis, acc_, L,
+                                za, Z, R, Rc, CS, Wa, aw, y, zoff, Rm, mang, sw)  # fmt: skip
+                im += m
+                skip = e + m
+                if not ok or not finite(x, P):
+                    status[0], status[1], status[2] = 1.0, e, t[e]
+                    break
+                continue
+            for i in range(3):  # (y: measurement_row writes all three)
                 zoff[i] = 0.0
                 for j in range(3):
                     Rm[i, j] = 0.0

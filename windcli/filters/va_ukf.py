@@ -39,7 +39,11 @@ Measurements (eq. 8, raw):
 With ``"interval"`` the unscented updates use the split transform of v-ukf
 (:data:`UPD_PERM`: the angles, v_a and w for ``gps_vel``, the angles for ``mag``, v_a alone
 for the vane angles: 19, 7 and 7 points instead of 37); the linear ones drop the Joseph form
-(the same for the optimal gain, to rounding).
+(the same for the optimal gain, to rounding). The air data of one instant (pitot, alpha, beta,
+all functions of v_a alone) are one update of up to three rows on v_a's 7 points
+(:func:`update_air`; each row gated and reported as its own kind, as in
+:func:`windcli.filters.v_ukf.update_air`): the pitot is linear, so its part is its Kalman update;
+the vanes differ from two sequential updates at the transform's order only.
 
 Without a pitot the flight counts as established when ``|v_a|`` exceeds ``airspeed_min``.
 The ground speed is not an output column (``vr_x/y/z`` are the body airspeed); paper 000's
@@ -235,6 +239,48 @@ def add_process_noise(P, x, p, dt, wind_on, R, Wi):
         P[15 + i, 15 + i] += qw
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def add_process_noise_held(P, x, p, dt, wind_on, R, Wi):
+    """:func:`add_process_noise` for the "interval" scheme (at every IMU sample, into the
+    interval's Qacc): the same to rounding (``tan = sin / cos``), each sine and cosine of the
+    mean angles computed once for ``W^-1`` and R (there: ten transcendentals a sample) and
+    ``S(v_a)`` written out."""
+    sr, cr = math.sin(x[0]), math.cos(x[0])
+    sp, cp = math.sin(x[1]), math.cos(x[1])
+    sy, cy = math.sin(x[2]), math.cos(x[2])
+    tp = sp / cp
+    Wi[0, 0], Wi[0, 1], Wi[0, 2] = 1.0, sr * tp, cr * tp
+    Wi[1, 0], Wi[1, 1], Wi[1, 2] = 0.0, cr, -sr
+    Wi[2, 0], Wi[2, 1], Wi[2, 2] = 0.0, sr / cp, cr / cp
+    R[0, 0], R[0, 1], R[0, 2] = cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy
+    R[1, 0], R[1, 1], R[1, 2] = cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy
+    R[2, 0], R[2, 1], R[2, 2] = -sp, sr * cp, cr * cp
+    qg, qa = p[P_SG] ** 2 * dt, p[P_SA] ** 2 * dt
+    qbg, qba = p[P_SBG] ** 2 * dt, p[P_SBA] ** 2 * dt
+    qw = p[P_SW] ** 2 * dt if wind_on else 0.0
+    u, v, w = x[3], x[4], x[5]
+    # the rows of S(v_a): [0, -w, v], [w, 0, -u], [-v, u, 0]
+    s00, s01, s02, s10, s11, s12, s20, s21, s22 = 0.0, -w, v, w, 0.0, -u, -v, u, 0.0
+    for i in range(3):
+        a0, a1, a2 = Wi[i, 0], Wi[i, 1], Wi[i, 2]
+        b0, b1, b2 = (s00, s01, s02) if i == 0 else ((s10, s11, s12) if i == 1 else (s20, s21, s22))
+        for j in range(3):
+            c0, c1, c2 = (
+                (s00, s01, s02) if j == 0 else ((s10, s11, s12) if j == 1 else (s20, s21, s22))
+            )
+            ev = a0 * c0 + a1 * c1 + a2 * c2
+            P[i, j] += qg * (a0 * Wi[j, 0] + a1 * Wi[j, 1] + a2 * Wi[j, 2])
+            P[i, 3 + j] += qg * ev
+            P[3 + j, i] += qg * ev
+            P[3 + i, 3 + j] += qg * (b0 * c0 + b1 * c1 + b2 * c2)
+            P[3 + i, 15 + j] -= qw * R[j, i]
+            P[15 + j, 3 + i] -= qw * R[j, i]
+        P[3 + i, 3 + i] += qa + qw
+        P[9 + i, 9 + i] += qbg
+        P[12 + i, 12 + i] += qba
+        P[15 + i, 15 + i] += qw
+
+
 @njit(cache=True, error_model="numpy")
 def _predict(x, P, gyro, accel, p, dt, wind_on, Wm, Wc, gamma, L, X, D, xs, R, Wi):
     """The unscented prediction over dt; False when P is not positive definite."""
@@ -373,6 +419,56 @@ def update_split(k, x, P, y, zoff, Rm, mang, p, Wm, Wc, gamma, gate, innov, im, 
     )  # fmt: skip
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _h_air(gk, m, za, Z, j):
+    """The m air-data rows of kinds gk (5 pitot ``u_a``, 6 alpha, 7 beta) into Z[j] from
+    ``za`` = v_a."""
+    u, v, w = za[0], za[1], za[2]
+    for i in range(m):
+        k = gk[i]
+        if k == 5:
+            Z[j, i] = u
+        elif k == 6:
+            Z[j, i] = math.atan2(w, u)
+        else:
+            Z[j, i] = math.asin(max(-1.0, min(1.0, v / math.sqrt(u * u + v * v))))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def update_air(gk, ym, m, x, P, p, Wm, Wc, gamma, innov, im, nis, acc, L, za, Z, aw, zoff,
+               Rm, mang, sw):  # fmt: skip
+    """The air data of one instant (``m`` kinds ``gk`` in 5 pitot, 6 alpha, 7 beta, measured
+    values ``ym``) as one m-row unscented update ("interval"): all three depend on v_a alone,
+    so one factor of its 3 x 3 block and 7 points serve them (:func:`v_ukf.update_air`); each
+    row gated and reported as its own kind (:func:`unscented.split_update_rows`). The
+    pitot's h is linear: in the transform it is its Kalman update (and one of independent
+    noise, so the same whether taken alone or with the vanes). Returns ok."""
+    na = UPD_NA[6]
+    if not us.chol_block_into(L, P, UPD_PERM, 6, na):
+        return False
+    for r in range(na):
+        za[r] = x[UPD_PERM[6, r]]
+    _h_air(gk, m, za, Z, 0)
+    for c in range(na):
+        for sg in range(2):
+            g = gamma if sg == 0 else -gamma
+            for r in range(na):
+                za[r] = x[UPD_PERM[6, r]] + g * L[r, c]  # (L[r, c] = 0 for r < c)
+            _h_air(gk, m, za, Z, 1 + c + sg * na)
+    for i in range(m):
+        k = gk[i]
+        mang[i] = k >= 6  # the raw vane angles: wrapped innovations
+        for j in range(m):
+            Rm[i, j] = 0.0
+        zoff[i] = 0.0
+        Rm[i, i] = p[P_RP if k == 5 else (P_RAL if k == 6 else P_RBE)] ** 2
+        aw[i] = p[P_GATE + k - 1]
+    return us.split_update_rows(
+        x, P, L, UPD_PERM, 6, na, Z, m, ym, zoff, Rm, mang, Wm, Wc, gamma, aw, innov, im, nis,
+        acc, N, NANG, sw,
+    )  # fmt: skip
+
+
 # ----------------------------------------------------------------------------- kernel
 @njit(cache=True, error_model="numpy")
 def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta, x0, P0, p):
@@ -424,6 +520,10 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
     Qacc = H[HQ]
     sw = us.split_work(N)
     var = np.zeros(N)
+    gk = np.zeros(3, np.int64)  # the air data of one instant (update_air)
+    ym = np.zeros(3)
+    aw = np.zeros(3)
+    skip = 0  # events up to here taken by an update_air already
     active = False  # points held (x their mean, P stale until hold_moments)
     held = 0.0
     has_pitot = p[P_HASPITOT] != 0.0
@@ -473,7 +573,7 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
                         break
                     active, held = True, 0.0
                 hold_step(x, H, gm, am, p, h, Wm, True)
-                add_process_noise(Qacc, x, p, h, est, R, Wi)
+                add_process_noise_held(Qacc, x, p, h, est, R, Wi)
                 held += h
         tc = t[e]
         k = kind[e]
@@ -492,7 +592,7 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
                 STD[cur, i] = math.sqrt(vi) if vi >= 0.0 else math.nan
                 if active and not (vi >= 0.0 and np.isfinite(vi)):
                     ok = False
-        elif ok:
+        elif ok and e >= skip:
             r = index[e]
             if k == 5:
                 lp = fw.lowpass_airspeed(lp, pitot[r, 1], t[e] - t_lp, lp_tau)
@@ -503,8 +603,23 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
             if active:  # the points' mean and covariance, for the update
                 hold_moments(x, H, Wc, True, True, P, var)
                 active = False
-            for i in range(3):
-                y[i] = 0.0
+            if interval and k >= 5:  # this instant's air data in one update
+                m = v_ukf.air_group(e, t, kind, n_ev)
+                for i in range(m):
+                    gk[i] = kind[e + i]
+                    fw.measurement_row(gk[i], index[e + i], gvel, gpos, mag, baro, pitot,
+                                       alpha, beta, y)  # fmt: skip
+                    ym[i] = y[0]
+                    mk[im + i], mr[im + i], mo[im + i] = gk[i], index[e + i], cur + 1
+                ok = update_air(gk, ym, m, x, P, p, Wm, Wc, gamma, innov, im, nis, acc_, L,
+                                za, Z, aw, zoff, Rm, mang, sw)  # fmt: skip
+                im += m
+                skip = e + m
+                if not ok or not finite(x, P):
+                    status[0], status[1], status[2] = 1.0, e, t[e]
+                    break
+                continue
+            for i in range(3):  # (y: measurement_row writes all three)
                 zoff[i] = 0.0
                 for j in range(3):
                     Rm[i, j] = 0.0
