@@ -176,8 +176,9 @@ def test_vehicle_shared_by_the_seeds_flights():
     cal = errors.draw("realistic", 1003, kind="quad", flight="calibration")
     hov = errors.draw("realistic", 1003, kind="quad", flight="hover")
     other = errors.draw("realistic", 1004, kind="quad", flight="hover")
-    for k in ("drag_scale", "drag_linear_fraction", "esc_expo", "translational_lift",
-              "motor_gain", "mast_bearing_deg", "anemometer_heading_deg"):  # fmt: skip
+    vehicle = ("drag_scale", "drag_linear_fraction", "esc_expo", "translational_lift")
+    vehicle += ("motor_gain", "mast_bearing_deg", "anemometer_heading_deg", "accel_offset")
+    for k in vehicle:
         assert getattr(cal, k) == getattr(hov, k) != getattr(other, k), k
     for k in errors.QUAD_PER_FLIGHT:
         assert getattr(cal, k) != getattr(hov, k), k
@@ -186,6 +187,7 @@ def test_vehicle_shared_by_the_seeds_flights():
     b = run("quad-hover", seed=1003, duration=10.0, imu_hz=50.0, sensor_errors="realistic")
     ea, eb = a.meta["sensor_errors"], b.meta["sensor_errors"]
     assert ea["drag_scale"] == eb["drag_scale"] and ea["accel_bias"] != eb["accel_bias"]
+    assert ea["accel_offset"] == eb["accel_offset"]  # the vehicle's, absorbed by d0
     assert a.meta["true_drag"] == b.meta["true_drag"]
     assert ea == QuadErrors(**_tuples(ea)).as_dict() == cal.as_dict()
 

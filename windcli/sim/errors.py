@@ -175,9 +175,10 @@ QUAD_REALISTIC: dict[str, tuple[str, float, float]] = {
     "mast_bearing_deg": ("uniform", 0.0, 360.0),
     "anemometer_noise": ("uniform", 0.08, 0.15),  # m/s per component
     "anemometer_heading_deg": ("normal", 0.0, 2.0),
+    "accel_offset": ("normal", 0.0, 0.1),  # m/s^2 per axis, the vehicle's (both flights)
     # each flight
     "gyro_bias": ("normal", 0.0, 2e-3),  # rad/s per axis
-    "accel_bias": ("normal", 0.0, 0.1),  # m/s^2 per axis
+    "accel_bias": ("normal", 0.0, 0.05),  # m/s^2 per axis
     "gyro_drift": ("uniform", 5e-4, 2e-3),  # rad/s
     "accel_drift": ("uniform", 0.01, 0.05),  # m/s^2
     "bias_drift_tau": ("uniform", 300.0, 1200.0),  # s
@@ -228,8 +229,10 @@ class QuadErrors:
         The thrust at a given rotor speed depends on the air-relative velocity:
         ``T = T_static (1 + c_tl v_h^2 / (v_h^2 + v_i^2)) (1 + c_ax v_r,z / v_i)`` with
         ``v_h`` the in-plane air speed, ``v_r,z`` the body-z air speed (positive: descending
-        through the air, more thrust) and ``v_i = sqrt(T / (2 rho A))`` the hover induced
-        velocity (four 20 inch MF2009 rotors, about 6.3 m/s). Realistic ``c_tl`` 0.05-0.20
+        through the air, more thrust) and ``v_i = sqrt(m g / (2 rho A))`` the hover induced
+        velocity (four 20 inch MF2009 rotors, about 6.3 m/s). The controller commands the
+        static thrust; the frame feels the factor (a vertical gust moves the vehicle), and the
+        logged PWM is what the static thrust takes. Realistic ``c_tl`` 0.05-0.20
         (translational lift: edgewise-flow rotor tests show 5-20 % more thrust at constant
         rpm by advance ratios of a 7 m/s wind; Theys et al. 2016, Hoffmann et al. 2007) and
         ``c_ax`` 0.2-0.5 (momentum theory gives dT/T = -dV_c / (2 v_i) ... -dV_c / v_i for a
@@ -241,12 +244,11 @@ class QuadErrors:
         hover_throttle`` at 23.85 V. Realistic ``e`` 0.55-0.80 (ArduPilot's MOT_THST_EXPO
         defaults 0.65, 0.75 and more for large rotors), ``beta`` 1.5-2 (rotor speed about
         proportional to the voltage x duty, thrust to its square, less under load),
-        hover throttle 0.50-0.60 (the SK8's eq. 34 hovers at
-        1510-1600 us over the battery's range, :mod:`windcli.sim.quad`; a lighter build
-        hovering at 1450 us breaks calibrate's rising-branch fit of eq. 34: seed 1002 with
-        0.457 left 5372 of 5610 samples below the fitted vertex), motor-to-motor gains +-3 % (motor Kv
-        and propeller tolerances). Eq. 34 is quadratic in PWM with a linear voltage term: it
-        fits this over a calibration's range of PWM and voltage but not exactly.
+        hover throttle 0.50-0.60 (the SK8's eq. 34 hovers at 1510-1600 us over the battery's
+        range, :mod:`windcli.sim.quad`), motor-to-motor gains +-3 % (motor Kv and propeller
+        tolerances). Eq. 34 is quadratic in PWM with a linear voltage term: it fits this over
+        a calibration's range of PWM and voltage to about 0.1 N RMS (0.3 N at worst), so the
+        ESC curve is a small mismatch; the airspeed factor is the large one.
 
     The calibration site (same for both flights of a seed):
 
@@ -266,14 +268,23 @@ class QuadErrors:
         Alignment error of the instrument's N mark (its readings rotated by it), deg.
         Realistic N(0, 2 deg): aligned by hand-held compass or sight line.
 
+    accel_offset : (3,)
+        The vehicle's accelerometer offset, m/s^2, the same on every flight: residual of the
+        autopilot's accelerometer calibration and of the board levelling against the rotor
+        plane (0.5 deg is 0.09 m/s^2). Realistic N(0, 0.1). A calibration that fits eq. 7's
+        offset d0 absorbs it.
+
     Each flight (drawn per power-up: the calibration's d0 absorbs the calibration flight's
     biases, not the test flight's):
 
     gyro_bias, accel_bias : (3,)
-        Turn-on biases (rad/s, m/s^2) after the autopilot's own calibration, on top of the
-        simulator's small Gauss-Markov biases. Realistic N(0, 0.002 rad/s) and N(0, 0.1
-        m/s^2): ICM-20xxx / BMI088 turn-on repeatability of a few mg to 10 mg and residuals
-        of the accelerometer calibration and board levelling (0.5 deg is 0.09 m/s^2).
+        Turn-on biases (rad/s, m/s^2) of this flight after the autopilot's own calibration,
+        on top of the simulator's small Gauss-Markov biases. Realistic N(0, 0.002 rad/s) and
+        N(0, 0.05 m/s^2): the boot-time gyro calibration leaves ~0.1 deg/s; ICM-206xx /
+        BMI088 accelerometers repeat to a few mg from one power-up to the next and move by
+        ~0.5-1 mg/K (a calibration flight and a test flight 10 K apart: 5-10 mg). With
+        0.1 m/s^2 per flight (pessimistic) the IEKF's error on seeds 1000-1049 doubles (see
+        benchmarks/quad_campaign.py).
     gyro_drift, accel_drift, bias_drift_tau : float
         Slow temperature drift: first-order Gauss-Markov, std (rad/s, m/s^2) and time
         constant (s). Realistic 0.0005-0.002 rad/s, 0.01-0.05 m/s^2, 300-1200 s (boards
@@ -298,6 +309,7 @@ class QuadErrors:
     mast_bearing_deg: float = 0.0
     anemometer_noise: float = 0.05
     anemometer_heading_deg: float = 0.0
+    accel_offset: tuple = (0.0, 0.0, 0.0)
     gyro_bias: tuple = (0.0, 0.0, 0.0)
     accel_bias: tuple = (0.0, 0.0, 0.0)
     gyro_drift: float = 0.0
@@ -629,10 +641,11 @@ def apply_quad(result, errors: QuadErrors, seed: int, flight: str = "hover"):
     """The IMU and GPS part of ``errors`` on a simulated quad flight, in place.
 
     The simulator (:func:`windcli.sim.quad.simulate` with ``errors``) calls it after it has
-    put the drag, thrust and mast errors into its streams. Turn-on biases plus Gauss-Markov
-    drift are added to the gyro and the accelerometer (and to the truth's bias columns); the
-    GPS gets the latency and the coloured errors of :func:`_apply_gps`. Random numbers from
-    a stream of the seed and the flight (never the simulator's white-noise stream).
+    put the drag, thrust and mast errors into its streams. The vehicle's accelerometer offset,
+    the flight's turn-on biases and their Gauss-Markov drift are added to the gyro and the
+    accelerometer (and to the truth's bias columns); the GPS gets the latency and the
+    coloured errors of :func:`_apply_gps`. Random numbers from a stream of the seed and the
+    flight (never the simulator's white-noise stream).
     """
     result.meta["sensor_errors"] = errors.as_dict()
     if errors.is_ideal():
@@ -644,9 +657,10 @@ def apply_quad(result, errors: QuadErrors, seed: int, flight: str = "hover"):
     t = np.asarray(s["imu"]["t"], float)
     dt = float(np.median(np.diff(t))) if t.size > 1 else 1.0
     tau = errors.bias_drift_tau
+    accel = np.asarray(errors.accel_bias, float) + np.asarray(errors.accel_offset, float)
     for name, bias, drift in (
         ("gyro", errors.gyro_bias, errors.gyro_drift),
-        ("accel", errors.accel_bias, errors.accel_drift),
+        ("accel", accel, errors.accel_drift),
     ):
         b = np.asarray(bias, float)[:, None] + _gm_even(rng, t.size, dt, drift, tau)
         if not np.any(b):
