@@ -226,10 +226,21 @@ def _job(args):
         c = cals
         if c is None:  # per seed: the same true vehicle's calibration flight
             c = seed_calibrations(run("quad-calibration", s, sensor_errors=errs), tables)
-        out.append(
-            run_flight(r.to_flight(), r.truth_stream(), c, s, attitude_init, attitude_std, gate)
-        )
+        res = run_flight(r.to_flight(), r.truth_stream(), c, s, attitude_init, attitude_std, gate)
+        out.append((s, res, all(_trusted(cal) for cal in c.values())))
     return out
+
+
+def _trusted(cal) -> bool:
+    """False when calibrate's eq. 34 fit dropped most hover samples (below its fitted vertex):
+    a thrust model a user should not fly with (it happens on realistic vehicles)."""
+    import re
+
+    for w in cal.warnings:
+        m = re.match(r"(\d+) of (\d+) hover samples lie below the vertex", w)
+        if m and int(m.group(1)) > 0.2 * int(m.group(2)):
+            return False
+    return True
 
 
 def _calibration_mode(calibration: str, sensor_errors) -> str:
@@ -242,11 +253,14 @@ def _calibration_mode(calibration: str, sensor_errors) -> str:
 
 def campaign(n=50, duration=90.0, workers=None, attitude_init="identity", attitude_std=0.6,
              gate=None, progress=None, seed0=0, sensor_errors="ideal", calibration="auto",
-             tables=None):  # fmt: skip
-    """Run the campaign; dict (table, filter) -> (n, n_grid, 6) array (runs stacked).
+             tables=None, return_info=False):  # fmt: skip
+    """Run the campaign; dict (table, filter) -> (n, n_grid, 6) array (runs stacked, in the
+    order of the seeds).
 
     Seeds ``seed0 .. seed0 + n - 1``; ``sensor_errors`` and ``calibration`` as the module
     docstring says; ``tables``: a subset of :data:`TABLES` (names), default all.
+    ``return_info``: also return {"seeds": [...], "trusted": [bool per run]} (False where a
+    per-seed calibration's eq. 34 fit collapsed, :func:`_trusted`).
     """
     workers = workers or os.cpu_count() or 1
     tabs = {k: TABLES[k] for k in (tables or TABLES)}
@@ -272,8 +286,19 @@ def campaign(n=50, duration=90.0, workers=None, attitude_init="identity", attitu
                 per_run.extend(r)
                 if progress:
                     progress(len(per_run), n)
-    m = min(a.shape[0] for r in per_run for a in r.values())
-    return {k: np.stack([r[k][:m] for r in per_run]) for k in per_run[0]}
+    per_run.sort(key=lambda x: x[0])  # in the order of the seeds
+    m = min(a.shape[0] for _, r, _ in per_run for a in r.values())
+    res = {k: np.stack([r[k][:m] for _, r, _ in per_run]) for k in per_run[0][1]}
+    if return_info:
+        info = {"seeds": [x[0] for x in per_run], "trusted": [x[2] for x in per_run]}
+        return res, info
+    return res
+
+
+def select_runs(res: dict, keep) -> dict:
+    """The campaign result restricted to the runs where ``keep`` (bool per run) is true."""
+    keep = np.asarray(keep, bool)
+    return {k: a[keep] for k, a in res.items()}
 
 
 def summarise(res) -> dict:
@@ -403,11 +428,18 @@ def main(argv=None) -> int:
     unknown = [x for x in tables if x not in TABLES]
     if unknown:
         ap.error(f"unknown table(s) {', '.join(unknown)}; choose from {', '.join(TABLES)}")
-    res = campaign(a.n, a.duration, a.workers, a.attitude_init, a.attitude_std, a.gate, progress,
-                   seed0=a.seed0, sensor_errors=a.sensor_errors, calibration=a.calibration,
-                   tables=tables)  # fmt: skip
+    res, info = campaign(a.n, a.duration, a.workers, a.attitude_init, a.attitude_std, a.gate,
+                         progress, seed0=a.seed0, sensor_errors=a.sensor_errors,
+                         calibration=a.calibration, tables=tables, return_info=True)  # fmt: skip
     print(file=sys.stderr)
     print(format_tables(summarise(res)))
+    bad = [s for s, ok in zip(info["seeds"], info["trusted"], strict=True) if not ok]
+    if bad:
+        print(f"calibration's eq. 34 fit collapsed (most hover samples below its vertex) on "
+              f"{len(bad)} of {a.n} seeds: {', '.join(map(str, bad))}")  # fmt: skip
+        if any(info["trusted"]):
+            print("without those runs:\n")
+            print(format_tables(summarise(select_runs(res, info["trusted"]))))
     print(seed_note(a.seed0, a.n))
     print(f"(sensor errors {a.sensor_errors}, calibration "
           f"{_calibration_mode(a.calibration, a.sensor_errors)}; {a.n} flights of "

@@ -95,3 +95,16 @@ def test_main_prints_the_seed_set(capsys):
     qc.main(["-n", "2", "--duration", "30", "--workers", "2", "--tables", "VI", "--seed0", "0"])
     out = capsys.readouterr().out
     assert "seeds 0-1: the TUNING set" in out and "sensor errors ideal, calibration bundled" in out
+
+
+def test_untrusted_calibration_and_run_selection():
+    class Cal:
+        warnings = ["5372 of 5610 hover samples lie below the vertex of the fitted eq. 34"]
+
+    class Good:
+        warnings = ["12 of 5610 hover samples lie below the vertex of the fitted eq. 34"]
+
+    assert not qc._trusted(Cal()) and qc._trusted(Good())
+    res = {("VI", "iekf"): np.arange(24.0).reshape(2, 2, 6)}
+    sub = qc.select_runs(res, [False, True])
+    np.testing.assert_array_equal(sub[("VI", "iekf")], res[("VI", "iekf")][1:])
