@@ -44,7 +44,44 @@ Printed, per table: ``RMSE_i(t) = sqrt(mean_j (X_ij(t) - X_hat_ij(t))^2)`` over 
 first 10 s (the transient) and after; and for every filter the NEES of each wind component
 (``mean_j e_ij^2 / sigma_ij^2``, 1 dof per run, so ``chi2(n)/n`` distributed) averaged after
 10 s, with the fraction of time steps inside the two-sided 95 % band; the same for the
-vertical wind (``v_wz``: RMSE and NEES after 10 s; ``wind_d`` is drawn with std 0.1 m/s).
+vertical wind (``v_wz``: RMSE and NEES after 10 s; ``wind_d`` is drawn with std 0.1 m/s),
+the median over the runs of each run's RMSE after 10 s (one collapsed calibration dominates
+the RMSE over the runs), and with per-seed calibrations the tables again without the seeds
+whose eq. 34 fit left over 20 % of the hover samples out (:func:`_trusted`).
+
+Measured (Table VI: polynomial thrust, quadratic drag; seeds 1000-1049, held out; 90 s; the
+filters as of this commit, untouched; a loaded 2-core machine, 35-340 s a campaign)::
+
+    python benchmarks/quad_campaign.py -n 50 --seed0 1000 --tables VI \
+        --sensor-errors ideal|realistic [--calibration per-seed]
+
+    N / E after 10 s (m/s)        RMSE over runs      median per run   NEES N / E     v_wz RMSE,NEES
+    ideal, bundled calibration
+      IEKF                        0.258 / 0.201       0.226 / 0.183    0.63 / 0.58    0.62, 15
+      EKF                         0.261 / 0.201       0.225 / 0.195    0.65 / 0.60    0.62, 15
+      TEKF                        0.635 / 0.548       0.647 / 0.549    0.67 / 0.67    0.76, 0.85
+    ideal, per-seed calibration (the seed's own quad-calibration flight)
+      IEKF                        0.295 / 0.222       0.206 / 0.184    0.85 / 0.69    0.60, 13
+      EKF                         0.300 / 0.224       0.218 / 0.194    0.89 / 0.72    0.60, 13
+      TEKF                        0.636 / 0.559       0.639 / 0.555    0.69 / 0.70    0.76, 0.84
+    realistic (per-seed calibration, same true vehicle), all 50 runs
+      IEKF                        1.451 / 1.938       0.556 / 0.519    28.8 / 50.8    12.0, 2500
+      EKF                         1.247 / 1.599       0.561 / 0.498    19.3 / 28.5    11.9, 2670
+      TEKF                        0.981 / 1.553       0.836 / 0.665    1.19 / 1.24    2.05, 2.6
+    realistic without the 9 seeds whose calibrate eq. 34 fit collapsed (41 runs)
+      IEKF                        0.850 / 0.758       0.531 / 0.501    7.5 / 5.8      2.66, 29
+      EKF                         0.844 / 0.856       0.540 / 0.491    7.1 / 8.0      2.65, 29
+      TEKF                        0.882 / 0.742       0.811 / 0.663    1.15 / 1.01    1.84, 1.9
+
+(2 TEKF runs diverged on realistic; IEKF/EKF had 7 runs over 2 m/s.) The per-seed
+calibrations of the 9 seeds 1010, 1011, 1014, 1015, 1027, 1031, 1032, 1039, 1041 left
+1450-5590 of 5610 hover samples out of the eq. 34 fit: their thrust model is useless and the
+IEKF/EKF errors reach several m/s (the vertical wind tens). Which error costs most (IEKF,
+seeds 1000-1003 and 1005, an earlier profile with a per-flight accel bias of N(0, 0.1)):
+removing the IMU biases takes the horizontal RMSE from 0.9-1.7 to 0.25-0.44 m/s (the
+accelerometer part alone: 0.27-0.37), removing the mast offset takes the vertical from
+1.6-2.3 to 0.4-0.9 m/s; the drag form, the thrust factor and the GPS change little on their
+own.
 """
 
 from __future__ import annotations
@@ -223,17 +260,20 @@ def _job(args):
     flights = run_many("quad-hover", seeds, duration=duration, sensor_errors=errs)
     out = []
     for s, r in zip(seeds, flights, strict=True):
-        c = cals
+        c, trusted = cals, True  # bundled: one calibration for every run, nothing to select
         if c is None:  # per seed: the same true vehicle's calibration flight
             c = seed_calibrations(run("quad-calibration", s, sensor_errors=errs), tables)
+            trusted = all(_trusted(cal) for cal in c.values())
         res = run_flight(r.to_flight(), r.truth_stream(), c, s, attitude_init, attitude_std, gate)
-        out.append((s, res, all(_trusted(cal) for cal in c.values())))
+        out.append((s, res, trusted))
     return out
 
 
 def _trusted(cal) -> bool:
-    """False when calibrate's eq. 34 fit dropped most hover samples (below its fitted vertex):
-    a thrust model a user should not fly with (it happens on realistic vehicles)."""
+    """False when calibrate's eq. 34 fit left over 20 % of the hover samples out (below its
+    fitted vertex). On ideal vehicles the rest still fits eq. 34 exactly; on realistic ones
+    these are the calibrations whose thrust model collapses (1450-5590 of 5610 samples out,
+    the runs with wind errors of several m/s)."""
     import re
 
     for w in cal.warnings:
@@ -435,8 +475,9 @@ def main(argv=None) -> int:
     print(format_tables(summarise(res)))
     bad = [s for s, ok in zip(info["seeds"], info["trusted"], strict=True) if not ok]
     if bad:
-        print(f"calibration's eq. 34 fit collapsed (most hover samples below its vertex) on "
-              f"{len(bad)} of {a.n} seeds: {', '.join(map(str, bad))}")  # fmt: skip
+        seeds = ", ".join(map(str, bad))
+        print(f"calibrate left over 20 % of the hover samples out of the eq. 34 fit (below "
+              f"its fitted vertex) on {len(bad)} of {a.n} seeds: {seeds}")  # fmt: skip
         if any(info["trusted"]):
             print("without those runs:\n")
             print(format_tables(summarise(select_runs(res, info["trusted"]))))
