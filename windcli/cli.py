@@ -647,9 +647,11 @@ def _wind_mean(value: str | None):
     default="ideal",
     show_default=True,
     metavar="ideal|realistic|FILE.toml",
-    help="Fixed-wing scenarios: sensor and environment errors (pitot scale, vane offsets, "
-    "IMU misalignment, GPS latency, ...; see windcli/sim/errors.py). ideal: the filters' "
-    "own models; realistic: drawn per seed from documented ranges.",
+    help="Sensor, vehicle and environment errors (fixed-wing: pitot scale, vane offsets, "
+    "IMU misalignment, GPS latency, ...; quad: a drag and thrust no fitted form matches, "
+    "IMU biases, coloured GPS, the anemometer mast away from the hover; see "
+    "windcli/sim/errors.py). ideal: the filters' own models; realistic: drawn per seed from "
+    "documented ranges.",
 )
 @click.option(
     "-o",
