@@ -8,8 +8,9 @@ start where the previous one ended (the timing does not depend on the wind). Per
 ``prepare`` and kernel wall time and "x real time" (log seconds per wall second, numba
 compilation excluded: it is cached on disk and timed separately), and the ratio per event
 against a plain-numpy implementation of the same propagate / update steps (dense 15 x 15
-matrices, below) run in this process on the first ``baseline_seconds`` of the log; the two
-are checked to agree there.
+matrices, the gust drive and the per-axis noise of the default realistic model included,
+below) run in this process on the first ``baseline_seconds`` of the log; the two are checked
+to agree there (the benchmark fails otherwise).
 """
 
 from __future__ import annotations
@@ -74,12 +75,17 @@ def numpy_kernel(t, kind, index, f_a, m_a, gps, att, air, gyro, x0, P0, p):
     ge = np.array([0.0, 0.0, g])
     I3 = np.eye(3)
     Q = np.diag(np.repeat(p[se3wind.P_QPOS : se3wind.P_QPOS + 5] ** 2, 3))
+    # the attitude's and the probe's noise per body axis: C diag C^T, C = R_hat in the
+    # invariant (NED) innovations, I in the conventional (body) ones
+    r_att = np.diag(p[list(se3wind.P_RATT_AXES)] ** 2)
+    r_vr = np.diag(p[list(se3wind.P_RVR_AXES)] ** 2)
     Rk = [
         np.diag(p[se3wind.P_RPOS : se3wind.P_RPOS + 3] ** 2),
-        p[se3wind.P_RATT] ** 2 * I3,
-        p[se3wind.P_RVR] ** 2 * I3,
+        r_att,
+        r_vr,
         p[se3wind.P_ROM] ** 2 * I3,
     ]
+    qg = p[se3wind.P_GUST] ** 2  # the gust drive: n_w on the wind, -R^T n_w on v_r
     srcs = (gps, att, air, gyro)
     xs, P = x0.copy(), P0.copy()
     X = np.full((f_a.shape[0], 15), np.nan)
@@ -115,6 +121,11 @@ def numpy_kernel(t, kind, index, f_a, m_a, gps, att, air, gyro, x0, P0, p):
                 qn = _qmul(xs[3:7], _qexp(w * h))
                 xs[3:7] = qn / np.linalg.norm(qn)
                 P = Phi @ P @ Phi.T + Q * h
+                if qg:
+                    G = np.zeros((15, 3))  # dv (NED -I invariant, body -R^T), dV (I)
+                    G[6:9] = -I3 if inv else -R.T
+                    G[12:15] = I3
+                    P += qg * h * (G @ G.T)
                 P = 0.5 * (P + P.T)
         tc = t[e]
         k = kind[e]
@@ -133,7 +144,10 @@ def numpy_kernel(t, kind, index, f_a, m_a, gps, att, air, gyro, x0, P0, p):
             z = R @ d if inv else d
         H = np.zeros((3, 15))
         H[:, 3 * (k - 1) : 3 * k] = I3
-        S = H @ P @ H.T + Rk[k - 1]
+        Rm = Rk[k - 1]
+        if k in (2, 3) and inv:
+            Rm = R @ Rm @ R.T
+        S = H @ P @ H.T + Rm
         K = P @ H.T @ np.linalg.inv(S)
         if z @ np.linalg.solve(S, z) <= p[se3wind.P_GATE + k - 1]:
             xi = K @ z
@@ -149,7 +163,7 @@ def numpy_kernel(t, kind, index, f_a, m_a, gps, att, air, gyro, x0, P0, p):
                 qn = _qmul(xs[3:7], _qexp(xi[3:6]))
             xs[3:7] = qn / np.linalg.norm(qn)
             IKH = np.eye(15) - K @ H
-            P = IKH @ P @ IKH.T + K @ Rk[k - 1] @ K.T
+            P = IKH @ P @ IKH.T + K @ Rm @ K.T
             P = 0.5 * (P + P.T)
     return X
 
@@ -203,6 +217,8 @@ def bench(hours: float = 1.0, baseline_seconds: float = 60.0) -> list[str]:
         cols = np.r_[0:3, 6:15]
         diff = np.nanmax(np.abs(Xn[rows][:, cols] - out["X"][rows][:, cols]))
         wdiff = np.nanmax(np.abs(Xn[rows][:, 12:15] - out["X"][rows][:, 12:15]))
+        if not diff < 1e-6:  # the two implement the same equations: a real disagreement
+            raise RuntimeError(f"{name}: the numpy baseline and the kernel differ by {diff:.2e}")
         per_np, per_nb = t_np / k, t_kernel / len(sched)
         lines.append(
             f"  numpy baseline ({name}): {k} events in {t_np:.2f} s "
