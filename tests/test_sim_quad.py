@@ -263,6 +263,7 @@ def test_simulate_many_rejects_bad_arguments():
         quad.simulate_many([1], winds=[StandIn(), StandIn()])
 
 
+@pytest.mark.slow  # a wall-clock bound: a benchmark, flaky on a loaded machine
 def test_simulate_many_speed():
     seeds = list(range(40))
     quad.simulate_many(seeds[:2], duration=5.0)
