@@ -345,3 +345,20 @@ def test_estimate_warns_when_the_flight_leaves_the_calibrated_airspeeds(cal):
     assert extrapolation_warning(cal, est) is not None
     old = Calibration(cal.name, cal.mass, cal.thrust, cal.drag)
     assert extrapolation_warning(old, est) is None
+
+
+def test_hover_found_on_the_barometer_despite_coloured_gps():
+    """A calibration flight with the realistic profile's coloured GPS (metres of vertical
+    error over a minute, tuning seed 0): the GPS height leaves the hover band within a minute
+    (detected 47 s of a 567 s hover); the barometer keeps it (the whole hover, takeoff and
+    landing trimmed). The sample log's segment is the same either way."""
+    from windcli.sim.scenarios import run
+
+    f = run("quad-calibration", seed=0, sensor_errors="realistic").to_flight()
+    t = f["motors"].t
+    g = f["gps"]
+    vd = interpolate(g.t, g["vel_d"], t)
+    on_gps = detect_hover(t, interpolate(g.t, g["alt"], t), vd)
+    on_baro = detect_hover(t, interpolate(f["baro"].t, f["baro"]["alt"], t), vd)
+    assert on_gps[1] - on_gps[0] < 200.0, on_gps
+    assert on_baro[1] - on_baro[0] > 500.0, on_baro

@@ -357,7 +357,8 @@ def calibrate(
     clock_offset
         Known amount (s) by which the truth's clock runs ahead of the log's GPS time.
     start, end
-        Segment (s, flight clock) to use; auto-detected when omitted.
+        Segment (s, flight clock) to use; auto-detected when omitted (:func:`detect_hover`
+        on the barometric height where the log has one, else the GPS height).
     plot_dir
         Folder for PNGs of measured vs fitted thrust and drag.
     thrust_target
@@ -412,7 +413,13 @@ def calibrate(
     )
     gps = fl["gps"]
     vel = np.stack([interpolate(gps.t, gps[f"vel_{c}"], t) for c in "ned"], -1)
-    if "pos_d" in gps:
+    # the hover is found on the barometer where there is one: a GPS's coloured vertical
+    # error (metres over a minute) leaves the hover band; GPS height otherwise
+    height_source = "gps"
+    if "baro" in fl and "alt" in fl["baro"] and np.isfinite(fl["baro"]["alt"]).sum() > 10:
+        height = interpolate(fl["baro"].t, fl["baro"]["alt"], t)
+        height_source = "baro"
+    elif "pos_d" in gps:
         height = -interpolate(gps.t, gps["pos_d"], t)
     else:
         height = interpolate(gps.t, gps["alt"], t)
@@ -605,6 +612,7 @@ def calibrate(
         "lag_corr": None if lag is None else float(lag.correlation),
         "lag_applied": bool(apply_lag),
         "segment": [float(start), float(end)],
+        "segment_height": height_source,
         "samples": int(use.sum()),
     }
     samples = {
