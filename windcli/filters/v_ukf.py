@@ -906,13 +906,21 @@ def update_split(k, x, P, y, zoff, Rm, mang, p, Wm, Wc, gamma, gate, innov, im, 
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def air_group(e, t, kind, n_ev):
-    """The number of air-data events (kinds 5 pitot, 6 alpha, 7 beta) from event ``e`` on
-    that share its time, each kind at most once (the schedule orders them by kind): those
-    one :func:`update_air` takes together."""
+def air_group(e, t, kind, index, n_ev, gvel, gpos, mag, baro, pitot, alpha, beta, y, gk, ym,
+              mk, mr, mo, im, row):  # fmt: skip
+    """The air-data events (kinds 5 pitot, 6 alpha, 7 beta) from event ``e`` on that share
+    its time, each kind at most once (the schedule orders them by kind): those one
+    :func:`update_air` takes together. Fills their kinds ``gk`` and values ``ym`` and the
+    measurement log (``mk``, ``mr``, ``mo`` from ``im``, output row ``row``); returns their
+    number."""
     g = 1
     while e + g < n_ev and t[e + g] == t[e] and kind[e + g - 1] < kind[e + g] <= 7:
         g += 1
+    for i in range(g):
+        gk[i] = kind[e + i]
+        fw.measurement_row(gk[i], index[e + i], gvel, gpos, mag, baro, pitot, alpha, beta, y)
+        ym[i] = y[0]
+        mk[im + i], mr[im + i], mo[im + i] = gk[i], index[e + i], row
     return g
 
 
@@ -1120,13 +1128,8 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
                 hold_moments(x, H, Wc, False, True, P, var)
                 active = False
             if interval and k >= 5:  # this instant's air data in one update
-                m = air_group(e, t, kind, n_ev)
-                for i in range(m):
-                    gk[i] = kind[e + i]
-                    fw.measurement_row(gk[i], index[e + i], gvel, gpos, mag, baro, pitot,
-                                       alpha, beta, y)  # fmt: skip
-                    ym[i] = y[0]
-                    mk[im + i], mr[im + i], mo[im + i] = gk[i], index[e + i], cur + 1
+                m = air_group(e, t, kind, index, n_ev, gvel, gpos, mag, baro, pitot, alpha,
+                              beta, y, gk, ym, mk, mr, mo, im, cur + 1)  # fmt: skip
                 ok = update_air(gk, ym, m, x, P, p, Wm, Wc, gamma, innov, im, nis, acc_, L,
                                 za, Z, R, Rc, CS, Wa, aw, y, zoff, Rm, mang, sw)  # fmt: skip
                 im += m

@@ -604,13 +604,8 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
                 hold_moments(x, H, Wc, True, True, P, var)
                 active = False
             if interval and k >= 5:  # this instant's air data in one update
-                m = v_ukf.air_group(e, t, kind, n_ev)
-                for i in range(m):
-                    gk[i] = kind[e + i]
-                    fw.measurement_row(gk[i], index[e + i], gvel, gpos, mag, baro, pitot,
-                                       alpha, beta, y)  # fmt: skip
-                    ym[i] = y[0]
-                    mk[im + i], mr[im + i], mo[im + i] = gk[i], index[e + i], cur + 1
+                m = v_ukf.air_group(e, t, kind, index, n_ev, gvel, gpos, mag, baro, pitot,
+                                    alpha, beta, y, gk, ym, mk, mr, mo, im, cur + 1)  # fmt: skip
                 ok = update_air(gk, ym, m, x, P, p, Wm, Wc, gamma, innov, im, nis, acc_, L,
                                 za, Z, aw, zoff, Rm, mang, sw)  # fmt: skip
                 im += m
