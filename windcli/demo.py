@@ -199,7 +199,8 @@ def demo(
         est = {}
         if fw_here:
             step(f"estimate {SURVEY} with {', '.join(fw_here)}")
-            est.update(estimate(S / SURVEY, None, filters=fw_here))
+            cfg = _survey_configs(fw_here)
+            est.update(estimate(S / SURVEY, None, filters=fw_here, configs=cfg))
         if survey is not None:
             more, err = survey.result()
             pool.shutdown()
