@@ -362,3 +362,33 @@ def test_hover_found_on_the_barometer_despite_coloured_gps():
     on_baro = detect_hover(t, interpolate(f["baro"].t, f["baro"]["alt"], t), vd)
     assert on_gps[1] - on_gps[0] < 200.0, on_gps
     assert on_baro[1] - on_baro[0] > 500.0, on_baro
+
+
+def test_thrust_fit_drops_the_curvature_when_most_of_the_hover_falls():
+    """The ladder of calibrate._fit_rising: a full eq. 34 fit with its vertex above most of
+    the samples (73 % on the falling branch) is replaced by the fit without a4, whose slope
+    is positive over the data; a fit with most samples rising is kept whole."""
+    from windcli.calibrate import FALLING_TOLERANCE, _fit_poly_rising
+    from windcli.models.thrust import ThrustNormalisation
+
+    rng = np.random.default_rng(0)
+    n = 4000
+    pm = rng.exponential(1.0, n) - 1.0  # normalised mean PWM: skewed, mean 0, std 1
+    volt = rng.normal(23.85, 0.5, n)
+    norm = ThrustNormalisation(1500.0, 30.0, 23.85, 0.5)
+    pwm = np.tile(1500.0 + 30.0 * pm, (4, 1))
+    vn = (volt - 23.85) / 0.5
+
+    def target(vertex):  # 4 x (pm - vertex)^2 in eq. 34's terms, exact
+        return 78.0 + 4.0 * (pm - vertex) ** 2 + 0.3 * vn
+
+    falling = np.mean(pm < 0.3)
+    assert falling > FALLING_TOLERANCE  # the premise: 73 % below the vertex at 0.3
+    model, res, sel, X, rung = _fit_poly_rising(pwm, volt, target(0.3), norm)
+    assert rung == 1 and model.coefficients[3] == 0.0
+    assert np.all(model.slope(pwm, volt) > 0) and sel.all()
+    assert X.shape[1] == 4  # the design matrix the cross-validation refits: a4 left out
+    # vertex at -1 (the lower edge): nearly all rising, the full form is kept and exact
+    model, res, sel, X, rung = _fit_poly_rising(pwm, volt, target(-1.0), norm)
+    assert rung == 0 and res.rms < 1e-9
+    assert sel.mean() > 0.99

@@ -522,3 +522,21 @@ def test_cli_against_onboard_on_a_real_tlog(tmp_path):
     assert r.exit_code == 0, r.output
     row = json.loads(r.output)["estimators"][0]
     assert row["n_mean_error"] == pytest.approx(1.0, abs=1e-6)
+
+
+def test_iekf_vertical_wind_is_compared_but_marked_unreliable(tmp_path):
+    """iekf / ekf write wind_d with a std that does not cover its thrust-model error (NEES
+    11-15 on simulated hovers, benchmarks/quad_campaign.py): the estimates say so in their
+    attrs and compare prints it beside the figures; the TEKF's is not marked."""
+    from windcli.estimate import estimate
+
+    out = tmp_path / "iekf"
+    estimate(HOVER, ROOT / "calibration" / "sk8_paper.toml", ["iekf", "tekf"], out=out)
+    r = run(out, "--truth", TRUTH_PARQUET, "--skip-transient", 10, "--json")
+    assert r.exit_code == 0, r.output
+    rows = {e["estimator"]: e for e in json.loads(r.stdout)["estimators"]}
+    assert rows["iekf"]["vertical"] and rows["tekf"]["vertical"]
+    assert any("marked unreliable" in n for n in rows["iekf"]["notes"])
+    assert not any("marked unreliable" in n for n in rows["tekf"]["notes"])
+    r = run(out, "--truth", TRUTH_PARQUET, "--skip-transient", 10)
+    assert "marked unreliable" in r.output

@@ -37,7 +37,7 @@ def _random_state(seed):
     q = np.asarray(euler_to_quat(*rng.uniform(-0.4, 0.4, 2), rng.uniform(0, 6.28)), float)
     xs = np.concatenate(
         [rng.normal(0, 5, 3), rng.normal(0, 4, 3), q, rng.normal(0, 6, 3)]
-        + [rng.normal(0, 0.05, 3), rng.normal(0, 0.3, 3)]
+        + [rng.normal(0, 0.05, 3), rng.normal(0, 0.3, 3), rng.uniform(0.8, 1.2, 2)]
     )
     return xs, rng.normal(0, 0.5, 3), float(rng.uniform(60, 90))
 
@@ -57,6 +57,7 @@ def _error_iekf(xs, xh):
             xs[10:13] - xh[10:13],
             Rh @ (xs[13:16] - xh[13:16]),
             Rh @ (xs[16:19] - xh[16:19]),
+            xs[19:21] - xh[19:21],
         ]
     )
 
@@ -64,7 +65,7 @@ def _error_iekf(xs, xh):
 def _error_ekf(xs, xh):
     """The conventional error: additive, body-frame rotation vector R = R_hat exp(S(th))."""
     d = xs - xh
-    return np.concatenate([d[0:6], rotmat_to_rotvec(_R(xh).T @ _R(xs)), d[10:19]])
+    return np.concatenate([d[0:6], rotmat_to_rotvec(_R(xh).T @ _R(xs)), d[10:21]])
 
 
 ERRORS = {"iekf": _error_iekf, "ekf": _error_ekf}
@@ -106,7 +107,7 @@ def _fd(f, n, eps):
 @pytest.mark.parametrize("name", MODS)
 def test_retract_inverts_error(name):
     xh, _, _ = _random_state(3)
-    xi = np.random.default_rng(1).normal(0, 0.1, 18)
+    xi = np.random.default_rng(1).normal(0, 0.1, iekf.NE)
     np.testing.assert_allclose(ERRORS[name](MODS[name].retract(xh, xi), xh), xi, atol=1e-12)
 
 
@@ -118,10 +119,10 @@ def test_error_dynamics_jacobian_vs_central_differences(name, form, seed):
     p = _params(form, mod)
     xh, gyro, fc = _random_state(seed)
     A = mod.error_jacobian(xh, gyro, fc, p)
-    An = _fd(lambda xi: _error_rate(name, xi, xh, gyro, fc, p), 18, 1e-4)
+    An = _fd(lambda xi: _error_rate(name, xi, xh, gyro, fc, p), iekf.NE, 1e-4)
     np.testing.assert_allclose(A, An, rtol=1e-4, atol=2e-5)
     # and the error dynamics vanish at xi = 0 (the estimate follows the model)
-    np.testing.assert_allclose(_error_rate(name, np.zeros(18), xh, gyro, fc, p), 0, atol=1e-8)
+    np.testing.assert_allclose(_error_rate(name, np.zeros(iekf.NE), xh, gyro, fc, p), 0, atol=1e-8)
 
 
 def test_the_two_error_dynamics_differ():
@@ -148,14 +149,53 @@ def test_measurement_jacobian_vs_central_differences(name, kind, form):
         return T @ (mod.meas_model(kind, mod.retract(xh, xi), fc, p) - yh)
 
     H = mod.meas_jacobian(kind, xh, fc, p)
-    np.testing.assert_allclose(H, _fd(z, 18, 1e-6), rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(H, _fd(z, iekf.NE, 1e-6), rtol=1e-6, atol=1e-7)
+
+
+def _dense_update(name, xh, P, kind, y, fc, p, r_std):
+    """The textbook Kalman update (dense H from :func:`meas_jacobian`, innovation frame
+    T, Joseph form) and the retraction, in numpy."""
+    mod = MODS[name]
+    T = _R(xh) if (kind != 1 and name == "iekf") else np.eye(3)
+    H = mod.meas_jacobian(kind, xh, fc, p)
+    z = T @ (y - mod.meas_model(kind, xh, fc, p))
+    Rm = T @ np.diag(np.asarray(r_std) ** 2) @ T.T
+    S = H @ P @ H.T + Rm
+    K = P @ H.T @ np.linalg.inv(S)
+    IKH = np.eye(len(P)) - K @ H
+    return mod.retract(xh, K @ z), IKH @ P @ IKH.T + K @ Rm @ K.T, z @ np.linalg.solve(S, z)
+
+
+@pytest.mark.parametrize("name", MODS)
+@pytest.mark.parametrize("kind", [1, 2, 3], ids=iekf.MEASUREMENTS)
+def test_kernel_update_equals_dense_update_with_every_state_active(name, kind):
+    """The kernel's sparse update (bias and scale columns added to P H^T by hand) against
+    the dense one, with all NE error states carrying covariance."""
+    from windcli.filters import quadrotor as q
+
+    p = _params("quadratic", MODS[name])
+    xh, _, fc = _random_state(7)
+    rng = np.random.default_rng(kind)
+    L = rng.normal(0, 0.1, (q.NE, q.NE))
+    P = L @ L.T + 0.01 * np.eye(q.NE)
+    y = MODS[name].meas_model(kind, xh, fc, p) + rng.normal(0, 0.05, 3)
+    r_std = p[[q.P_RPOS, q.P_RACC, q.P_RMAG][kind - 1] :][:3]
+    x_ref, P_ref, nis_ref = _dense_update(name, xh, P, kind, y, fc, p, r_std)
+    xs, Pk = xh.copy(), P.copy()
+    W3, U, wk, innov = np.empty((5, 3, 3)), np.empty((q.NE, 12)), np.empty(64), np.empty(3)
+    nis, accepted, ok = q._update(xs, Pk, kind, y, fc, p, np.inf, innov, int(p[q.P_MODE]),
+                                  q.NE, W3, U, wk)  # fmt: skip
+    assert ok and accepted == 1
+    assert nis == pytest.approx(nis_ref, rel=1e-9)
+    np.testing.assert_allclose(xs, x_ref, atol=1e-12)
+    np.testing.assert_allclose(Pk, P_ref, atol=1e-12)
 
 
 def test_hover_at_rest_balance():
     cal = read_toml(CAL)
     p = iekf.params_array(cal, iekf.Config())
-    xs = np.zeros(19)
-    xs[6] = 1.0
+    xs = np.zeros(iekf.NX)
+    xs[6] = xs[19] = xs[20] = 1.0
     xd, vd, w, Ad = iekf.derivatives(xs, np.zeros(3), cal.mass * iekf.G, p)
     np.testing.assert_allclose(np.concatenate([xd, vd, w, Ad]), 0, atol=1e-12)
 

@@ -294,7 +294,7 @@ def written(survey, tmp_path_factory):
     scenarios.write(survey, d)
     cfg = d / "paper_noise.toml"
     cfg.write_text(
-        "[fw-iekf]\nmodel = \"paper\"\ngps_pos_std = [0.01, 0.01, 0.01]\nvr_std = 0.01\n"
+        '[fw-iekf]\nmodel = "paper"\ngps_pos_std = [0.01, 0.01, 0.01]\nvr_std = 0.01\n'
         "attitude_std = 0.01\n"
         "gyro_std = 0.01\n"
     )

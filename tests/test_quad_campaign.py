@@ -108,3 +108,25 @@ def test_untrusted_calibration_and_run_selection():
     res = {("VI", "iekf"): np.arange(24.0).reshape(2, 2, 6)}
     sub = qc.select_runs(res, [False, True])
     np.testing.assert_array_equal(sub[("VI", "iekf")], res[("VI", "iekf")][1:])
+
+
+def test_calibrate_applies_the_mast_lag(monkeypatch):
+    """A TriSonica 20 m downwind of the hover point (7 m/s) sees each gust 20 / 7 = 2.9 s
+    after the vehicle: calibrate finds that lag (estimate within 0.5 s), applies it by
+    default, and the drag fits better for it than on the unshifted truth."""
+    import functools
+
+    import windcli.calibrate as wc
+    from windcli.sim.scenarios import run
+
+    e = {"mast_distance": 20.0, "mast_bearing_deg": 70.0}  # 250 deg wind: 70 is downwind
+    r = run("quad-calibration", 3, sensor_errors=e)
+    cal = qc.seed_calibrations(r, {"VI": qc.TABLES["VI"]})["VI"]
+    assert cal.source["lag_applied"]
+    assert cal.source["lag"] == pytest.approx(20.0 / 7.0, abs=0.5)
+    assert any("lags the log" in w and "applied" in w for w in cal.warnings)
+    monkeypatch.setattr(wc, "calibrate", functools.partial(wc.calibrate, apply_lag=False))
+    raw = qc.seed_calibrations(r, {"VI": qc.TABLES["VI"]})["VI"]
+    assert not raw.source["lag_applied"]
+    for c in "xy":
+        assert cal.fits[f"drag_{c}"].rms < 0.9 * raw.fits[f"drag_{c}"].rms, c

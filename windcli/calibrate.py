@@ -55,7 +55,6 @@ from windcli.models.thrust import (
     PolynomialThrust,
     ProjectionThrust,
     ThrustNormalisation,
-    fit_polynomial,
     poly_features,
     projection_thrust,
     thrust_from_dict,
@@ -286,40 +285,77 @@ def detect_hover(t, height, vel_d, margin: float = 5.0, band: float | None = Non
     return float(t0), float(t1)
 
 
-def _fit_joint(pwm, volt, v_r, fz_meas, form, norm, max_iter=20):
-    """Eq. 34 and the vertical drag jointly: ``-m a_z = f_c(p, volt) + (D v_r)_z``.
+#: eq. 34's thrust columns kept by each rung of :func:`_fit_rising`: all five, then without
+#: the curvature a4, then also without the voltage-PWM cross term a5
+POLY_LADDER = ((0, 1, 2, 3, 4), (0, 1, 2, 4), (0, 1, 2))
+#: a rung is accepted when at most this share of the samples lies on its falling branch
+FALLING_TOLERANCE = 0.5
 
-    Iterates on the rising branch of the fitted eq. 34. Returns the thrust model, the fit,
-    the vertical drag coefficients (names -> value) and the mask used.
+
+def _fit_rising(X, y, pwm, volt, norm, names, max_iter=20):
+    """Eq. 34 (the first five columns of ``X``; any further ones are fitted with it) on the
+    rising branch of its own fit, the set iterated until stable.
+
+    A hover's PWM spans a narrow band (a few percent of the range), in which the curvature
+    a4 is poorly determined. Part of a hover may truly lie below the vertex (the bundled
+    simulated calibration: 1823 of 5676 samples, where the simulator's rotor follows a ramp,
+    not eq. 34), but on a real vehicle (an ESC curve that is not eq. 34, thrust that grows
+    with the airspeed so that the controller lowers the PWM in gusts) the full fit can put its
+    vertex inside the data and the rising-branch iteration then throws most of the hover away
+    (realistic simulated vehicles: up to 5590 of 5610 samples, and the filters' winds off by
+    metres per second). So when more than :data:`FALLING_TOLERANCE` of the samples end up
+    on the falling branch, the terms are dropped in the order of :data:`POLY_LADDER`.
+
+    Returns (model, FitResult over the kept columns, mask of the samples used, kept columns
+    of X, the rung: 0 full eq. 34, 1 without a4, 2 without a4 and a5).
     """
+    extra = tuple(range(5, X.shape[1]))
+    ok = np.all(np.isfinite(X), axis=1) & np.isfinite(y)
+    best = None
+    for rung, terms in enumerate(POLY_LADDER):
+        cols = list(terms + extra)
+        sel = ok.copy()
+        res = model = None
+        for _ in range(max_iter):
+            res = least_squares(X[sel][:, cols], y[sel], [names[c] for c in cols])
+            coef = np.zeros(5)
+            coef[list(terms)] = res.coef[: len(terms)]
+            model = PolynomialThrust(tuple(coef), norm)
+            new = ok & model.rising(pwm, volt)
+            if np.array_equal(new, sel) or new.sum() < 20:
+                break
+            sel = new
+        cand = (model, res, sel, cols, rung)
+        falling = 1.0 - np.count_nonzero(ok & model.rising(pwm, volt)) / max(ok.sum(), 1)
+        if best is None or sel.sum() > best[2].sum():
+            best = cand
+        if falling <= FALLING_TOLERANCE:
+            return cand
+    return best
+
+
+def _fit_joint(pwm, volt, v_r, fz_meas, form, norm, max_iter=20):
+    """Eq. 34 and the vertical drag jointly: ``-m a_z = f_c(p, volt) + (D v_r)_z``
+    (:func:`_fit_rising`). Returns the thrust model, the fit, the vertical drag coefficients
+    (names -> value), the mask used, the design matrix of the kept columns and the rung."""
     p, v = norm.apply(pwm, volt)
     Xt = poly_features(p, v)
     Xd, dnames = drag_design(v_r, form, 2, diagonal=True, offset=False)
     # drag_design's columns are -phi (opposing-positive f_d); -m a_z = f_c - f_d,z
     X = np.column_stack([Xt, -Xd])
     names = [f"a{i}" for i in range(1, 6)] + dnames
-    sel = np.all(np.isfinite(X), axis=1) & np.isfinite(fz_meas)
-    res = model = None
-    for _ in range(max_iter):
-        res = least_squares(X[sel], fz_meas[sel], names)
-        model = PolynomialThrust(tuple(res.coef[:5]), norm)
-        new = sel & model.rising(pwm, volt)
-        if np.array_equal(new, sel) or new.sum() < 20:
-            break
-        sel = new
-    return model, res, dict(zip(dnames, res.coef[5:], strict=True)), sel, X
+    model, res, sel, cols, rung = _fit_rising(X, fz_meas, pwm, volt, norm, names, max_iter)
+    dz = dict(zip(dnames, res.coef[len(cols) - len(dnames) :], strict=True))
+    return model, res, dz, sel, X[:, cols], rung
 
 
 def _fit_poly_rising(pwm, volt, target, norm, max_iter=20):
-    sel = np.all(np.isfinite(pwm), axis=0) & np.isfinite(volt) & np.isfinite(target)
-    model = res = None
-    for _ in range(max_iter):
-        model, res = fit_polynomial(pwm[:, sel], volt[sel], target[sel], norm)
-        new = sel & model.rising(pwm, volt)
-        if np.array_equal(new, sel) or new.sum() < 20:
-            break
-        sel = new
-    return model, res, sel
+    """Eq. 34 alone to a thrust target (:func:`_fit_rising`): model, fit, mask, design, rung."""
+    p, v = norm.apply(pwm, volt)
+    X = poly_features(p, v)
+    names = [f"a{i}" for i in range(1, 6)]
+    model, res, sel, cols, rung = _fit_rising(X, target, pwm, volt, norm, names, max_iter)
+    return model, res, sel, X[:, cols], rung
 
 
 # ----------------------------------------------------------------------------- calibrate
@@ -336,7 +372,7 @@ def calibrate(
     plot_dir=None,
     thrust_target: str = "accel",
     drag_offset: bool = True,
-    apply_lag: bool = False,
+    apply_lag: bool | str = "auto",
     accel_smoothing: float = 0.0,
     allow_narrow: bool = False,
 ) -> Calibration:
@@ -367,7 +403,12 @@ def calibrate(
     drag_offset
         Fit the offset ``d0`` of eq. 7 on the body x and y axes (absorbs accelerometer bias).
     apply_lag
-        Shift the truth by the estimated lag (otherwise it is only reported).
+        Shift the truth by the estimated lag: True, False (only reported) or ``"auto"``
+        (default: when the lag is over 0.3 s and the cross-correlation over 0.3). A mast
+        anemometer 20 m upwind of the hover point sees a gust about 3 s before the vehicle
+        feels it; fitting the drag against the unshifted truth blurs the fit (realistic
+        simulated vehicles, tuning seeds 0-15: IEKF east wind RMSE 0.55 -> 0.42 m/s, vertical
+        2.6 -> 1.4 m/s).
     accel_smoothing
         Width (s) of a centred moving average of the accelerometer before it is sampled at
         the PWM times. Default 0: the sample at the same instant as the PWM and attitude
@@ -455,17 +496,27 @@ def calibrate(
         )
     except ValueError as e:
         warnings.append(f"truth lag not estimated: {e}")
+    significant = lag is not None and abs(lag.lag) > max(0.3, dt * 2) and lag.correlation > 0.3
+    if apply_lag == "auto":
+        apply_lag = significant
     if lag is not None:
         if apply_lag:
             aligned = AlignedTruth(
                 _shifted(aligned.stream, -lag.lag), aligned.shift - lag.lag, clock_offset, lag
             )
+            if significant:
+                warnings.append(
+                    f"the truth lags the log by {lag.lag:+.2f} s after the clock offset (r = "
+                    f"{lag.correlation:.2f}): applied (an anemometer on a mast away from the "
+                    "hover point sees the gusts earlier or later); if the clocks are off "
+                    "instead, give the clock offset"
+                )
         else:
             aligned.lag = lag
-            if abs(lag.lag) > max(0.3, dt * 2) and lag.correlation > 0.3:
+            if significant:
                 warnings.append(
                     f"the truth appears to lag the log by {lag.lag:+.2f} s after the clock "
-                    f"offset; check clock_offset (or use apply_lag)"
+                    f"offset; not applied: check the clock offset"
                 )
     w = aligned.at(t)
     R = euler_to_rotmat(roll, pitch, yaw)
@@ -509,7 +560,7 @@ def calibrate(
         norm = ThrustNormalisation.fit(pwm[:, ok], volt[ok])
         method["thrust_target"] = thrust_target
         if thrust_target == "accel":
-            model, fr, dz, sel, Xj = _fit_joint(
+            model, fr, dz, sel, Xj, rung = _fit_joint(
                 pwm[:, ok], volt[ok], v_r[ok], -mass * acc[ok, 2], drag, norm
             )
             cv_sets["thrust"] = (Xj[sel], -mass * acc[ok][sel, 2])
@@ -522,12 +573,20 @@ def calibrate(
             fits["drag_z"] = least_squares(Xz, f_d[ok][sel, 2], zn)
             fits["thrust"] = fr
         else:
-            model, fr, sel = _fit_poly_rising(pwm[:, ok], volt[ok], fc_proj[ok], norm)
+            model, fr, sel, Xp, rung = _fit_poly_rising(pwm[:, ok], volt[ok], fc_proj[ok], norm)
             fits["thrust"] = fr
-            pn, vn = norm.apply(pwm[:, ok][:, sel], volt[ok][sel])
-            cv_sets["thrust"] = (poly_features(pn, vn), fc_proj[ok][sel])
+            cv_sets["thrust"] = (Xp[sel], fc_proj[ok][sel])
             f_c = model(pwm, volt)
             f_d[:, 2] = mass * acc[:, 2] + f_c
+        method["thrust_terms"] = ["full", "no a4", "no a4, a5"][rung]
+        if rung:
+            warnings.append(
+                "eq. 34 fitted without "
+                + ("a4" if rung == 1 else "a4 and a5")
+                + ": the full fit had thrust falling with PWM on over "
+                f"{FALLING_TOLERANCE:.0%} of the hover; its narrow PWM band does not determine "
+                "the curvature, so do not use this model far outside that band"
+            )
         rising = np.zeros_like(use)
         rising[np.flatnonzero(ok)[sel]] = True
         dropped = int(ok.sum() - sel.sum())
@@ -610,7 +669,7 @@ def calibrate(
         "truth_shift": float(aligned.shift),
         "lag": None if lag is None else float(lag.lag),
         "lag_corr": None if lag is None else float(lag.correlation),
-        "lag_applied": bool(apply_lag),
+        "lag_applied": bool(apply_lag and lag is not None),
         "segment": [float(start), float(end)],
         "segment_height": height_source,
         "samples": int(use.sum()),

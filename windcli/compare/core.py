@@ -585,6 +585,11 @@ def compare_one(
     vertical = _has_vertical(s) and "wind_d" in ts and np.isfinite(ts["wind_d"]).any()
     if not vertical and "wind_d" in s and "wind_d" in ts:
         notes.append("vertical wind not compared (the estimator does not estimate it)")
+    if vertical and s.attrs.get("vertical") == "unreliable":
+        notes.append(
+            "vertical wind compared but marked unreliable by the filter: "
+            + str(s.attrs.get("vertical_note", "its std is not honest"))
+        )
     cols = ["wind_n", "wind_e"] + (["wind_d"] if vertical else [])
     if vertical:
         truth_vals = np.column_stack([truth_vals, ts["wind_d"]])

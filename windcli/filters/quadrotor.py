@@ -25,11 +25,15 @@ Measurements: ``gps_pos`` ``y = x``; ``accel`` ``y = (-f_c e3 + f_d(v_r)) / m + 
 ``f_c`` (polynomial eq. 34 from motor PWM and battery voltage, or the projection eqs. 31-33
 from the logged attitude).
 
-Error state order (both modes): ``(dx, dv, th, dd, dbw, dba)`` (18). Propagation: one Euler
-step of the state per input interval (sub-stepped to ``max_step``), exact rotation over the
-step, ``P <- Phi P Phi^T + Q dt`` with ``Phi = I + F dt``; Joseph-form update, chi-square
-gate, NIS recorded. With frozen biases (the default at hover, Section III-C) only the first 12
-error components carry covariance and the loop works on that block.
+Optional drag and thrust scales ``s_d``, ``s_t`` (``f_d = d0 + s_d g(v_r)``, thrust
+``s_t f_c``; random walks, off by default: :class:`Config`) enter every force above.
+
+Error state order (both modes): ``(dx, dv, th, dd, dbw, dba, ds_d, ds_t)`` (20).
+Propagation: one Euler step of the state per input interval (sub-stepped to ``max_step``),
+exact rotation over the step, ``P <- Phi P Phi^T + Q dt`` with ``Phi = I + F dt``;
+Joseph-form update, chi-square gate, NIS recorded. With frozen biases (the default at hover,
+Section III-C) and no scales only the first 12 error components carry covariance and the
+loop works on that block.
 
 Speed: no heap allocation per event. The structural non-zeros of ``F`` are found once (at a
 generic state) and ``Phi P Phi^T`` runs over them only; the Joseph update is formed from
@@ -83,6 +87,17 @@ from windcli.models.thrust import G, PolynomialThrust  # noqa: F401 (G: the mode
 
 MODE_INVARIANT, MODE_MULTIPLICATIVE = 0, 1
 
+#: why ``wind_d`` is written but marked unreliable (``attrs["vertical"]``; ``compare`` says so
+#: beside its figures): the vertical air-relative velocity is found from the thrust model and
+#: the vertical drag, whose slope at hover is small, so a 1 % thrust error is ~0.3 m/s of
+#: vertical wind, and nothing at hover separates the two (a thrust-scale state converges to
+#: anything); its std does not cover that (Monte Carlo, benchmarks/quad_campaign.py)
+VERTICAL_NOTE = (
+    "the vertical wind is not a measurement: it rests on the thrust model, whose error it "
+    "cannot tell from a vertical wind at hover (its NEES on simulated hovers is 13-20 with "
+    "the filter's own thrust model and above 100 with a realistic vehicle)"
+)
+
 NEEDS = ("imu", "gps", "mag")
 INPUTS = ("gyro", "thrust")
 MEASUREMENTS = ("gps_pos", "accel", "mag")
@@ -90,19 +105,25 @@ MEAS_DIMS = (3, 3, 3)
 STATES = (
     ("pos_n", "pos_e", "pos_d", "vr_x", "vr_y", "vr_z", "roll", "pitch", "yaw")
     + ("wind_n", "wind_e", "wind_d", "gyro_bias_x", "gyro_bias_y", "gyro_bias_z")
-    + ("accel_bias_x", "accel_bias_y", "accel_bias_z")
+    + ("accel_bias_x", "accel_bias_y", "accel_bias_z", "drag_scale", "thrust_scale")
 )
 STATE_UNITS = (
-    ("m",) * 3 + ("m/s",) * 3 + ("rad",) * 3 + ("m/s",) * 3 + ("rad/s",) * 3 + ("m/s^2",) * 3
+    ("m",) * 3
+    + ("m/s",) * 3
+    + ("rad",) * 3
+    + ("m/s",) * 3
+    + ("rad/s",) * 3
+    + ("m/s^2",) * 3
+    + ("1", "1")
 )
-NX = 19  # internal state: x, v_r, q (4), d, b_w, b_a
-NE = 18  # error state
+NX = 21  # internal state: x, v_r, q (4), d, b_w, b_a, drag scale, thrust scale
+NE = 20  # error state
 
 P_QPOS, P_QVEL, P_QGYRO, P_QWIND, P_QBW, P_QBA = 32, 33, 34, 35, 36, 37
 P_RPOS, P_RACC, P_RMAG = 38, 41, 44
 P_GATE, P_B, P_MAXSTEP, P_MODE, P_WIND_IN_VR, P_GATE_RECOVER = 47, 50, 53, 54, 55, 56
-P_GATE_START = 57
-N_PARAMS = 58
+P_GATE_START, P_QDS, P_QTS, P_XSTART = 57, 58, 59, 60
+N_PARAMS = 61
 
 
 @dataclass
@@ -172,6 +193,24 @@ class Config:
         itself out of the GPS and is lost for good; a short glitch is still rejected.
     max_step : float
         Longest propagation step, s.
+    drag_scale_std, thrust_scale_std : float
+        Prior std of the drag scale ``s_d`` (``f_d = d0 + s_d g(v_r)``, g the calibrated
+        velocity drag) and of the thrust scale ``s_t`` (thrust ``s_t f_c``), both starting
+        at 1; 0 (default) keeps them at 1 without covariance (the paper's model). Their
+        error columns: ``F[dv, s_d] = T g / m``, ``F[dv, s_t] = -f_c T e3 / m`` and the same
+        in the accelerometer's H (T = R_hat for the invariant errors, I otherwise).
+        Not on by default: at hover they are observable only through the vehicle's own
+        motion, and on simulated hovers whose true drag IS the calibrated one the drag
+        scale still settles at 1.6-2.0 (seed 0, std 0.06): the linearised model's errors,
+        not the drag, move it (see the note in benchmarks/quad_campaign.py).
+    q_drag_scale, q_thrust_scale : float
+        Their random walks, 1/sqrt(s).
+    extra_states_start : float
+        The biases and scales carry no covariance for the first seconds of the run (s);
+        then they get their P0 variance. They are nearly unobservable at hover, and the
+        transient of a filter started far from the truth (paper 001 Section IV-E) would
+        otherwise park its errors in them for good (an accelerometer bias of 0.08 m/s^2
+        after 10 s on an ideal hover whose true bias is 0).
     """
 
     q_pos: float = 0.02
@@ -197,6 +236,11 @@ class Config:
     gate_start: float = 10.0
     gate_recover: float = 1.0
     max_step: float = 0.05
+    drag_scale_std: float = 0.0
+    extra_states_start: float = 10.0
+    thrust_scale_std: float = 0.0
+    q_drag_scale: float = 0.0
+    q_thrust_scale: float = 0.0
 
 
 def needs(calibration) -> tuple[str, ...]:
@@ -230,6 +274,7 @@ def params_array(calibration, config: Config, b_ref=(0.0, 0.0, 1.0), mode=MODE_I
     )
     if not config.freeze_biases:
         p[P_QBW], p[P_QBA] = config.q_gyro_bias, config.q_accel_bias
+    p[P_QDS], p[P_QTS] = config.q_drag_scale, config.q_thrust_scale
     p[P_RPOS : P_RPOS + 3] = config.gps_pos_std
     p[P_RACC : P_RACC + 3] = config.accel_std
     p[P_RMAG : P_RMAG + 3] = config.mag_std
@@ -241,6 +286,7 @@ def params_array(calibration, config: Config, b_ref=(0.0, 0.0, 1.0), mode=MODE_I
     p[P_WIND_IN_VR] = 1.0 if config.wind_noise_in_vr else 0.0
     p[P_GATE_RECOVER] = config.gate_recover
     p[P_GATE_START] = config.gate_start
+    p[P_XSTART] = config.extra_states_start
     return p
 
 
@@ -294,6 +340,7 @@ def prepare(flight, calibration, config: Config, mode: int) -> Prepared:
         if all(f"vel_{a}" in gps for a in "ned")
         else None,
         "mode": int(mode),
+        "attrs": {"vertical": "unreliable", "vertical_note": VERTICAL_NOTE},
     }
     prep = Prepared(
         {"t": t, "gyro": gyro, "thrust": fc}, meas, np.zeros(NX), np.eye(NE), np.zeros(N_PARAMS)
@@ -356,6 +403,7 @@ def initial_state(prep: Prepared, t0: float, config: Config) -> np.ndarray:
     x0[10:13] = config.wind0
     x0[13:16] = config.gyro_bias
     x0[16:19] = config.accel_bias
+    x0[19] = x0[20] = 1.0  # drag and thrust scales: the calibration as it is
     if config.mag_reference is not None:
         b = np.asarray(config.mag_reference, float)
     elif info["att"] is not None:
@@ -366,34 +414,37 @@ def initial_state(prep: Prepared, t0: float, config: Config) -> np.ndarray:
     s = np.repeat(np.asarray(config.p0_std, dtype=np.float64) ** 2, 3)
     if config.freeze_biases:
         s[12:18] = 0.0
+    s = np.concatenate([s, [config.drag_scale_std**2, config.thrust_scale_std**2]])
     prep.P0 = np.diag(s)
     return x0
 
 
 # ----------------------------------------------------------------------------- numba model
 @njit(cache=True, error_model="numpy")
-def _drag_into(vr, p, fd, J):
-    """fd <- f_d(vr) = d0 - D1 vr - D2 |vr| vr (body, N); J <- d f_d / d vr."""
+def _drag_into(vr, sd, p, fd, J, gv):
+    """fd <- f_d(vr) = d0 + sd gv (body, N) with gv = -D1 vr - D2 |vr| vr the calibrated
+    velocity-dependent drag and sd the drag scale; J <- d f_d / d vr (scaled)."""
     n = math.sqrt(vr[0] ** 2 + vr[1] ** 2 + vr[2] ** 2)
     for i in range(3):
-        s = p[P_D0 + i]
+        s = 0.0
         for j in range(3):
             s -= (p[P_D1 + 3 * i + j] + p[P_D2 + 3 * i + j] * n) * vr[j]
             q = 0.0
             for k in range(3):
                 dk = (n if k == j else 0.0) + (vr[k] * vr[j] / n if n > 0.0 else 0.0)
                 q += p[P_D2 + 3 * i + k] * dk
-            J[i, j] = -(p[P_D1 + 3 * i + j] + q)
-        fd[i] = s
+            J[i, j] = -sd * (p[P_D1 + 3 * i + j] + q)
+        gv[i] = s
+        fd[i] = p[P_D0 + i] + sd * s
 
 
 @njit(cache=True, error_model="numpy")
 def derivatives(xs, gyro, fc, p):
-    """(x_dot, v_r_dot, omega body, d_dot) of the nonlinear model at state xs (19)."""
+    """(x_dot, v_r_dot, omega body, d_dot) of the nonlinear model at state xs (NX)."""
     R = quat_rot(xs[6:10])
-    fd = np.empty(3)
+    fd, gv = np.empty(3), np.empty(3)
     J = np.empty((3, 3))
-    _drag_into(xs[3:6], p, fd, J)
+    _drag_into(xs[3:6], xs[19], p, fd, J, gv)
     xd, vd, w, Ad = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
     _derivatives_into(xs, gyro, fc, p, R, fd, xd, vd, w, Ad)
     return xd, vd, w, Ad
@@ -418,15 +469,25 @@ def _derivatives_into(xs, gyro, fc, p, R, fd, xd, vd, w, Ad):
         xd[i] = R[i, 0] * v0 + R[i, 1] * v1 + R[i, 2] * v2 + xs[10 + i]
     vd[0] = cr0 + R[0, 0] * u0 + R[1, 0] * u1 + R[2, 0] * u2 + fd[0] / m
     vd[1] = cr1 + R[0, 1] * u0 + R[1, 1] * u1 + R[2, 1] * u2 + fd[1] / m
-    vd[2] = cr2 + R[0, 2] * u0 + R[1, 2] * u1 + R[2, 2] * u2 + (fd[2] - fc) / m
+    vd[2] = cr2 + R[0, 2] * u0 + R[1, 2] * u1 + R[2, 2] * u2 + (fd[2] - xs[20] * fc) / m
 
 
 @njit(cache=True, error_model="numpy")
-def _jacobian_into(F, xs, gyro, p, mode, R, J):
-    """Write the structurally non-zero entries of the error-dynamics matrix (18 x 18) into F
-    (the other entries are left untouched). R must hold the rotation of xs, J the drag
-    Jacobian at its v_r. The linearisations are derived in the iekf / ekf module docstrings."""
+def _jacobian_into(F, xs, gyro, fc, p, mode, R, J, gv):
+    """Write the structurally non-zero entries of the error-dynamics matrix (NE x NE) into F
+    (the other entries are left untouched). R must hold the rotation of xs, J the (scaled)
+    drag Jacobian at its v_r and gv its unscaled velocity drag. The linearisations are
+    derived in the iekf / ekf module docstrings."""
     m, g = p[P_MASS], p[P_G]
+    # the scale errors move v_r by their force per unit scale (body: gv / m for the drag,
+    # -fc e3 / m for the thrust), rotated to NED for the invariant dv
+    for i in range(3):
+        if mode == MODE_INVARIANT:
+            F[3 + i, 18] = (R[i, 0] * gv[0] + R[i, 1] * gv[1] + R[i, 2] * gv[2]) / m
+            F[3 + i, 19] = -fc * R[i, 2] / m
+        else:
+            F[3 + i, 18] = gv[i] / m
+            F[3 + i, 19] = -fc / m if i == 2 else 0.0
     vr0, vr1, vr2 = xs[3], xs[4], xs[5]
     w0, w1, w2 = gyro[0] - xs[13], gyro[1] - xs[14], gyro[2] - xs[15]
     u0, u1, u2 = 0.0, 0.0, g  # g e3 - A d
@@ -490,13 +551,13 @@ def _jacobian_into(F, xs, gyro, p, mode, R, J):
 
 @njit(cache=True, error_model="numpy")
 def error_jacobian(xs, gyro, fc, p):
-    """F (18 x 18) of the linearised error dynamics, for ``params[P_MODE]``."""
+    """F (NE x NE) of the linearised error dynamics, for ``params[P_MODE]``."""
     F = np.zeros((NE, NE))
     R = quat_rot(xs[6:10])
-    fd = np.empty(3)
+    fd, gv = np.empty(3), np.empty(3)
     J = np.empty((3, 3))
-    _drag_into(xs[3:6], p, fd, J)
-    _jacobian_into(F, xs, gyro, p, int(p[P_MODE]), R, J)
+    _drag_into(xs[3:6], xs[19], p, fd, J, gv)
+    _jacobian_into(F, xs, gyro, fc, p, int(p[P_MODE]), R, J, gv)
     return F
 
 
@@ -507,10 +568,10 @@ def meas_model(k, xs, fc, p):
     if k == 1:
         y[:] = xs[0:3]
     elif k == 2:
-        fd = np.empty(3)
+        fd, gv = np.empty(3), np.empty(3)
         J = np.empty((3, 3))
-        _drag_into(xs[3:6], p, fd, J)
-        fd[2] -= fc
+        _drag_into(xs[3:6], xs[19], p, fd, J, gv)
+        fd[2] -= xs[20] * fc
         for i in range(3):
             y[i] = fd[i] / p[P_MASS] + xs[16 + i]
     else:
@@ -521,9 +582,11 @@ def meas_model(k, xs, fc, p):
 
 
 @njit(cache=True, error_model="numpy")
-def _meas_block(k, p, mode, R, J, Hb):
+def _meas_block(k, p, mode, R, J, Hb, gv, fc, Hs):
     """The dense 3 x 3 block of H of kind k into Hb; returns its first error column. The
-    accelerometer's H also has I on the accel-bias error (columns 15-17), in both modes.
+    accelerometer's H also has I on the accel-bias error (columns 15-17), in both modes, and
+    the force per unit scale on the drag- and thrust-scale errors (columns 18, 19: body
+    ``gv / m`` and ``-fc e3 / m``, rotated by R_hat in the invariant frame) into Hs (3 x 2).
 
     Invariant (innovation z = T (y - h), T = I for GPS, R_hat otherwise): gps I at dx;
     accel R J R^T / m at dv; mag S(b) at th. Multiplicative (z = y - h): gps I at dx;
@@ -535,6 +598,13 @@ def _meas_block(k, p, mode, R, J, Hb):
         return 0
     m = p[P_MASS]
     if k == 2:
+        for i in range(3):
+            if mode == MODE_INVARIANT:
+                Hs[i, 0] = (R[i, 0] * gv[0] + R[i, 1] * gv[1] + R[i, 2] * gv[2]) / m
+                Hs[i, 1] = -fc * R[i, 2] / m
+            else:
+                Hs[i, 0] = gv[i] / m
+                Hs[i, 1] = -fc / m if i == 2 else 0.0
         if mode == MODE_INVARIANT:
             for i in range(3):
                 t0 = R[i, 0] * J[0, 0] + R[i, 1] * J[1, 0] + R[i, 2] * J[2, 0]
@@ -560,18 +630,19 @@ def _meas_block(k, p, mode, R, J, Hb):
 
 @njit(cache=True, error_model="numpy")
 def meas_jacobian(k, xs, fc, p):
-    """H (3 x 18) of kind k for ``params[P_MODE]`` (see :func:`_meas_block`)."""
+    """H (3 x NE) of kind k for ``params[P_MODE]`` (see :func:`_meas_block`)."""
     R = quat_rot(xs[6:10])
-    fd = np.empty(3)
+    fd, gv = np.empty(3), np.empty(3)
     J = np.empty((3, 3))
-    _drag_into(xs[3:6], p, fd, J)
-    Hb = np.empty((3, 3))
-    c0 = _meas_block(k, p, int(p[P_MODE]), R, J, Hb)
+    _drag_into(xs[3:6], xs[19], p, fd, J, gv)
+    Hb, Hs = np.empty((3, 3)), np.empty((3, 2))
+    c0 = _meas_block(k, p, int(p[P_MODE]), R, J, Hb, gv, fc, Hs)
     H = np.zeros((3, NE))
     H[:, c0 : c0 + 3] = Hb
     if k == 2:
         for i in range(3):
             H[i, 15 + i] = 1.0
+            H[i, 18], H[i, 19] = Hs[i, 0], Hs[i, 1]
     return H
 
 
@@ -582,6 +653,8 @@ def _retract_into(xs, xi, mode, R):
     for i in range(3):
         xs[i] += xi[i]
         xs[10 + i] += xi[9 + i]
+    xs[19] += xi[18]  # the scales: additive in both modes
+    xs[20] += xi[19]
     if mode == MODE_INVARIANT:  # v_r = v_r_hat + R^T dv, b = b_hat + R^T db, R = exp(th) R
         for i in range(3):
             for j in range(3):
@@ -612,23 +685,23 @@ def _pattern(xs_generic, p, mode, ne, nzc, nnz):
     mass, drag and A are constants."""
     F = np.zeros((NE, NE))
     R = quat_rot(xs_generic[6:10])
-    fd = np.empty(3)
+    fd, gv = np.empty(3), np.empty(3)
     J = np.empty((3, 3))
-    _drag_into(xs_generic[3:6], p, fd, J)
+    _drag_into(xs_generic[3:6], xs_generic[19], p, fd, J, gv)
     g = np.array([0.31, -0.23, 0.17])
-    _jacobian_into(F, xs_generic, g, p, mode, R, J)
+    _jacobian_into(F, xs_generic, g, 71.3, p, mode, R, J, gv)
     sparse_pattern(F, ne, nzc, nnz)
 
 
 @njit(cache=True, error_model="numpy")
-def _propagate(xs, P, gyro, fc, p, dt, mode, ne, F, Y, nzc, nnz, R, J, wk):
+def _propagate(xs, P, gyro, fc, p, dt, mode, ne, F, Y, nzc, nnz, R, J, wk, qx):
     """One Euler step of the state and P <- Phi P Phi^T + N Q N^T dt on the active block
-    (Phi = I + F dt over F's structural non-zeros). Work arrays: F, Y (18 x 18), R, J (3 x 3),
-    wk (>= 15)."""
+    (Phi = I + F dt over F's structural non-zeros). Work arrays: F, Y (NE x NE), R, J (3 x 3),
+    wk (>= 18)."""
     quat_rot_into(xs[6:10], R)
-    fd, xd, vd, w, Ad = wk[0:3], wk[3:6], wk[6:9], wk[9:12], wk[12:15]
-    _drag_into(xs[3:6], p, fd, J)
-    _jacobian_into(F, xs, gyro, p, mode, R, J)
+    fd, xd, vd, w, Ad, gv = wk[0:3], wk[3:6], wk[6:9], wk[9:12], wk[12:15], wk[15:18]
+    _drag_into(xs[3:6], xs[19], p, fd, J, gv)
+    _jacobian_into(F, xs, gyro, fc, p, mode, R, J, gv)
     _derivatives_into(xs, gyro, fc, p, R, fd, xd, vd, w, Ad)
     vr0, vr1, vr2 = xs[3], xs[4], xs[5]
     for i in range(3):
@@ -670,10 +743,12 @@ def _propagate(xs, P, gyro, fc, p, dt, mode, ne, F, Y, nzc, nnz, R, J, wk):
                 P[3 + i, 9 + j] -= qw * (
                     (1.0 if i == j else 0.0) if mode == MODE_INVARIANT else R[j, i]
                 )
-    if ne > 12:
+    if ne > 12 and qx:  # the biases' and scales' random walks, once they are released
         for i in range(3):
             P[12 + i, 12 + i] += p[P_QBW] ** 2 * dt
             P[15 + i, 15 + i] += p[P_QBA] ** 2 * dt
+        P[18, 18] += p[P_QDS] ** 2 * dt
+        P[19, 19] += p[P_QTS] ** 2 * dt
     for i in range(ne):
         for k in range(i + 1, ne):
             P[k, i] = P[i, k]
@@ -682,13 +757,17 @@ def _propagate(xs, P, gyro, fc, p, dt, mode, ne, F, Y, nzc, nnz, R, J, wk):
 @njit(cache=True, error_model="numpy")
 def _update(xs, P, k, y, fc, p, gate, innov_out, mode, ne, W3, U, wk):
     """Update of kind k with measurement y, Joseph form (module docstring). Returns
-    (nis, accepted, ok). Work arrays: W3 (4 x 3 x 3), U (18 x 12), wk (>= 42)."""
-    R, J, Hb, HPH = W3[0], W3[1], W3[2], W3[3]
+    (nis, accepted, ok). Work arrays: W3 (5 x 3 x 3), U (NE x 12), wk (>= 47)."""
+    R, J, Hb, HPH, Hs = W3[0], W3[1], W3[2], W3[3], W3[4]
     quat_rot_into(xs[6:10], R)
-    fd, z, Rm, Sm, xi = wk[0:3], wk[3:6], wk[6:15], wk[15:24], wk[24:42]
-    _drag_into(xs[3:6], p, fd, J)
-    c0 = _meas_block(k, p, mode, R, J, Hb)
-    bias = k == 2 and ne > 12  # accel H has I on the accel-bias error when it is estimated
+    fd, z, Rm, Sm, xi = wk[0:3], wk[3:6], wk[6:15], wk[15:24], wk[24:44]
+    gv = wk[44:47]
+    fcs = xs[20] * fc  # the thrust scaled by its state
+    _drag_into(xs[3:6], xs[19], p, fd, J, gv)
+    c0 = _meas_block(k, p, mode, R, J, Hb, gv, fc, Hs)
+    # accel H has I on the accel-bias error and the force per unit scale on the scale
+    # errors; with ne = 12 those columns carry no covariance and are skipped
+    bias = k == 2 and ne > 12
     o = P_RPOS if k == 1 else (P_RACC if k == 2 else P_RMAG)
     # residual y - h(X_hat)
     if k == 1:
@@ -696,7 +775,7 @@ def _update(xs, P, k, y, fc, p, gate, innov_out, mode, ne, W3, U, wk):
             z[i] = y[i] - xs[i]
     elif k == 2:
         for i in range(3):
-            z[i] = y[i] - (fd[i] - (fc if i == 2 else 0.0)) / p[P_MASS] - xs[16 + i]
+            z[i] = y[i] - (fd[i] - (fcs if i == 2 else 0.0)) / p[P_MASS] - xs[16 + i]
     else:
         for i in range(3):
             z[i] = y[i] - (R[0, i] * p[P_B] + R[1, i] * p[P_B + 1] + R[2, i] * p[P_B + 2])
@@ -722,14 +801,14 @@ def _update(xs, P, k, y, fc, p, gate, innov_out, mode, ne, W3, U, wk):
         for j in range(3):
             s = P[i, c0] * Hb[j, 0] + P[i, c0 + 1] * Hb[j, 1] + P[i, c0 + 2] * Hb[j, 2]
             if bias:
-                s += P[i, 15 + j]
+                s += P[i, 15 + j] + P[i, 18] * Hs[j, 0] + P[i, 19] * Hs[j, 1]
             PHt[i, j] = s
     # H P H^T = H (P H^T); S = H P H^T + R
     for i in range(3):
         for j in range(3):
             s = Hb[i, 0] * PHt[c0, j] + Hb[i, 1] * PHt[c0 + 1, j] + Hb[i, 2] * PHt[c0 + 2, j]
             if bias:
-                s += PHt[15 + i, j]
+                s += PHt[15 + i, j] + Hs[i, 0] * PHt[18, j] + Hs[i, 1] * PHt[19, j]
             HPH[i, j] = s
             Sm[3 * i + j] = s + Rm[3 * i + j]
     Sinv, det = inv3(Sm.reshape(3, 3))
@@ -767,7 +846,7 @@ def _record(xs, P, Xo, So, mode, R):
     Xo[6] = math.atan2(2 * (q[0] * q[1] + q[2] * q[3]), 1 - 2 * (q[1] ** 2 + q[2] ** 2))
     Xo[7] = math.asin(max(-1.0, min(1.0, 2 * (q[0] * q[2] - q[3] * q[1]))))
     Xo[8] = math.atan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2))
-    for i in range(9):
+    for i in range(11):
         Xo[9 + i] = xs[10 + i]
     quat_rot_into(q, R)
     for i in range(NE):
@@ -805,21 +884,32 @@ def kernel(t, kind, index, gyro, thrust, pos, acc, mag, x0, P0, params):
     for i in range(12, NE):
         if P[i, i] != 0.0:
             frozen = False
-    if params[P_QBW] > 0.0 or params[P_QBA] > 0.0:
+    if params[P_QBW] > 0.0 or params[P_QBA] > 0.0 or params[P_QDS] > 0.0 or params[P_QTS] > 0.0:
         frozen = False
     ne = 12 if frozen else NE
+    # the biases and scales are held (no covariance) until P_XSTART s into the run, then get
+    # their P0 variance: see Config.extra_states_start
+    prior = np.zeros(NE)
+    for i in range(12, NE):
+        prior[i] = P[i, i]
+    released = params[P_XSTART] <= 0.0
+    if not released:
+        for i in range(12, NE):
+            for j in range(NE):
+                P[i, j] = 0.0
+                P[j, i] = 0.0
     max_step = params[P_MAXSTEP]
     # work arrays, allocated once; F is zero off its structural pattern
     F = np.zeros((NE, NE))
     Y = np.empty((NE, NE))
     U = np.empty((NE, 12))
-    W3 = np.empty((4, 3, 3))
+    W3 = np.empty((5, 3, 3))
     wk = np.empty(64)
     nzc = np.empty((NE, NE), np.int64)
     nnz = np.empty(NE, np.int64)
     generic = np.array(
         [1.0, 2.0, 3.0, 1.3, -0.7, 0.4, 0.9, 0.1, 0.2, 0.3, 0.5, 0.2, -0.1]
-        + [0.01, -0.02, 0.03, 0.1, 0.2, -0.3]
+        + [0.01, -0.02, 0.03, 0.1, 0.2, -0.3, 1.1, 0.95]
     )
     generic[6:10] /= math.sqrt(0.95)
     _pattern(generic, params, mode, ne, nzc, nnz)
@@ -839,9 +929,13 @@ def kernel(t, kind, index, gyro, thrust, pos, acc, mag, x0, P0, params):
             for _ in range(nsub):
                 _propagate(
                     xs, P, gyro[cur], thrust[cur], params, h, mode, ne, F, Y, nzc, nnz,
-                    W3[0], W3[1], wk,
+                    W3[0], W3[1], wk, released,
                 )  # fmt: skip
         tc = t[e]
+        if not released and t[e] - t[0] >= params[P_XSTART]:
+            released = True
+            for i in range(12, NE):
+                P[i, i] = prior[i]
         k = kind[e]
         ok = True
         if k == 0:

@@ -155,10 +155,17 @@ class PolynomialThrust:
         v = (np.asarray(voltage, dtype=np.float64) - self.norm.volt_mean) / self.norm.volt_std
         return (a[1] - a[4] * v) / (2.0 * a[3]) if a[3] != 0 else np.full(v.shape, -np.inf)
 
+    def slope(self, pwm, voltage):
+        """``d f_c / d p_mean`` (N per unit of the mean normalised PWM), per sample:
+        ``4 (-a2 + 2 a4 p_mean + a5 volt)``."""
+        a = self.coefficients
+        p, v = self.norm.apply(pwm, voltage)
+        return 4.0 * (-a[1] + 2.0 * a[3] * p.mean(axis=0) + a[4] * v)
+
     def rising(self, pwm, voltage):
-        """Boolean mask: the samples on the rising branch of eq. 34 (thrust grows with PWM)."""
-        p, _ = self.norm.apply(pwm, voltage)
-        return p.mean(axis=0) >= self.vertex(voltage)
+        """Boolean mask: the samples on the rising branch of eq. 34 (thrust grows with PWM).
+        The slope's sign, so also right for ``a4 <= 0`` (no vertex, or a maximum)."""
+        return self.slope(pwm, voltage) > 0.0
 
     def renormalised(self, norm: ThrustNormalisation) -> PolynomialThrust:
         """The same function of PWM (us) and voltage (V), with coefficients for ``norm``.
