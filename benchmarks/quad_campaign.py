@@ -49,39 +49,44 @@ the median over the runs of each run's RMSE after 10 s (one collapsed calibratio
 the RMSE over the runs), and with per-seed calibrations the tables again without the seeds
 whose eq. 34 fit left over 20 % of the hover samples out (:func:`_trusted`).
 
-Measured (Table VI: polynomial thrust, quadratic drag; seeds 1000-1049, held out; 90 s; the
-filters as of this commit, untouched; a loaded 2-core machine, 35-340 s a campaign)::
+Measured (Table VI: polynomial thrust, quadratic drag; seeds 1000-1049, held out; 90 s;
+2-core machine, 41 s ideal, 153 s realistic)::
 
     python benchmarks/quad_campaign.py -n 50 --seed0 1000 --tables VI \
-        --sensor-errors ideal|realistic [--calibration per-seed]
+        --sensor-errors ideal|realistic
 
     N / E after 10 s (m/s)        RMSE over runs      median per run   NEES N / E     v_wz RMSE,NEES
     ideal, bundled calibration
       IEKF                        0.258 / 0.201       0.226 / 0.183    0.63 / 0.58    0.62, 15
       EKF                         0.261 / 0.201       0.225 / 0.195    0.65 / 0.60    0.62, 15
       TEKF                        0.635 / 0.548       0.647 / 0.549    0.67 / 0.67    0.76, 0.85
-    ideal, per-seed calibration (the seed's own quad-calibration flight)
-      IEKF                        0.295 / 0.222       0.206 / 0.184    0.85 / 0.69    0.60, 13
-      EKF                         0.300 / 0.224       0.218 / 0.194    0.89 / 0.72    0.60, 13
-      TEKF                        0.636 / 0.559       0.639 / 0.555    0.69 / 0.70    0.76, 0.84
     realistic (per-seed calibration, same true vehicle), all 50 runs
-      IEKF                        1.451 / 1.938       0.556 / 0.519    28.8 / 50.8    12.0, 2500
-      EKF                         1.247 / 1.599       0.561 / 0.498    19.3 / 28.5    11.9, 2670
-      TEKF                        0.981 / 1.553       0.836 / 0.665    1.19 / 1.24    2.05, 2.6
-    realistic without the 9 seeds whose calibrate eq. 34 fit collapsed (41 runs)
-      IEKF                        0.850 / 0.758       0.531 / 0.501    7.5 / 5.8      2.66, 29
-      EKF                         0.844 / 0.856       0.540 / 0.491    7.1 / 8.0      2.65, 29
-      TEKF                        0.882 / 0.742       0.811 / 0.663    1.15 / 1.01    1.84, 1.9
+      IEKF                        0.637 / 0.378       0.487 / 0.274    3.42 / 1.53    1.19, 10.9
+      EKF                         0.644 / 0.400       0.490 / 0.301    3.50 / 1.77    1.19, 11.0
+      TEKF                        0.870 / 0.675       0.802 / 0.635    1.16 / 0.91    1.01, 1.09
 
-(2 TEKF runs diverged on realistic; IEKF/EKF had 7 runs over 2 m/s.) The per-seed
-calibrations of the 9 seeds 1010, 1011, 1014, 1015, 1027, 1031, 1032, 1039, 1041 left
-1450-5590 of 5610 hover samples out of the eq. 34 fit: their thrust model is useless and the
-IEKF/EKF errors reach several m/s (the vertical wind tens). Which error costs most (IEKF,
-seeds 1000-1003 and 1005, an earlier profile with a per-flight accel bias of N(0, 0.1)):
-removing the IMU biases takes the horizontal RMSE from 0.9-1.7 to 0.25-0.44 m/s (the
-accelerometer part alone: 0.27-0.37), removing the mast offset takes the vertical from
-1.6-2.3 to 0.4-0.9 m/s; the drag form, the thrust factor and the GPS change little on their
-own.
+On realistic vehicles the ordering IEKF <= EKF < TEKF holds (north and east), no run is over
+2 m/s and no calibration collapsed. Before calibrate applied the mast lag (the same command at
+commit b4b07d1), realistic gave IEKF 1.451 / 1.938 (median 0.556 / 0.519, NEES 28.8 / 50.8,
+vertical NEES 2500): on 9 of the 50 seeds the eq. 34 fit against the unshifted truth left
+1450-5590 of 5610 samples below its vertex and the thrust model was useless.
+
+Error budget (IEKF, realistic, tuning seeds 0-15, one error source removed at a time, with
+the calibrate of that moment: lag not applied, eq. 34's curvature dropped when over 5 % of the
+hover fell; RMSE over runs N / E, median N / E): all 0.87 / 0.55 (0.72 / 0.46); no IMU biases
+0.62 / 0.53 (0.51 / 0.36); no accelerometer bias 0.64 / 0.55 (0.46 / 0.38); no gyro bias
+0.78 / 0.60; no anemometer heading error (N(0, 2 deg)) 0.78 / 0.55 (0.55 / 0.43); mast at the
+hover point 0.81 / 0.40 (vertical 2.6 -> 0.73); GPS ideal, airspeed-independent thrust or
+eq. 7 drag form: within 0.05; biases, mast and heading all removed 0.48 / 0.31 (0.31 / 0.24).
+The north error left is systematic per run (a calibration's anemometer heading error turns
+the wind by it, mostly across the 250 deg wind, i.e. north-south; a per-flight accelerometer
+bias shifts the drag), which is why its NEES stays at 3.4.
+
+What the optional states of iekf/ekf gave on the same tuning seeds (lag applied; default
+filter 0.84 / 0.42, NEES 6.0 / 1.8): estimated biases (P0 0.003 rad/s, 0.08 m/s^2, released
+after 10 s) 0.58 / 0.55, NEES 2.7 / 3.4 (north better, east worse: not made the default); a
+drag-scale state (P0 0.1): on an ideal hover whose true drag is the calibrated one it settles
+at 1.6-2.0 (std 0.06) and the wind follows it (east 0.44 -> 0.80 m/s), so it stays off.
 """
 
 from __future__ import annotations
