@@ -107,7 +107,10 @@ TABLES = {
     "VII": ("projection", "quadratic"),
     "VIII": ("polynomial", "linear"),
 }
-FILTERS = ("ekf", "iekf", "tekf")
+FILTERS = ("ekf", "iekf", "iekf-paper", "tekf")
+#: campaign names that are a registered filter with other settings: the paper's IEKF (no
+#: estimated or consider states, the calibration taken as exact) beside the default one
+VARIANTS = {"iekf-paper": ("iekf", {"model": "paper"})}
 DT_GRID = 0.1  # s, the common time grid of the error series
 TRANSIENT = 10.0  # s
 TUNING_SEEDS = (0, 99)  # the seeds the filters' settings were tuned on
@@ -233,10 +236,11 @@ def run_flight(flight, truth, cals, seed, attitude_init="identity", attitude_std
     out = {}
     for table, cal in cals.items():
         for name in FILTERS:
-            mod = importlib.import_module(REG[name])
-            cfg = mod.Config() if gate is None else mod.Config(gate_probability=gate)
+            base, kw = VARIANTS.get(name, (name, {}))
+            mod = importlib.import_module(REG[base])
+            cfg = mod.Config(**kw) if gate is None else mod.Config(gate_probability=gate, **kw)
             prep, sched = _start(
-                mod, name, flight, cal, seg, draw, attitude_init, attitude_std, cfg
+                mod, base, flight, cal, seg, draw, attitude_init, attitude_std, cfg
             )
             res = runner.execute(mod, prep, sched)
             rows = np.unique(sched.index[sched.kind == 0])
@@ -394,24 +398,24 @@ def format_tables(summary) -> str:
         thrust, drag = TABLES[table]
         lines.append(f"Table {table} shape: wind RMSE (m/s), {thrust} thrust, {drag} drag")
         lines.append(
-            f"{'estimator':9} {'wind':5} {'RMSE':>7} {'0-10 s':>7} {'>10 s':>7} "
+            f"{'estimator':10} {'wind':5} {'RMSE':>7} {'0-10 s':>7} {'>10 s':>7} "
             f"{'NEES':>6} {'in 95%':>7}"
         )
         for name in FILTERS:
             s = summary[(table, name)]
             for k, c in enumerate(("v_wx", "v_wy")):
                 lines.append(
-                    f"{name.upper():9} {c:5} {s['rmse'][k]:7.4f} {s['rmse_transient'][k]:7.4f} "
+                    f"{name.upper():10} {c:5} {s['rmse'][k]:7.4f} {s['rmse_transient'][k]:7.4f} "
                     f"{s['rmse_steady'][k]:7.4f} {s['nees'][k]:6.2f} {s['nees_in_band'][k]:7.0%}"
                 )
             lines.append(
-                f"{'':9} {'':5} per-run RMSE after {TRANSIENT:g} s, median N/E "
+                f"{'':10} {'':5} per-run RMSE after {TRANSIENT:g} s, median N/E "
                 f"{s['rmse_run_median'][0]:.3f} / {s['rmse_run_median'][1]:.3f}; runs over "
                 f"2 m/s: {s['runs_over_2']}"
             )
             if "nees_d" in s:
                 lines.append(
-                    f"{name.upper():9} {'v_wz':5} {'':7} {'':7} {s['rmse_d_steady']:7.4f} "
+                    f"{name.upper():10} {'v_wz':5} {'':7} {'':7} {s['rmse_d_steady']:7.4f} "
                     f"{s['nees_d']:6.2f}   (bias {s['bias_d_steady']:+.3f})"
                 )
         s = summary[(table, FILTERS[0])]

@@ -392,3 +392,20 @@ def test_thrust_fit_drops_the_curvature_when_most_of_the_hover_falls():
     model, res, sel, X, rung = _fit_poly_rising(pwm, volt, target(-1.0), norm)
     assert rung == 0 and res.rms < 1e-9
     assert sel.mean() > 0.99
+
+
+def test_accel_bias_sensitivity_is_m_over_the_drag_slope():
+    """calibrate._bias_sensitivity against the slopes of eq. 7's quadratic drag by hand:
+    with v_r = (7, 0, 0) m/s, d|v|v_x/dv_x = 2|v|, d|v|v_y/dv_y = |v|, so a bias b moves v_r
+    by m b / (2 D2x |v|) on x and m b / (D2y |v|) on y."""
+    from windcli.calibrate import BIAS_REFERENCE, _bias_sensitivity
+    from windcli.models.drag import DragModel
+
+    drag = DragModel("quadratic", D2=[0.36, 0.28, 0.35])
+    v = np.tile([7.0, 0.0, 0.0], (50, 1))
+    s = _bias_sensitivity(drag, 7.91, v)
+    b = BIAS_REFERENCE
+    np.testing.assert_allclose(
+        s["dv_r_per_axis"][:2], [7.91 * b / (2 * 0.36 * 7), 7.91 * b / (0.28 * 7)], rtol=1e-5
+    )
+    assert s["at_v_r"] == [7.0, 0.0, 0.0]

@@ -152,9 +152,10 @@ def test_measurement_jacobian_vs_central_differences(name, kind, form):
     np.testing.assert_allclose(H, _fd(z, iekf.NE, 1e-6), rtol=1e-6, atol=1e-7)
 
 
-def _dense_update(name, xh, P, kind, y, fc, p, r_std):
+def _dense_update(name, xh, P, kind, y, fc, p, r_std, consider=()):
     """The textbook Kalman update (dense H from :func:`meas_jacobian`, innovation frame
-    T, Joseph form) and the retraction, in numpy."""
+    T, Joseph form) and the retraction, in numpy; rows ``consider`` of the gain zeroed
+    (Schmidt-Kalman)."""
     mod = MODS[name]
     T = _R(xh) if (kind != 1 and name == "iekf") else np.eye(3)
     H = mod.meas_jacobian(kind, xh, fc, p)
@@ -162,25 +163,30 @@ def _dense_update(name, xh, P, kind, y, fc, p, r_std):
     Rm = T @ np.diag(np.asarray(r_std) ** 2) @ T.T
     S = H @ P @ H.T + Rm
     K = P @ H.T @ np.linalg.inv(S)
+    K[list(consider)] = 0.0
     IKH = np.eye(len(P)) - K @ H
     return mod.retract(xh, K @ z), IKH @ P @ IKH.T + K @ Rm @ K.T, z @ np.linalg.solve(S, z)
 
 
 @pytest.mark.parametrize("name", MODS)
 @pytest.mark.parametrize("kind", [1, 2, 3], ids=iekf.MEASUREMENTS)
-def test_kernel_update_equals_dense_update_with_every_state_active(name, kind):
+@pytest.mark.parametrize("consider", [(), ("accel_bias", "thrust_scale")], ids=["", "consider"])
+def test_kernel_update_equals_dense_update_with_every_state_active(name, kind, consider):
     """The kernel's sparse update (bias and scale columns added to P H^T by hand) against
-    the dense one, with all NE error states carrying covariance."""
+    the dense one, with all NE error states carrying covariance; with consider states, the
+    gain's rows for them zeroed and P still the Joseph form of that gain."""
     from windcli.filters import quadrotor as q
 
-    p = _params("quadratic", MODS[name])
+    cal = read_toml(CAL)
+    p = MODS[name].params_array(cal, MODS[name].Config(consider=consider), (0.183, 0.005, 0.445))
+    cols = [c for g in consider for c in q.CONSIDER_GROUPS[g]]
     xh, _, fc = _random_state(7)
     rng = np.random.default_rng(kind)
     L = rng.normal(0, 0.1, (q.NE, q.NE))
     P = L @ L.T + 0.01 * np.eye(q.NE)
     y = MODS[name].meas_model(kind, xh, fc, p) + rng.normal(0, 0.05, 3)
     r_std = p[[q.P_RPOS, q.P_RACC, q.P_RMAG][kind - 1] :][:3]
-    x_ref, P_ref, nis_ref = _dense_update(name, xh, P, kind, y, fc, p, r_std)
+    x_ref, P_ref, nis_ref = _dense_update(name, xh, P, kind, y, fc, p, r_std, cols)
     xs, Pk = xh.copy(), P.copy()
     W3, U, wk, innov = np.empty((5, 3, 3)), np.empty((q.NE, 12)), np.empty(64), np.empty(3)
     nis, accepted, ok = q._update(xs, Pk, kind, y, fc, p, np.inf, innov, int(p[q.P_MODE]),
@@ -189,6 +195,9 @@ def test_kernel_update_equals_dense_update_with_every_state_active(name, kind):
     assert nis == pytest.approx(nis_ref, rel=1e-9)
     np.testing.assert_allclose(xs, x_ref, atol=1e-12)
     np.testing.assert_allclose(Pk, P_ref, atol=1e-12)
+    if cols:  # not updated, but their covariance with the rest is
+        assert np.all(xs[[c + 1 for c in cols]] == xh[[c + 1 for c in cols]])
+        assert not np.allclose(Pk[cols], P[cols])
 
 
 def test_hover_at_rest_balance():
@@ -254,10 +263,34 @@ def test_hover_gps_nis_inside_chi_square_band(hover):
         assert m["used"] > 0 and 0.1 < m["mean_nis"] < 4.0, (k, m)
 
 
-def test_biases_frozen_by_default(hover):
+def test_paper_model_freezes_the_biases_and_scales():
+    from windcli.sim.scenarios import run
+
+    f = run("quad-hover", seed=0, duration=30).to_flight()
+    est = runner.run("iekf", f, read_toml(CAL), iekf.Config(model="paper"), start=5.0, end=28.0)
+    for c in ("gyro_bias_x", "accel_bias_z", "drag_scale", "thrust_scale"):
+        v = 1.0 if "scale" in c else 0.0
+        assert np.all(est[c] == v) and np.all(est[c + "_std"] == 0.0), c
+
+
+def test_realistic_model_estimates_the_gyro_bias_and_considers_the_rest(hover):
+    """Default (realistic) preset: the gyro bias is estimated (moves, std below its P0 of
+    0.003 rad/s); the accelerometer bias and the scales are consider states: held at their
+    values, with their P0 std (+ random walk) carried from extra_states_start on."""
     _, est, _ = hover
-    for c in ("gyro_bias_x", "accel_bias_z"):
-        assert np.all(est[c] == 0.0) and np.all(est[c + "_std"] == 0.0)
+    cfg = iekf.Config()
+    assert cfg.consider == ("accel_bias", "drag_scale", "thrust_scale") and not cfg.freeze_biases
+    late = est["t"] > est["t"][0] + cfg.extra_states_start + 1.0
+    assert np.ptp(est["gyro_bias_x"][late]) > 0.0
+    assert 0.0 < est["gyro_bias_z_std"][late][-1] < 0.003
+    held = (("accel_bias_x", 0.0, 0.09), ("drag_scale", 1.0, 0.05), ("thrust_scale", 1.0, 0.03))
+    for c, v, s0 in held:
+        assert np.all(est[c] == v), c
+        assert np.all(est[c + "_std"][late] >= s0 * 0.999), c
+    with pytest.raises(ValueError, match="consider"):
+        iekf.params_array(read_toml(CAL), iekf.Config(consider=("wind",)))
+    with pytest.raises(runner.FilterError, match="model"):
+        iekf.Config(model="ideal")
 
 
 def test_missing_stream_raises():

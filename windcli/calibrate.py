@@ -152,6 +152,14 @@ class Calibration:
                 f"{a['horizontal_p5_p95'][1]:.1f} m/s (5-95 %, max {a['horizontal_max']:.1f}), "
                 f"|vertical| <= {a['vertical_abs_p95']:.1f} m/s (95 %)"
             )
+        sb = val.get("accel_bias_sensitivity")
+        if sb:
+            dv = sb["dv_r_per_axis"]
+            lines.append(
+                f"an accelerometer bias of {sb['bias']:g} m/s^2 that this hover did not have "
+                f"(another power-up) moves the wind by {dv[0]:.2f} / {dv[1]:.2f} / {dv[2]:.2f} "
+                "m/s (body x / y / z) at this hover's air-relative velocity"
+            )
         if isinstance(self.thrust, ProjectionThrust):
             lines.append("thrust   projection model (eq. 33), no coefficients")
         if self.tilt_map is not None:
@@ -619,6 +627,7 @@ def calibrate(
     vh = np.hypot(v_r[use, 0], v_r[use, 1])
     lo, hi = np.percentile(vh, [5, 95])
     validation = _validation(fits, cv_sets, v_r[use], thrust_target if pwm is not None else None)
+    validation["accel_bias_sensitivity"] = _bias_sensitivity(drag_model, mass, v_r[use])
     spans = validation["airspeed"]["span_xy"]
     if min(spans) < MIN_SEPARABLE_RANGE and not allow_narrow:
         ax = "xy"[int(np.argmin(spans))]
@@ -706,6 +715,37 @@ def calibrate(
     if plot_dir is not None:
         plot_calibration(cal, plot_dir)
     return cal
+
+
+#: the accelerometer bias change of :func:`_bias_sensitivity`, m/s^2: a MEMS accelerometer's
+#: repeatability from one power-up (and temperature) to the next, after its calibration
+BIAS_REFERENCE = 0.05
+
+
+def _bias_sensitivity(drag: DragModel, mass: float, v_r: np.ndarray) -> dict:
+    """How far an accelerometer bias the calibration cannot know moves the wind.
+
+    The filters find the air-relative velocity from the drag the accelerometer measures
+    (eq. 5): a bias ``db`` (body) is read as ``m db`` of drag, i.e. ``dv_r = m J^-1 db`` with
+    ``J = d f_d / d v_r`` at the hover's median ``v_r``. The calibration hover's own bias is
+    in ``d0``; a test flight's (another power-up) is not, hence this figure per
+    :data:`BIAS_REFERENCE` m/s^2 on each body axis alone (m/s)."""
+    v0 = np.median(v_r, axis=0)
+    J = np.empty((3, 3))
+    for j in range(3):  # central differences of the fitted drag (any form)
+        e = np.zeros(3)
+        e[j] = 1e-3
+        J[:, j] = (drag.force(v0 + e) - drag.force(v0 - e)) / 2e-3
+    try:
+        S = mass * np.linalg.inv(J) * BIAS_REFERENCE
+    except np.linalg.LinAlgError:
+        return {}
+    return {
+        "bias": BIAS_REFERENCE,
+        "at_v_r": [float(x) for x in v0],
+        "dv_r_per_axis": [float(np.linalg.norm(S[:, j])) for j in range(3)],
+        "units": "m/s of air-relative velocity for a bias of `bias` m/s^2 on body x, y, z",
+    }
 
 
 def _validation(fits: dict, cv_sets: dict, v_r: np.ndarray, thrust_target) -> dict:

@@ -123,7 +123,15 @@ P_QPOS, P_QVEL, P_QGYRO, P_QWIND, P_QBW, P_QBA = 32, 33, 34, 35, 36, 37
 P_RPOS, P_RACC, P_RMAG = 38, 41, 44
 P_GATE, P_B, P_MAXSTEP, P_MODE, P_WIND_IN_VR, P_GATE_RECOVER = 47, 50, 53, 54, 55, 56
 P_GATE_START, P_QDS, P_QTS, P_XSTART = 57, 58, 59, 60
-N_PARAMS = 61
+P_CONSIDER = 61  # 8 flags: error states 12-19 kept as consider states (no gain)
+N_PARAMS = 69
+#: the groups of Config.consider and their error columns
+CONSIDER_GROUPS = {
+    "gyro_bias": (12, 13, 14),
+    "accel_bias": (15, 16, 17),
+    "drag_scale": (18,),
+    "thrust_scale": (19,),
+}
 
 
 @dataclass
@@ -169,8 +177,12 @@ class Config:
     mag_reference : tuple or None
         NED field (any units, only the direction is used); None = first mag sample rotated by
         the initial attitude.
+    model : str
+        ``"realistic"`` (default) or ``"paper"``: fills every setting left at None
+        (:data:`QUAD_PRESETS`).
     freeze_biases : bool
-        Keep the biases at ``gyro_bias``/``accel_bias`` (no covariance); default True (hover).
+        Keep the biases at ``gyro_bias``/``accel_bias`` (no covariance); True in the paper
+        preset (hover), False in the realistic one.
     gyro_bias, accel_bias : tuple
         Initial (or frozen) biases, body.
     p0_std : tuple
@@ -205,6 +217,13 @@ class Config:
         not the drag, move it (see the note in benchmarks/quad_campaign.py).
     q_drag_scale, q_thrust_scale : float
         Their random walks, 1/sqrt(s).
+    consider : tuple of str
+        Groups among ``gyro_bias``, ``accel_bias``, ``drag_scale``, ``thrust_scale`` kept as
+        consider states (Schmidt-Kalman): never updated (zero gain; the Joseph form keeps the
+        covariance exact for that gain), but their P0 and random walk carried with their
+        cross-covariances, so the wind's std includes what an unknown bias or scale of that
+        size does to it. For parameters the hover cannot observe: estimated, they follow the
+        model's other errors instead (see ``drag_scale_std``).
     extra_states_start : float
         The biases and scales carry no covariance for the first seconds of the run (s);
         then they get their P0 variance. They are nearly unobservable at hover, and the
@@ -218,29 +237,65 @@ class Config:
     q_gyro: float = 0.005
     q_wind: float = 1.5
     wind_noise_in_vr: bool = True
-    q_gyro_bias: float = 1e-4
-    q_accel_bias: float = 1e-3
+    q_gyro_bias: float | None = None
+    q_accel_bias: float | None = None
     gps_pos_std: tuple[float, float, float] = (0.15, 0.15, 0.3)
     accel_std: tuple[float, float, float] = (0.3, 0.3, 0.3)
     mag_std: float = 0.01
     accel_every: int = 1
     use_mag: bool = True
     mag_reference: tuple[float, float, float] | None = None
-    freeze_biases: bool = True
+    freeze_biases: bool | None = None
     gyro_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
     accel_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    p0_std: tuple[float, ...] = (1.0, 1.0, 0.05, 1.0, 0.01, 0.1)
+    p0_std: tuple[float, ...] | None = None
     wind0: tuple[float, float, float] = (0.0, 0.0, 0.0)
     A: tuple[float, ...] = (0.0,) * 9
     gate_probability: float = 1e-6
     gate_start: float = 10.0
     gate_recover: float = 1.0
     max_step: float = 0.05
-    drag_scale_std: float = 0.0
+    drag_scale_std: float | None = None
     extra_states_start: float = 10.0
-    thrust_scale_std: float = 0.0
+    consider: tuple[str, ...] | None = None
+    thrust_scale_std: float | None = None
     q_drag_scale: float = 0.0
     q_thrust_scale: float = 0.0
+    model: str = "realistic"
+
+    def __post_init__(self):
+        if self.model not in QUAD_PRESETS:
+            raise FilterError(f"model must be one of {', '.join(QUAD_PRESETS)}, not {self.model!r}")
+        for k, v in QUAD_PRESETS[self.model].items():
+            if getattr(self, k) is None:
+                setattr(self, k, v)
+
+
+#: ``model = "paper"``: paper 001's filter (biases frozen at the config values, Section
+#: III-C; the calibrated drag and thrust taken as exact). ``model = "realistic"``
+#: (default): the gyro bias estimated (observable through the magnetometer and the
+#: dynamics); the accelerometer bias and the drag and thrust scales as consider states
+#: (:attr:`Config.consider`: not estimated, as the hover cannot observe them, but their
+#: uncertainty carried into the wind's std). Their sizes: a MEMS accelerometer's
+#: power-up-to-power-up bias and its drift plus the d0 error of a calibration whose
+#: anemometer heading is 2 deg off (0.06 m/s^2 per axis at 7 m/s, calibrate's
+#: ``accel_bias_sensitivity``): 0.09 m/s^2; drag 5 % (the calibrated form at another wind
+#: speed); thrust 3 % (the airspeed-dependent thrust of translational lift at 7 m/s, which
+#: eq. 34 fitted at hover cannot follow). Tuning seeds 0-15 of the realistic quad profile
+#: (see benchmarks/quad_campaign.py for the held-out figures).
+QUAD_PRESETS: dict[str, dict] = {
+    "paper": {
+        "freeze_biases": True, "p0_std": (1.0, 1.0, 0.05, 1.0, 0.01, 0.1),
+        "q_gyro_bias": 1e-4, "q_accel_bias": 1e-3, "consider": (),
+        "drag_scale_std": 0.0, "thrust_scale_std": 0.0,
+    },
+    "realistic": {
+        "freeze_biases": False, "p0_std": (1.0, 1.0, 0.05, 1.0, 0.003, 0.09),
+        "q_gyro_bias": 1e-4, "q_accel_bias": 2e-3,
+        "consider": ("accel_bias", "drag_scale", "thrust_scale"),
+        "drag_scale_std": 0.05, "thrust_scale_std": 0.03,
+    },
+}  # fmt: skip
 
 
 def needs(calibration) -> tuple[str, ...]:
@@ -287,6 +342,13 @@ def params_array(calibration, config: Config, b_ref=(0.0, 0.0, 1.0), mode=MODE_I
     p[P_GATE_RECOVER] = config.gate_recover
     p[P_GATE_START] = config.gate_start
     p[P_XSTART] = config.extra_states_start
+    for group in config.consider:
+        if group not in CONSIDER_GROUPS:
+            raise ValueError(
+                f"consider: unknown state group {group!r}; known: {', '.join(CONSIDER_GROUPS)}"
+            )
+        for c in CONSIDER_GROUPS[group]:
+            p[P_CONSIDER + c - 12] = 1.0
     return p
 
 
@@ -823,6 +885,9 @@ def _update(xs, P, k, y, fc, p, gate, innov_out, mode, ne, W3, U, wk):
     for i in range(ne):
         for j in range(3):
             K[i, j] = PHt[i, 0] * Sinv[0, j] + PHt[i, 1] * Sinv[1, j] + PHt[i, 2] * Sinv[2, j]
+    for i in range(12, ne):  # consider states (Schmidt): no gain; the Joseph form below
+        if p[P_CONSIDER + i - 12] != 0.0:  # stays exact for this sub-optimal gain
+            K[i, 0] = K[i, 1] = K[i, 2] = 0.0
     for i in range(ne):
         for j in range(3):
             Yh[i, j] = PHt[i, j] - (K[i, 0] * HPH[0, j] + K[i, 1] * HPH[1, j] + K[i, 2] * HPH[2, j])
