@@ -50,26 +50,33 @@ the RMSE over the runs), and with per-seed calibrations the tables again without
 whose eq. 34 fit left over 20 % of the hover samples out (:func:`_trusted`).
 
 Measured (Table VI: polynomial thrust, quadratic drag; seeds 1000-1049, held out; 90 s;
-2-core machine, 41 s ideal, 153 s realistic)::
+2-core machine, 50 s ideal, 91 s realistic; ``iekf`` and ``ekf`` with their default
+``model = "realistic"``, ``iekf-paper`` the paper's filter on the same runs)::
 
     python benchmarks/quad_campaign.py -n 50 --seed0 1000 --tables VI \
         --sensor-errors ideal|realistic
 
     N / E after 10 s (m/s)        RMSE over runs      median per run   NEES N / E     v_wz RMSE,NEES
     ideal, bundled calibration
-      IEKF                        0.258 / 0.201       0.226 / 0.183    0.63 / 0.58    0.62, 15
-      EKF                         0.261 / 0.201       0.225 / 0.195    0.65 / 0.60    0.62, 15
+      IEKF                        0.249 / 0.178       0.215 / 0.173    0.25 / 0.23    0.59, 1.71
+      EKF                         0.253 / 0.180       0.219 / 0.179    0.26 / 0.25    0.59, 1.71
+      IEKF-PAPER                  0.258 / 0.201       0.226 / 0.183    0.63 / 0.58    0.62, 15.2
       TEKF                        0.635 / 0.548       0.647 / 0.549    0.67 / 0.67    0.76, 0.85
     realistic (per-seed calibration, same true vehicle), all 50 runs
-      IEKF                        0.637 / 0.378       0.487 / 0.274    3.42 / 1.53    1.19, 10.9
-      EKF                         0.644 / 0.400       0.490 / 0.301    3.50 / 1.77    1.19, 11.0
+      IEKF                        0.625 / 0.401       0.502 / 0.347    1.36 / 0.76    1.12, 0.77
+      EKF                         0.634 / 0.418       0.502 / 0.350    1.40 / 0.83    1.12, 0.77
+      IEKF-PAPER                  0.637 / 0.378       0.487 / 0.274    3.42 / 1.53    1.19, 10.9
       TEKF                        0.870 / 0.675       0.802 / 0.635    1.16 / 0.91    1.01, 1.09
 
 On realistic vehicles the ordering IEKF <= EKF < TEKF holds (north and east), no run is over
-2 m/s and no calibration collapsed. Before calibrate applied the mast lag (the same command at
-commit b4b07d1), realistic gave IEKF 1.451 / 1.938 (median 0.556 / 0.519, NEES 28.8 / 50.8,
-vertical NEES 2500): on 9 of the 50 seeds the eq. 34 fit against the unshifted truth left
-1450-5590 of 5610 samples below its vertex and the thrust model was useless.
+2 m/s and no calibration collapsed; the default's NEES is inside 0.5-2 (the paper's filter is
+overconfident, north 3.4, vertical 11) at the same RMSE. On ideal vehicles the default is
+conservative (NEES 0.25: its consider states stand for biases and scale errors the ideal
+simulator does not have). The north error is what is left above 0.45 m/s (below). Before
+calibrate applied the mast lag (the same command at commit b4b07d1), realistic gave IEKF
+1.451 / 1.938 (median 0.556 / 0.519, NEES 28.8 / 50.8, vertical NEES 2500): on 9 of the 50
+seeds the eq. 34 fit against the unshifted truth left 1450-5590 of 5610 samples below its
+vertex and the thrust model was useless.
 
 Error budget (IEKF, realistic, tuning seeds 0-15, one error source removed at a time, with
 the calibrate of that moment: lag not applied, eq. 34's curvature dropped when over 5 % of the
@@ -82,11 +89,14 @@ The north error left is systematic per run (a calibration's anemometer heading e
 the wind by it, mostly across the 250 deg wind, i.e. north-south; a per-flight accelerometer
 bias shifts the drag), which is why its NEES stays at 3.4.
 
-What the optional states of iekf/ekf gave on the same tuning seeds (lag applied; default
-filter 0.84 / 0.42, NEES 6.0 / 1.8): estimated biases (P0 0.003 rad/s, 0.08 m/s^2, released
-after 10 s) 0.58 / 0.55, NEES 2.7 / 3.4 (north better, east worse: not made the default); a
-drag-scale state (P0 0.1): on an ideal hover whose true drag is the calibrated one it settles
-at 1.6-2.0 (std 0.06) and the wind follows it (east 0.44 -> 0.80 m/s), so it stays off.
+How the realistic preset was chosen (IEKF, realistic, tuning seeds 16-63, lag applied; N / E
+RMSE, NEES N / E, vertical NEES): paper 0.707 / 0.373, 4.30 / 1.58, 11.4; drag and thrust
+scales considered 0.706 / 0.371, 3.83 / 0.98, 1.0; + gyro bias estimated and accelerometer
+bias considered with P0 0.06 m/s^2 0.648 / 0.363, 2.06 / 0.77, 0.9; the same with 0.09 m/s^2
+(the default) 0.663 / 0.397, 1.57 / 0.78, 0.8. On seeds 0-15, estimating the accelerometer
+bias instead of considering it moved it with the model's other errors (east 0.42 -> 0.55
+m/s), and an estimated drag scale settled at 1.6-2.0 on an ideal hover whose true scale is 1
+(seed 0, std 0.06; east 0.44 -> 0.80 m/s): hence consider states.
 """
 
 from __future__ import annotations

@@ -524,19 +524,28 @@ def test_cli_against_onboard_on_a_real_tlog(tmp_path):
     assert row["n_mean_error"] == pytest.approx(1.0, abs=1e-6)
 
 
-def test_iekf_vertical_wind_is_compared_but_marked_unreliable(tmp_path):
-    """iekf / ekf write wind_d with a std that does not cover its thrust-model error (NEES
-    11-15 on simulated hovers, benchmarks/quad_campaign.py): the estimates say so in their
-    attrs and compare prints it beside the figures; the TEKF's is not marked."""
+def test_paper_iekf_vertical_wind_is_compared_but_marked_unreliable(tmp_path):
+    """With model = paper, iekf / ekf write wind_d with a std that leaves out the thrust
+    model's error (vertical NEES 11-15 on simulated hovers, benchmarks/quad_campaign.py):
+    the estimates say so in their attrs and compare prints it beside the figures; the
+    default (realistic) iekf carries a thrust-scale uncertainty and is not marked, nor is
+    the TEKF."""
     from windcli.estimate import estimate
+    from windcli.filters import iekf
 
+    cal = ROOT / "calibration" / "sk8_paper.toml"
     out = tmp_path / "iekf"
-    estimate(HOVER, ROOT / "calibration" / "sk8_paper.toml", ["iekf", "tekf"], out=out)
+    estimate(HOVER, cal, ["iekf", "tekf"], out=out)
+    paper = tmp_path / "paper"
+    estimate(HOVER, cal, ["iekf"], out=paper, configs={"iekf": iekf.Config(model="paper")})
     r = run(out, "--truth", TRUTH_PARQUET, "--skip-transient", 10, "--json")
     assert r.exit_code == 0, r.output
     rows = {e["estimator"]: e for e in json.loads(r.stdout)["estimators"]}
     assert rows["iekf"]["vertical"] and rows["tekf"]["vertical"]
-    assert any("marked unreliable" in n for n in rows["iekf"]["notes"])
-    assert not any("marked unreliable" in n for n in rows["tekf"]["notes"])
-    r = run(out, "--truth", TRUTH_PARQUET, "--skip-transient", 10)
+    for name in ("iekf", "tekf"):
+        assert not any("marked unreliable" in n for n in rows[name]["notes"]), name
+    r = run(paper, "--truth", TRUTH_PARQUET, "--skip-transient", 10, "--json")
+    e = json.loads(r.stdout)["estimators"][0]
+    assert e["vertical"] and any("marked unreliable" in n for n in e["notes"])
+    r = run(paper, "--truth", TRUTH_PARQUET, "--skip-transient", 10)
     assert "marked unreliable" in r.output

@@ -87,15 +87,18 @@ from windcli.models.thrust import G, PolynomialThrust  # noqa: F401 (G: the mode
 
 MODE_INVARIANT, MODE_MULTIPLICATIVE = 0, 1
 
-#: why ``wind_d`` is written but marked unreliable (``attrs["vertical"]``; ``compare`` says so
-#: beside its figures): the vertical air-relative velocity is found from the thrust model and
-#: the vertical drag, whose slope at hover is small, so a 1 % thrust error is ~0.3 m/s of
-#: vertical wind, and nothing at hover separates the two (a thrust-scale state converges to
-#: anything); its std does not cover that (Monte Carlo, benchmarks/quad_campaign.py)
+#: why ``wind_d`` is marked unreliable (``attrs["vertical"]``; ``compare`` says so beside its
+#: figures) when the thrust's uncertainty is not carried (``thrust_scale_std = 0``, the paper
+#: preset): the vertical air-relative velocity is found from the thrust model and the
+#: vertical drag, whose slope at hover is small, so a 1 % thrust error is ~0.3 m/s of vertical
+#: wind, and nothing at hover separates the two. With the realistic preset's 3 % consider
+#: thrust scale the std covers it (held-out seeds 1000-1049, benchmarks/quad_campaign.py:
+#: vertical NEES 0.77 realistic, 1.71 ideal; the paper preset 10.9 and 15.2)
 VERTICAL_NOTE = (
-    "the vertical wind is not a measurement: it rests on the thrust model, whose error it "
-    "cannot tell from a vertical wind at hover (its NEES on simulated hovers is 13-20 with "
-    "the filter's own thrust model and above 100 with a realistic vehicle)"
+    "the vertical wind is not a measurement here: it rests on the thrust model, whose error "
+    "it cannot tell from a vertical wind at hover, and this filter's std leaves that error "
+    "out (thrust_scale_std = 0; vertical NEES 11-15 on simulated hovers); the default "
+    "model = realistic carries it"
 )
 
 NEEDS = ("imu", "gps", "mag")
@@ -281,8 +284,10 @@ class Config:
 #: anemometer heading is 2 deg off (0.06 m/s^2 per axis at 7 m/s, calibrate's
 #: ``accel_bias_sensitivity``): 0.09 m/s^2; drag 5 % (the calibrated form at another wind
 #: speed); thrust 3 % (the airspeed-dependent thrust of translational lift at 7 m/s, which
-#: eq. 34 fitted at hover cannot follow). Tuning seeds 0-15 of the realistic quad profile
-#: (see benchmarks/quad_campaign.py for the held-out figures).
+#: eq. 34 fitted at hover cannot follow). Chosen on tuning seeds 0-63 of the realistic quad
+#: profile; held-out seeds 1000-1049 (benchmarks/quad_campaign.py): north / east RMSE 0.625 /
+#: 0.401 m/s, NEES 1.36 / 0.76, vertical NEES 0.77 (the paper preset 0.637 / 0.378, NEES
+#: 3.42 / 1.53, vertical 10.9); ideal vehicles 0.249 / 0.178, NEES 0.25 (conservative).
 QUAD_PRESETS: dict[str, dict] = {
     "paper": {
         "freeze_biases": True, "p0_std": (1.0, 1.0, 0.05, 1.0, 0.01, 0.1),
@@ -402,7 +407,9 @@ def prepare(flight, calibration, config: Config, mode: int) -> Prepared:
         if all(f"vel_{a}" in gps for a in "ned")
         else None,
         "mode": int(mode),
-        "attrs": {"vertical": "unreliable", "vertical_note": VERTICAL_NOTE},
+        "attrs": {"vertical": "unreliable", "vertical_note": VERTICAL_NOTE}
+        if not config.thrust_scale_std
+        else {},
     }
     prep = Prepared(
         {"t": t, "gyro": gyro, "thrust": fc}, meas, np.zeros(NX), np.eye(NE), np.zeros(N_PARAMS)
