@@ -298,7 +298,14 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         runner.run(name, flight, cal, end=flight["imu"].t[0] + 2.0)
         print(f"{name}: first call (numba compile or cache load) {time.perf_counter() - t0:.2f} s")
-        icfg = mod.Config()
+        # the default (realistic) preset: 20 error states once extra_states_start has passed
+        t0 = time.perf_counter()
+        runner.run(name, flight, cal, mod.Config())
+        t_real = time.perf_counter() - t0
+        print(f"{name} (model realistic, the default): runner.run {t_real:.3f} s "
+              f"({dur / t_real:,.0f}x real time)")  # fmt: skip
+        # the paper preset (frozen biases, 12 error states): what the numpy baseline runs
+        icfg = mod.Config(model="paper")
         t0 = time.perf_counter()
         iprep = mod.prepare(flight, cal, icfg)
         t_prep = time.perf_counter() - t0
@@ -312,7 +319,8 @@ def main(argv=None) -> int:
         t_kernel = time.perf_counter() - t0
         assert iout["status"][0] == 0
         print(
-            f"{name}: {len(isched)} events ({len(iprep.inputs['t'])} IMU samples); prepare "
+            f"{name} (model paper): {len(isched)} events ({len(iprep.inputs['t'])} IMU "
+            "samples); prepare "
             f"{t_prep:.3f} s, kernel {t_kernel:.3f} s ({dur / t_kernel:,.0f}x real time)"
         )
         tb = isched.t[0] + a.baseline_seconds / 4  # numpy is slow here: a quarter of the slice

@@ -119,7 +119,10 @@ def reader_options(f):
         click.option(
             "--columns",
             type=click.Path(exists=True, dir_okay=False),
-            help="Tower/TriSonica CSV: TOML file mapping this file's column names to windcli's.",
+            help=(
+                "Tower/TriSonica/flight CSV: TOML file mapping this file's column names to "
+                "windcli's (flight CSV: windcli ingest --columns-template prints one)."
+            ),
         ),
         click.option(
             "--rate",
@@ -169,8 +172,25 @@ def main():
     """
 
 
+def _columns_template(ctx, param, value):
+    if not value or ctx.resilient_parsing:
+        return
+    from windcli.io.flight_csv import template
+
+    click.echo(template(), nl=False)
+    ctx.exit(0)
+
+
 @main.command()
 @click.argument("logs", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option(
+    "--columns-template",
+    is_flag=True,
+    is_eager=True,
+    expose_value=False,
+    callback=_columns_template,
+    help="Print a commented column mapping for --format flight-csv --columns, and exit.",
+)
 @click.option(
     "-o",
     "--out",
@@ -196,6 +216,9 @@ def ingest(logs, out_dir, force, fmt, **kw):
       windcli ingest 09_05_13__14_38_13.log --aircraft 4
       windcli ingest anemo.txt --format trisonica --bearing 90
       windcli ingest tower.csv --height 30 --columns tower_columns.toml
+      windcli ingest airdata_export.csv                # AirData / DJI CSV: recognised
+      windcli ingest --columns-template > my_csv.toml  # any other CSV flight record:
+      windcli ingest flight.csv --format flight-csv --columns my_csv.toml
     """
     from windcli.ingest import format_summary
     from windcli.ingest import ingest as do_ingest

@@ -39,6 +39,7 @@ READERS: dict[str, str] = {
     "paparazzi-csv": "windcli.io.paparazzi_csv",
     "trisonica": "windcli.io.trisonica",
     "tower": "windcli.io.tower",
+    "flight-csv": "windcli.io.flight_csv",
 }
 
 HEAD_BYTES = 65536
@@ -78,8 +79,9 @@ def detect(path: str | os.PathLike) -> str:
     if not scores:
         raise LogError(
             path,
-            "unknown format (not DataFlash, ULog, tlog, Paparazzi, TriSonica or tower CSV "
-            "content); name it with --format",
+            "unknown format (not DataFlash, ULog, tlog, Paparazzi, TriSonica, tower CSV or a "
+            "known flight CSV); name it with --format (any CSV flight record: --format "
+            "flight-csv --columns FILE.toml, see windcli ingest --columns-template)",
         )
     return max(scores)[1]
 
