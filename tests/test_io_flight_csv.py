@@ -265,3 +265,31 @@ def test_estimate_on_an_airdata_export_runs_what_it_can(tmp_path, source):
     assert r.exit_code in (0, 2), r.output
     if r.exit_code == 2:
         assert len([ln for ln in r.output.splitlines() if ln.startswith("windcli: error")]) == 1
+
+
+def test_estimate_without_altitude_runs_what_it_can(tmp_path, source):
+    """An AirData export without its altitude columns: the filters that need the GPS height
+    are refused by name (exit 2, one line), the static map runs; never exit 3."""
+    import csv
+
+    from windcli.calibrate import calibrate, write_toml
+
+    p = _airdata(tmp_path / "full.csv", source)
+    rows = list(csv.reader(p.open()))
+    drop = [i for i, h in enumerate(rows[0]) if h.startswith(("altitude_", "height_"))]
+    q = tmp_path / "noalt.csv"
+    with q.open("w", newline="") as fh:
+        csv.writer(fh).writerows([[x for i, x in enumerate(r) if i not in drop] for r in rows])
+    cal = calibrate(ROOT / "sample_logs" / "quad_calibration.bin",
+                    ROOT / "sample_logs" / "quad_calibration_trisonica.txt", 7.91,
+                    thrust="projection", clock_offset=0.8)  # fmt: skip
+    toml = write_toml(cal, tmp_path / "proj.toml")
+    run = CliRunner().invoke
+    r = run(main, ["estimate", str(q), "--calibration", str(toml), "-o", str(tmp_path / "e")])
+    assert r.exit_code == 0, r.output
+    assert "static:" in r.output and "no GPS height" in r.output
+    r = run(main, ["estimate", str(q), "--calibration", str(toml), "--filter", "tekf",
+                   "-o", str(tmp_path / "e2")])  # fmt: skip
+    assert r.exit_code == 2, r.output
+    assert "gps (no alt)" in r.output and "static" in r.output
+    assert len(r.output.strip().splitlines()) == 1

@@ -181,7 +181,12 @@ def airborne_segment(flight: Flight, margin: float = 3.0) -> tuple[float, float]
     if "gps" not in flight:
         return None
     g = flight["gps"]
-    h = -np.asarray(g["pos_d"], float) if "pos_d" in g else np.asarray(g["alt"], float)
+    if "pos_d" in g:
+        h = -np.asarray(g["pos_d"], float)
+    elif "alt" in g:
+        h = np.asarray(g["alt"], float)
+    else:  # a record without any height (a CSV export with lat/lon only)
+        return None
     ok = np.isfinite(h)
     if ok.sum() < 2:
         return None
@@ -262,7 +267,7 @@ def estimate(
                 if vehicle(name) not in kinds:
                     continue
                 mod = importlib.import_module(path)
-                miss = [x for x in runner.needs(mod, cal) if x not in flight]
+                miss = [w for w in (runner.lacking(flight, x) for x in runner.needs(mod, cal)) if w]
                 if miss:
                     lacks.append(f"{name} needs {'+'.join(miss)}")
                 elif name == "static":

@@ -188,14 +188,44 @@ def _module(name: str):
     return importlib.import_module(FILTERS[name])
 
 
+#: the columns a needed stream must have (any one alternative, all of its columns): a
+#: stream without them (a CSV record without altitude, an IMU without accelerometers) does
+#: not satisfy a filter's NEEDS, so the filter is refused by name instead of failing inside
+REQUIRED_COLUMNS: dict[str, tuple[tuple[str, ...], ...]] = {
+    "gps": (("lat", "lon", "alt"), ("pos_n", "pos_e", "pos_d")),
+    "imu": (tuple(f"{k}_{a}" for k in ("gyro", "accel") for a in "xyz"),),
+    "attitude": (("roll", "pitch", "yaw"),),
+    "mag": (("mag_x", "mag_y", "mag_z"),),
+    "battery": (("voltage",),),
+    "motors": (("pwm_1",),),
+    "airspeed": (("airspeed",),),
+    "air_angles": (("alpha", "beta"),),
+}
+
+
+def lacking(flight: Flight, stream: str) -> str | None:
+    """Why ``flight`` cannot give ``stream`` to a filter (absent, or missing columns), or
+    None when it can."""
+    if stream not in flight:
+        return stream
+    alts = REQUIRED_COLUMNS.get(stream)
+    if not alts:
+        return None
+    cols = flight[stream].columns
+    if any(all(c in cols for c in alt) for alt in alts):
+        return None
+    miss = [c for c in alts[0] if c not in cols]
+    return f"{stream} (no {', '.join(miss)})"
+
+
 def working_filters(flight: Flight, calibration=None) -> list[str]:
-    """Filters whose NEEDS the flight satisfies."""
+    """Filters whose NEEDS the flight satisfies (streams and their columns)."""
     from windcli.filters import FILTERS
 
     out = []
     for name in FILTERS:
         mod = importlib.import_module(FILTERS[name])
-        if all(s in flight for s in needs(mod, calibration)):
+        if all(lacking(flight, s) is None for s in needs(mod, calibration)):
             out.append(name)
     return out
 
@@ -209,7 +239,7 @@ def needs(mod, calibration=None) -> tuple[str, ...]:
 
 def check_needs(mod, flight: Flight, calibration=None) -> None:
     """Raise :class:`FilterError` naming the missing streams and the filters that would work."""
-    missing = [s for s in needs(mod, calibration) if s not in flight]
+    missing = [w for w in (lacking(flight, s) for s in needs(mod, calibration)) if w]
     if missing:
         ok = [f for f in working_filters(flight, calibration) if f != mod.NAME]
         alt = ", ".join(ok) if ok else "none (the flight lacks the streams of every filter)"
