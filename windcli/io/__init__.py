@@ -40,7 +40,13 @@ READERS: dict[str, str] = {
     "trisonica": "windcli.io.trisonica",
     "tower": "windcli.io.tower",
     "flight-csv": "windcli.io.flight_csv",
+    "rosbag": "windcli.io.rosbag",
+    "rostopic-csv": "windcli.io.rostopic_csv",
 }
+
+#: formats whose input may be a folder (a ROS 2 bag, a folder of rostopic CSV exports); their
+#: ``detect`` gets ``head = b""`` for a folder, and their ``read`` sets ``meta.source_sha256``
+FOLDER_FORMATS = ("rosbag", "rostopic-csv")
 
 HEAD_BYTES = 65536
 
@@ -56,6 +62,8 @@ def _check_file(path: Path) -> bytes:
     if not path.exists():
         raise LogError(path, "no such file")
     if path.is_dir():
+        if any(reader_module(f).detect(path, b"") > 0 for f in FOLDER_FORMATS):
+            return b""
         raise LogError(path, "is a folder, not a log file")
     try:
         with open(path, "rb") as f:
@@ -72,7 +80,7 @@ def detect(path: str | os.PathLike) -> str:
     path = Path(path)
     head = _check_file(path)
     scores = []
-    for fmt in READERS:
+    for fmt in FOLDER_FORMATS if path.is_dir() else READERS:
         score = reader_module(fmt).detect(path, head)
         if score > 0:
             scores.append((score, fmt))
@@ -126,6 +134,8 @@ def read(
     path = Path(path)
     _check_file(path)
     fmt = format or detect(path)
+    if path.is_dir() and fmt not in FOLDER_FORMATS:
+        raise LogError(path, "is a folder, not a log file")
     mod = reader_module(fmt)
     params = inspect.signature(mod.read).parameters
     takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
@@ -141,7 +151,8 @@ def read(
     except Exception as e:  # one line for the user; ReaderBug so that tests can tell
         raise ReaderBug(path, fmt, e) from e
     flight.meta.source_path = str(path.resolve())
-    flight.meta.source_sha256 = sha256_file(path)
+    if path.is_file():
+        flight.meta.source_sha256 = sha256_file(path)
     flight.meta.format = fmt
     if accepted:
         flight.meta.info.setdefault("reader_options", {}).update(
