@@ -172,9 +172,18 @@ def _read_truth_parquet(path: Path) -> Flight:
 
 
 def read_truth(
-    path: str | os.PathLike | Flight, truth_format: str = "auto", height: float | None = None
+    path: str | os.PathLike | Flight,
+    truth_format: str = "auto",
+    height: float | None = None,
+    mount_deg=(0.0, 0.0, 0.0),
+    lever_arm=(0.0, 0.0, 0.0),
 ) -> Flight:
     """The truth as a Flight with ``wind_truth`` (and ``wind_truth_1``... for a tower).
+
+    A flight (a log, a CSV flight record, a flight folder) that carries an on-vehicle
+    anemometer instead (``anemometer`` stream) gives its wind in NED through the same
+    flight's attitude and GPS velocity (:func:`windcli.compare.onvehicle.vehicle_anemometer_truth`,
+    with ``mount_deg`` and ``lever_arm``).
 
     Parameters
     ----------
@@ -188,7 +197,7 @@ def read_truth(
         Tower: the level (m) to make ``wind_truth`` (the reader says when it has none).
     """
     if isinstance(path, Flight):
-        return path
+        return _vehicle_truth(path, mount_deg, lever_arm)
     if truth_format not in TRUTH_FORMATS:
         raise WindcliError(f"unknown truth format {truth_format!r}; choose {TRUTH_FORMATS}")
     p = Path(path)
@@ -198,9 +207,10 @@ def read_truth(
         if not is_flight_folder(p):
             raise LogError(p, "is a folder without stream files (*.parquet)")
         try:
-            return Flight.read(p)
+            fl = Flight.read(p)
         except Exception as e:
             raise LogError(p, f"cannot be read ({type(e).__name__}: {e})") from e
+        return _vehicle_truth(fl, mount_deg, lever_arm)
     is_parquet = truth_format == "truth"
     if truth_format == "auto":
         with open(p, "rb") as f:
@@ -216,11 +226,22 @@ def read_truth(
 
     fmt = None if truth_format == "auto" else truth_format
     try:
-        return read(p, format=fmt, height=height)
+        fl = read(p, format=fmt, height=height)
     except LogError as e:  # the reader's advice names ingest's --format
         if "--format" in e.problem:
             raise LogError(e.path, e.problem.replace("--format", "--truth-format")) from None
         raise
+    return _vehicle_truth(fl, mount_deg, lever_arm)
+
+
+def _vehicle_truth(flight: Flight, mount_deg, lever_arm) -> Flight:
+    """``flight`` itself, or the NED wind of its on-vehicle anemometer when it has no
+    ``wind_truth`` but one (:mod:`windcli.compare.onvehicle`)."""
+    from windcli.compare.onvehicle import has_vehicle_anemometer, vehicle_anemometer_truth
+
+    if "wind_truth" in flight or not has_vehicle_anemometer(flight):
+        return flight
+    return vehicle_anemometer_truth(flight, mount_deg, lever_arm)
 
 
 def onboard_truth(log: str | os.PathLike | Flight) -> Flight:
