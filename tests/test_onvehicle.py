@@ -27,8 +27,8 @@ def _flight(t, yaw, v, gyro, anem):
     z = np.zeros(n)
     att = {"t": t, "roll": z, "pitch": z, "yaw": np.full(n, yaw)}
     f.add(Stream("attitude", att))
-    f.add(Stream("gps", {"t": t, "lat": z + 52, "lon": z + 4, "alt": z + 10,
-                         **{f"vel_{c}": np.full(n, v[i]) for i, c in enumerate("ned")}}))  # fmt: skip
+    vel = {f"vel_{c}": np.full(n, v[i]) for i, c in enumerate("ned")}
+    f.add(Stream("gps", {"t": t, "lat": z + 52, "lon": z + 4, "alt": z + 10, **vel}))
     f.add(Stream("imu", {"t": t, **{f"gyro_{c}": np.full(n, gyro[i]) for i, c in enumerate("xyz")},
                          **{f"accel_{c}": z for c in "xyz"}}))  # fmt: skip
     f.add(Stream("anemometer", {"t": t, **{f"anem_{c}": np.full(n, anem[i])
