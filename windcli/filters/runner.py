@@ -194,13 +194,12 @@ def _module(name: str):
 REQUIRED_COLUMNS: dict[str, tuple[tuple[str, ...], ...]] = {
     "gps": (("lat", "lon", "alt"), ("pos_n", "pos_e", "pos_d")),
     "imu": (tuple(f"{k}_{a}" for k in ("gyro", "accel") for a in "xyz"),),
-    "attitude": (("roll", "pitch", "yaw"),),
+    "attitude": (("roll", "pitch", "yaw"), ("qw", "qx", "qy", "qz")),
     "mag": (("mag_x", "mag_y", "mag_z"),),
     "battery": (("voltage",),),
     "motors": (("pwm_1",),),
     "airspeed": (("airspeed",),),
-    "air_angles": (("alpha", "beta"),),
-}
+}  # air_angles: alpha alone is usable (the fw filters take beta = 0 and say so)
 
 
 def lacking(flight: Flight, stream: str) -> str | None:
