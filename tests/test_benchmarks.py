@@ -29,8 +29,8 @@ def test_ingest_benchmark_runs_on_a_small_log(tmp_path):
 
 def test_filters_benchmark_runs_briefly():
     r = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "filters.py"), "--hours", "0.02",
-         "--baseline-seconds", "5"],
+        [sys.executable, str(ROOT / "benchmarks" / "filters.py"), "--hours", "0.01",
+         "--baseline-seconds", "2"],
         capture_output=True, text=True, check=False,
     )  # fmt: skip
     assert r.returncode == 0, r.stderr

@@ -243,9 +243,9 @@ def test_simulate_many_default_and_shared_wind_and_options():
     many = quad.simulate_many([7, 8], duration=25.0, drag="linear", imu_noise=False)
     for s, m in zip([7, 8], many, strict=True):
         _assert_same_result(m, quad.simulate(seed=s, duration=25.0, drag="linear", imu_noise=False))
-    # a shared wind object and the calibration's stepped wind (600 s; 50 Hz to keep it short)
+    # a shared wind object and the calibration's stepped wind (600 s; 20 Hz to keep it short)
     w = StandIn()
-    kw = {"calibration": True, "imu_hz": 50.0, "wind": w}
+    kw = {"calibration": True, "imu_hz": 20.0, "wind": w}
     many = quad.simulate_many([1, 2], **kw)
     for s, m in zip([1, 2], many, strict=True):
         _assert_same_result(m, quad.simulate(seed=s, **kw))

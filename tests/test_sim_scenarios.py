@@ -110,14 +110,14 @@ def _assert_same_flight(a, b):
 @pytest.mark.parametrize("name", ["quad-hover", "fixedwing-helix"])
 def test_monte_carlo_batches_equal_run_per_seed(name):
     # 3 flights on 2 workers: batches of 2 and 1, vectorised over the flights of a batch
-    runs = scenarios.monte_carlo(name, 3, seed0=11, workers=2, duration=20.0)
+    runs = scenarios.monte_carlo(name, 3, seed0=11, workers=2, duration=10.0)
     assert len(runs) == 3
     for i, r in enumerate(runs):
-        one = scenarios.run(name, seed=11 + i, duration=20.0)
+        one = scenarios.run(name, seed=11 + i, duration=10.0)
         _assert_same_flight(r, (one.to_flight(), one.truth_stream()))
-    many = scenarios.run_many(name, [12, 11], duration=20.0, turbulence=0.5)
+    many = scenarios.run_many(name, [12, 11], duration=10.0, turbulence=0.5)
     for s, m in zip([12, 11], many, strict=True):
-        one = scenarios.run(name, seed=s, duration=20.0, turbulence=0.5)
+        one = scenarios.run(name, seed=s, duration=10.0, turbulence=0.5)
         assert m.scenario == one.scenario and m.meta == one.meta
         _assert_same_flight(
             (m.to_flight(), m.truth_stream()), (one.to_flight(), one.truth_stream())

@@ -161,8 +161,10 @@ def _options(kw: dict) -> dict:
 def main():
     """windcli: small-UAV flight logs to wind measurements.
 
-    Reads ArduPilot (.bin, .tlog), Paparazzi (.log + .data, CSV export), PX4 (.ulg),
-    TriSonica Mini and tower anemometer files into Parquet flight folders.
+    Reads ArduPilot (.bin, .tlog), Paparazzi (.log + .data, CSV export), PX4 (.ulg), ROS
+    recordings of mavros topics (.bag, .db3, .mcap, rostopic CSV folders), CSV flight records
+    (AirData, DJI, any other with a column mapping), TriSonica Mini and tower anemometer files
+    into Parquet flight folders.
 
     \b
     Examples:
