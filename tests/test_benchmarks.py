@@ -5,6 +5,8 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
+
 from conftest import ROOT
 
 
@@ -28,10 +30,23 @@ def test_ingest_benchmark_runs_on_a_small_log(tmp_path):
 
 
 def test_filters_benchmark_runs_briefly():
+    """The multirotor part by default (its kernels compile here on a cold machine: the
+    fixed-wing ones compile in their own tests); the whole script with -m slow."""
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "filters.py"), "--hours", "0.01",
+         "--baseline-seconds", "2", "--multirotor-only"],
+        capture_output=True, text=True, check=False,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    assert "x real time" in r.stdout and "numba kernel is" in r.stdout
+
+
+@pytest.mark.slow
+def test_filters_benchmark_runs_whole():
     r = subprocess.run(
         [sys.executable, str(ROOT / "benchmarks" / "filters.py"), "--hours", "0.01",
          "--baseline-seconds", "2"],
         capture_output=True, text=True, check=False,
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
-    assert "x real time" in r.stdout and "numba kernel is" in r.stdout
+    assert "fw-iekf" in r.stdout and "mekf" in r.stdout and "numba kernel is" in r.stdout
