@@ -23,6 +23,26 @@ P_MASS, P_G, P_D1, P_D2, P_D0, P_A = 0, 1, 2, 11, 20, 23
 N_MODEL_PARAMS = 32
 
 
+def apply_preset(config, presets: dict, what: str = "model", extra=()) -> bool:
+    """Fill the settings of a filter config left at None from ``presets[config.model]``.
+
+    The shared mechanism of the ``model = "paper" | "realistic"`` presets: an unknown model
+    is a one-line :class:`FilterError`; ``extra`` are further accepted names that are not
+    presets (e.g. ``"auto"``, resolved later), for which nothing is filled and False is
+    returned.
+    """
+    if config.model in extra:
+        return False
+    if config.model not in presets:
+        raise FilterError(
+            f"{what} must be one of {', '.join((*extra, *presets))}, not {config.model!r}"
+        )
+    for k, v in presets[config.model].items():
+        if getattr(config, k) is None:
+            setattr(config, k, v)
+    return True
+
+
 def fill_model_params(p: np.ndarray, calibration, A) -> None:
     """Write the calibration's mass and drag model and the wind matrix ``A`` into ``p``."""
     p[P_MASS], p[P_G] = calibration.mass, G

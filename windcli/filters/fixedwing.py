@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from windcli.filters.common import gate_threshold, gps_ned
+from windcli.filters.common import apply_preset, gate_threshold, gps_ned
 from windcli.filters.runner import FilterError, Prepared
 
 # SO(3) helpers, re-exported for mekf and the UKFs (``x as x``: an explicit re-export)
@@ -218,11 +218,7 @@ class UKFConfig(FixedWingConfig):
     pitot_scale: float | str | None = None  # type: ignore[assignment]
 
     def __post_init__(self):
-        if self.model not in UKF_PRESETS:
-            raise FilterError(f"model must be one of {', '.join(UKF_PRESETS)}, not {self.model!r}")
-        for k, v in UKF_PRESETS[self.model].items():
-            if getattr(self, k) is None:
-                setattr(self, k, v)
+        apply_preset(self, UKF_PRESETS)
 
 
 #: the UKFs' models: ``"paper"`` (default: paper 000's baselines, Table 2), ``"realistic"``

@@ -219,7 +219,7 @@ import numpy as np
 from numba import njit
 
 from windcli.filters import fixedwing as fw
-from windcli.filters.common import finite, kernel_outputs, quat_rot, quat_rot_into
+from windcli.filters.common import apply_preset, finite, kernel_outputs, quat_rot, quat_rot_into
 from windcli.filters.fixedwing import (  # noqa: F401  (re-exported: the MEKF's public names)
     INPUTS,
     MAG_SCALE,
@@ -407,15 +407,9 @@ class Config(FixedWingConfig):
     mag_std: float | None = None  # type: ignore[assignment]
 
     def __post_init__(self):
-        if self.model not in (*PRESETS, "auto"):
-            raise fw.FilterError(
-                f"[mekf] model must be one of auto, {', '.join(PRESETS)}, not {self.model!r}"
-            )
-        if self.model == "auto":  # the fields stay unset until prepare chooses the model
+        # "auto": the fields stay unset until prepare chooses the model
+        if not apply_preset(self, PRESETS, "[mekf] model", extra=("auto",)):
             return
-        for k, v in PRESETS[self.model].items():
-            if getattr(self, k) is None:
-                setattr(self, k, v)
         if not self.turbulence_tau > 0:
             raise fw.FilterError("[mekf] turbulence_tau must be > 0 s")
         if self.airspeed_scale0 != "auto" and not (

@@ -61,6 +61,7 @@ from windcli.filters.common import (
     P_G,
     P_MASS,
     _interp,
+    apply_preset,
     fill_model_params,
     finite,
     gate_threshold,
@@ -267,11 +268,7 @@ class Config:
     model: str = "realistic"
 
     def __post_init__(self):
-        if self.model not in QUAD_PRESETS:
-            raise FilterError(f"model must be one of {', '.join(QUAD_PRESETS)}, not {self.model!r}")
-        for k, v in QUAD_PRESETS[self.model].items():
-            if getattr(self, k) is None:
-                setattr(self, k, v)
+        apply_preset(self, QUAD_PRESETS)
 
 
 #: ``model = "paper"``: paper 001's filter (biases frozen at the config values, Section

@@ -110,6 +110,7 @@ import numpy as np
 from numba import njit
 
 from windcli.filters.common import (
+    apply_preset,
     finite,
     gate_threshold,
     gps_ned,
@@ -326,11 +327,7 @@ class Config:
     max_step: float = 0.02
 
     def __post_init__(self):
-        if self.model not in SE3_PRESETS:
-            raise FilterError(f"model must be one of {', '.join(SE3_PRESETS)}, not {self.model!r}")
-        for k, v in SE3_PRESETS[self.model].items():
-            if getattr(self, k) is None:
-                setattr(self, k, v)
+        apply_preset(self, SE3_PRESETS)
         if self.pitot not in ("airspeed", "body_x"):
             raise FilterError(f"pitot must be 'airspeed' or 'body_x', not {self.pitot!r}")
         for k in AUTO_SETTINGS:

@@ -51,7 +51,6 @@ from __future__ import annotations
 
 import math
 import re
-import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -482,6 +481,4 @@ def template() -> str:
 
 def check_mapping_file(path: Path) -> None:
     """Parse a mapping (raises LogError naming it); for tests of the bundled files."""
-    m = tc.load_mapping(path, MAPPING_KEYS)
-    tomllib.loads(Path(path).read_text())
-    _columns(Path(path), [], m)
+    _columns(Path(path), [], tc.load_mapping(path, MAPPING_KEYS))
