@@ -101,12 +101,14 @@ def summarise(est: Stream) -> str:
     wn, we = est["wind_n"], est["wind_e"]
     speed = np.hypot(wn, we)
     d = math.degrees(float(direction_from(np.mean(wn), np.mean(we))))
+    mean_vec = float(np.hypot(np.mean(wn), np.mean(we)))
+    frm = f"from {d:.0f} deg" if mean_vec >= 0.05 else "direction undefined (calm)"
     lines = [
         f"{est.attrs.get('filter', est.name)}: {len(t)} rows, "
         f"{t[0]:.1f}-{t[-1]:.1f} s ({t[-1] - t[0]:.1f} s)"
         + (f", {est.attrs['segment']}" if est.attrs.get("segment", "given") != "given" else ""),
-        f"  mean horizontal wind {np.mean(speed):.2f} m/s from {d:.0f} deg "
-        f"(mean vector {np.hypot(np.mean(wn), np.mean(we)):.2f} m/s), "
+        f"  mean horizontal wind {np.mean(speed):.2f} m/s {frm} "
+        f"(mean vector {mean_vec:.2f} m/s), "
         f"std of speed {np.std(speed):.2f} m/s",
     ]
     if "wind_d" in est:
@@ -114,6 +116,8 @@ def summarise(est: Stream) -> str:
     meas = est.attrs.get("measurements", {})
     if not meas:
         lines.append("  measurements: none (no filter loop)")
+    elif not any(m["used"] for m in meas.values()):
+        lines.append("  no measurement was used: the wind is the filter's prior, not an estimate")
     for k, m in meas.items():
         if m["used"] or m["rejected"] or m["dropped_nonfinite"]:
             lines.append(
@@ -147,10 +151,22 @@ def health_line(est: Stream) -> str:
     return f"  health: {100 * frac:.1f} % of rows healthy; flags {'; '.join(flags)}"
 
 
+class Results(dict):
+    """Filter name -> estimates :class:`Stream`, and ``skipped``: one line per filter of the
+    default set that could not run on this flight (its reason), which did not stop the
+    others."""
+
+    def __init__(self, *args, skipped: Sequence[str] = (), **kw):
+        super().__init__(*args, **kw)
+        self.skipped = list(skipped)
+
+
 def warnings_of(results: dict[str, Stream]) -> list[str]:
-    """Every filter's warnings (``attrs["warnings"]``), in filter order, each line naming its
-    filter."""
-    return [w for est in results.values() for w in est.attrs.get("warnings", [])]
+    """The filters skipped from the default set (:class:`Results`), then every filter's
+    warnings (``attrs["warnings"]``), in filter order, each line naming its filter."""
+    return list(getattr(results, "skipped", ())) + [
+        w for est in results.values() for w in est.attrs.get("warnings", [])
+    ]
 
 
 def unhealthy(results: dict[str, Stream], max_fraction: float = 0.10) -> list[str]:
@@ -198,6 +214,39 @@ def airborne_segment(flight: Flight, margin: float = 3.0) -> tuple[float, float]
     idx = np.flatnonzero(air)
     t0, t1 = g.t[idx[0]] + margin, g.t[idx[-1]] - margin
     return (float(t0), float(t1)) if t1 > t0 else None
+
+
+def _at_rest(flight: Flight, max_height: float = 1.0, max_speed: float = 0.3) -> str | None:
+    """A warning when the GPS shows no flight at all (a bench or ground test): the height
+    never rises ``max_height`` m above its lowest and the horizontal ground speed stays below
+    ``max_speed`` m/s (98th percentiles). The wind is not observable from a vehicle that never
+    moves through the air; its estimates would be read as a measured calm."""
+    if "gps" not in flight or airborne_segment(flight) is not None:
+        return None
+    g = flight["gps"]
+    if "pos_d" not in g and "alt" not in g:
+        return None
+    h = -np.asarray(g["pos_d"], float) if "pos_d" in g else np.asarray(g["alt"], float)
+    if "vel_n" in g and "vel_e" in g:
+        v = np.hypot(np.asarray(g["vel_n"], float), np.asarray(g["vel_e"], float))
+    elif "pos_n" in g and "pos_e" in g and len(g) > 1:
+        dt = np.diff(g.t)
+        ok = dt > 0
+        v = np.hypot(np.diff(g["pos_n"])[ok], np.diff(g["pos_e"])[ok]) / dt[ok]
+    else:
+        return None
+    h, v = h[np.isfinite(h)], v[np.isfinite(v)]
+    if len(h) < 2 or len(v) < 2:
+        return None
+    rise = float(np.percentile(h, 98) - np.percentile(h, 2))
+    speed = float(np.percentile(v, 98))
+    if rise >= max_height or speed >= max_speed:
+        return None
+    return (
+        f"the GPS shows no flight (height range {rise:.2f} m, ground speed below {speed:.2f} "
+        "m/s): a bench or ground test? The wind is not observable from a vehicle at rest; "
+        "these estimates are not a wind measurement"
+    )
 
 
 def estimate(
@@ -249,6 +298,7 @@ def estimate(
     def vehicle(name):
         return getattr(importlib.import_module(FILTERS[name]), "VEHICLE", "multirotor")
 
+    default_set = filters is None
     if filters is None:
         kinds = {"multirotor": ("multirotor",), "fixedwing": ("fixedwing",)}.get(
             flight.meta.vehicle_type, ("multirotor", "fixedwing")
@@ -303,9 +353,24 @@ def estimate(
             segment = f"airborne part {start:.1f}-{end:.1f} s (choose with --start/--end)"
         else:
             segment = "whole log (no GPS height to find the airborne part)"
-    results: dict[str, Stream] = {}
+    results = Results()
+    common = [w for w in (_at_rest(flight),) if w]
     for name in filters:
-        est = runner.run(name, flight, cal, configs.get(name), start, end, health)
+        try:
+            est = runner.run(name, flight, cal, configs.get(name), start, end, health)
+        except (runner.FilterError, runner.FilterDiverged) as e:
+            if not default_set:
+                raise
+            results.skipped.append(f"{name}: not run: {e}")
+            continue
+        est.attrs.setdefault("warnings", []).extend(f"{name}: {w}" for w in common)
+        if not default_set and flight.meta.vehicle_type in ("multirotor", "fixedwing"):
+            if vehicle(name) != flight.meta.vehicle_type:
+                est.attrs["warnings"].append(
+                    f"{name}: a {vehicle(name)} filter on a log the reader takes for a "
+                    f"{flight.meta.vehicle_type}: its vehicle model does not describe this "
+                    "aircraft (choose a filter with --filter; windcli info shows the type)"
+                )
         if cal is not None:
             from windcli.calibrate import extrapolation_warning
 
@@ -316,6 +381,10 @@ def estimate(
         est.attrs["segment"] = segment
         est.attrs["summary"] = summarise(est)
         results[name] = est
+    if not results:
+        raise runner.FilterError(
+            "no filter of the default set could run on this flight: " + "; ".join(results.skipped)
+        )
     if out is not None:
         f = Flight(meta=flight.meta)
         for est in results.values():

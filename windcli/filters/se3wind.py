@@ -516,6 +516,14 @@ def airdata_vr(
     if pitot == "body_x":
         Vi = Vi / (np.cos(a) * np.cos(b))
     vr = Vi[:, None] * np.stack([np.cos(a) * np.cos(b), np.sin(b), np.sin(a) * np.cos(b)], -1)
+    if np.isfinite(vr).all(axis=1).sum() < 2:
+        # the air-relative velocity is these filters' only wind measurement: without it the
+        # wind state keeps its prior and drifts with the gyro integration, a made-up wind
+        raise FilterError(
+            "fw filters need the air-relative velocity, and no air-angle sample has a finite "
+            "alpha" + ("" if no_beta else " and beta") + " with an airspeed beside it (a vane "
+            "that logged nothing?)"
+        )
     return np.column_stack([ta, vr])
 
 

@@ -1,0 +1,88 @@
+"""``windcli.estimate.estimate`` on flights real users hold (issue 15): the default filter set
+runs the filters that can and lists the others, a filter of the other vehicle type is named, a
+bench test is called one, and a wind that was never estimated is not printed as a calm."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from windcli.estimate import estimate, summarise, warnings_of
+from windcli.filters.runner import FilterError
+from windcli.flight import Stream
+from windcli.ingest import load
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLES = ROOT / "sample_logs"
+SK8 = ROOT / "calibration" / "sk8_paper.toml"
+
+
+def _survey_without_air_angles():
+    f = load(SAMPLES / "fixedwing_survey.data")
+    for c in ("alpha", "beta"):  # a vane that logged nothing: the columns exist, all NaN
+        f["air_angles"].columns[c][:] = np.nan
+    return f
+
+
+def test_default_set_runs_the_filters_that_can_and_lists_the_others():
+    f = _survey_without_air_angles()
+    with pytest.raises(FilterError, match="too few finite"):  # named, it is an error
+        estimate(f, None, filters=["triangle"], start=100, end=160)
+    r = estimate(f, None, start=100, end=160)  # the default set: the others still run
+    # the fw filters' only wind measurement is the air-relative velocity: without the vane
+    # they kept their prior wind (16-25 m/s, "100 % healthy") before they were stopped
+    not_run = {"triangle", "fw-iekf", "fw-ekf", "fw-ekf-euler"}
+    assert set(r) == {"mekf", "v-ukf", "va-ukf"}
+    assert {w.split(":")[0] for w in r.skipped} == not_run
+    assert all(": not run: " in w for w in r.skipped)
+    assert warnings_of(r)[: len(not_run)] == r.skipped
+    for est in r.values():  # the survey's true wind: 4.0 m/s horizontal (its README)
+        assert abs(np.mean(np.hypot(est["wind_n"], est["wind_e"])) - 4.0) < 0.5
+
+
+def test_a_filter_of_the_other_vehicle_type_is_named():
+    f = load(SAMPLES / "fixedwing_survey.data")
+    r = estimate(f, None, filters=["mekf"], start=100, end=130)
+    assert not any("vehicle model" in w for w in warnings_of(r))
+    f.meta.vehicle_type = "multirotor"  # a log that says it is a multirotor
+    r = estimate(f, None, filters=["mekf"], start=100, end=130)
+    w = [w for w in warnings_of(r) if "vehicle model" in w]
+    assert w == [
+        "mekf: a fixedwing filter on a log the reader takes for a multirotor: its vehicle "
+        "model does not describe this aircraft (choose a filter with --filter; windcli info "
+        "shows the type)"
+    ]
+
+
+def test_a_bench_test_is_called_one():
+    f = load(SAMPLES / "quad_hover.bin")
+    r = estimate(f, SK8, filters=["tekf"])
+    assert not any("no flight" in w for w in warnings_of(r))  # the real hover flies
+    g = f["gps"]
+    for c in g.columns:  # the vehicle on a bench: one position, zero velocity, 3-D fix
+        if c in ("pos_n", "pos_e", "pos_d", "vel_n", "vel_e", "vel_d"):
+            g.columns[c][:] = 0.0
+        elif c in ("lat", "lon", "alt"):
+            g.columns[c][:] = g.columns[c][0]
+    r = estimate(f, SK8, filters=["tekf"])
+    w = [w for w in warnings_of(r) if "no flight" in w]
+    assert len(w) == 1 and w[0].startswith("tekf: the GPS shows no flight (height range 0.00 m")
+    assert "not a wind measurement" in w[0]
+
+
+def _est(wn, we, used):
+    t = np.arange(len(wn), dtype=float)
+    meas = {"gps": {"used": used, "rejected": 0, "dropped_nonfinite": 0, "mean_nis": 1.0,
+                    "dim": 6}}  # fmt: skip
+    return Stream("x", {"t": t, "wind_n": wn, "wind_e": we}, attrs={"measurements": meas})
+
+
+def test_a_wind_never_estimated_is_not_printed_as_a_calm_from_the_south():
+    zero = np.zeros(10)
+    s = summarise(_est(zero, zero, used=0))
+    assert "from 180 deg" not in s and "direction undefined (calm)" in s
+    assert "no measurement was used: the wind is the filter's prior" in s
+    s = summarise(_est(zero + 3.0, zero, used=10))  # 3 m/s towards north: from 180 deg
+    assert "from 180 deg" in s and "prior" not in s
