@@ -549,3 +549,46 @@ def test_paper_iekf_vertical_wind_is_compared_but_marked_unreliable(tmp_path):
     assert e["vertical"] and any("marked unreliable" in n for n in e["notes"])
     r = run(paper, "--truth", TRUTH_PARQUET, "--skip-transient", 10)
     assert "marked unreliable" in r.output
+
+
+# ----------------------------------------------------------------------------- wrong truth
+def _lag_warnings(c):
+    return [w for w in c.rows[0].warnings if "right truth file" in w]
+
+
+def test_the_wrong_truth_and_a_lag_at_the_limit_are_warned_of(synthetic):
+    """Issue 15: a lag stuck at the search limit and a truth from another flight were printed
+    as results without a word."""
+    s = synthetic
+    assert _lag_warnings(compare(s["est"], s["truth"], offset=s["offset"])) == []
+    # another day's truth: the same statistics, an independent realisation
+    rng = np.random.default_rng(8)
+    tau = s["truth"]["wind_truth"].t
+    other = np.column_stack(
+        [-4 + _turbulence(rng, tau), 7 + _turbulence(rng, tau), 0.5 * _turbulence(rng, tau)]
+    )
+    wrong = _truth_flight(tau, other, utc=s["truth"].meta.utc_epoch)
+    w = _lag_warnings(compare(s["est"], wrong, offset=s["offset"]))
+    assert len(w) == 1 and "hardly correlate" in w[0]
+    # the right truth, its clock 30 s off: the peak lies beyond the +-5 s searched
+    w = _lag_warnings(compare(s["est"], s["truth"], offset=s["offset"] + 30.0))
+    assert len(w) == 1 and "at the search limit" in w[0] or "hardly correlate" in w[0]
+
+
+def test_a_constant_truth_gets_a_note_not_a_wrong_file_warning():
+    t = np.arange(0.0, 120.0, 0.1)
+    wind = np.tile([3.0, 2.0, 0.0], (len(t), 1))
+    rng = np.random.default_rng(1)
+    est = _estimates_flight(t, wind + rng.normal(0, 0.2, wind.shape))
+    c = compare(est, _truth_flight(t, wind + rng.normal(0, 0.05, wind.shape)))  # sensor noise
+    assert c.rows[0].lag is not None and abs(c.rows[0].lag.correlation) < 0.3
+    assert _lag_warnings(c) == []
+    assert any("nearly constant" in n for n in c.rows[0].notes)
+
+
+def test_a_truth_in_the_wrong_units_is_warned_of():
+    t = np.arange(0.0, 120.0, 0.1)
+    rng = np.random.default_rng(2)
+    wind = np.column_stack([-4 + _turbulence(rng, t), 7 + _turbulence(rng, t), 0 * t])
+    c = compare(_estimates_flight(t, wind), _truth_flight(t, wind * 100.0))  # cm/s
+    assert any("beyond any surface wind" in w for w in c.rows[0].warnings)

@@ -635,6 +635,7 @@ def compare_one(
         )
     except ValueError as e:
         notes.append(f"lag not estimated: {e}")
+    warnings = _lag_warnings(lag_est, ml, truth_vals[span_t, :2], truth_name, notes)
     if lag == "auto":
         if lag_est is None:
             notes.append("--lag auto: no lag estimate, none applied")
@@ -731,8 +732,53 @@ def compare_one(
         flight_sha256=str(s.attrs.get("flight_sha256", "")),
         notes=notes,
         healthy_fraction=healthy,
-        warnings=[str(w) for w in s.attrs.get("warnings", [])],
+        warnings=warnings + [str(w) for w in s.attrs.get("warnings", [])],
     )
+
+
+#: a truth whose horizontal components vary less than this (std, m/s) has no features to
+#: align: its lag and correlation are noise (a constant simulated wind, a calm day)
+LAG_MIN_TRUTH_STD = 0.3
+#: below this peak correlation the estimates and the truth do not describe the same air
+LAG_MIN_CORRELATION = 0.3
+
+
+def _lag_warnings(lag_est, max_lag, truth_vals, truth_name, notes) -> list[str]:
+    """Warnings on a lag that says the truth may be the wrong one: a peak at the end of the
+    search (the true lag is farther, or there is none) or a weak correlation; a note
+    instead when the truth is too constant for either to mean anything."""
+    out = []
+    speed = np.hypot(truth_vals[:, 0], truth_vals[:, 1])
+    if np.isfinite(speed).any() and np.nanmax(speed) > 60.0:
+        out.append(
+            f"the truth reaches {np.nanmax(speed):.0f} m/s horizontal, beyond any surface "
+            f"wind: check the units and columns of {truth_name}"
+        )
+    if lag_est is None:
+        return out
+    sd = float(np.nanmax(np.nanstd(truth_vals, axis=0))) if len(truth_vals) > 1 else 0.0
+    if not sd >= LAG_MIN_TRUTH_STD:
+        notes.append(
+            f"the truth is nearly constant (std {sd:.2f} m/s): the lag and its correlation "
+            "carry no information here"
+        )
+        return out
+    at_limit = abs(lag_est.lag) >= 0.98 * max_lag
+    weak = not lag_est.correlation >= LAG_MIN_CORRELATION
+    if at_limit or weak:
+        why = []
+        if at_limit:
+            why.append(f"the lag {lag_est.lag:+.2f} s is at the search limit (+-{max_lag:.2f} s)")
+        if weak:
+            why.append(
+                f"the estimates and the truth hardly correlate (r = {lag_est.correlation:.2f} "
+                f"at the best lag, < {LAG_MIN_CORRELATION})"
+            )
+        out.append(
+            f"{' and '.join(why)}: is {truth_name} the right truth file, and are the clocks "
+            "related right (--offset)? The figures below compare unrelated winds if not"
+        )
+    return out
 
 
 # ----------------------------------------------------------------------------- all rows
