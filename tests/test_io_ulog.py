@@ -331,6 +331,85 @@ def test_other_topics(tmp_path):
     assert p["pos_n"][0] == pytest.approx(-(o["lat"] - 47.0) * 111_190, rel=0.01)
 
 
+def mag_log(path, params: dict, vehicle_mag: bool = False, n: int = 20):
+    """Two sensor_mag instances, 0 carrying garbage (a broken sensor), 1 the true field;
+    device ids 1001 and 1002; optionally the calibrated vehicle_magnetometer."""
+    w = ULogWriter(path)
+    w.format(
+        "sensor_mag", [("uint32_t", "device_id"), ("float", "x"), ("float", "y"), ("float", "z")]
+    )
+    if vehicle_mag:
+        w.format(
+            "vehicle_magnetometer", [("uint32_t", "device_id"), ("float[3]", "magnetometer_ga")]
+        )
+    w.format("vehicle_attitude", [("float[4]", "q")])
+    w.param("MAV_TYPE", 2)
+    for k, v in params.items():
+        w.param(k, v)
+    w.subscribe("vehicle_attitude")
+    w.subscribe("sensor_mag", 0)
+    w.subscribe("sensor_mag", 1)
+    if vehicle_mag:
+        w.subscribe("vehicle_magnetometer")
+    for i in range(n):
+        t = 1_000_000 + 100_000 * i
+        w.data("vehicle_attitude", t, 1.0, 0.0, 0.0, 0.0)
+        w.data("sensor_mag", t + 10, 1001, 37.0 * (-1) ** i, 1e4, -55.5, multi_id=0)
+        w.data("sensor_mag", t + 20, 1002, 0.21, 0.01, 0.41, multi_id=1)
+        if vehicle_mag:
+            w.data("vehicle_magnetometer", t + 30, 1002, 0.2, 0.02, 0.4)
+    return w.close()
+
+
+@pytest.mark.parametrize("key", ["CAL_MAG0_EN", "CAL_MAG0_PRIO"])
+def test_disabled_sensor_mag_instance_is_not_the_primary_mag(tmp_path, key):
+    """Instance 0 disabled (PX4 <= 1.11: CAL_MAG0_EN; later CAL_MAG0_PRIO) and broken: the
+    primary mag is the first enabled instance, and a warning says so."""
+    f = wio.read(mag_log(tmp_path / "m.ulg", {key: 0, "CAL_MAG1_EN": 1}))
+    m = f["mag"]
+    assert m.attrs["source"] == "sensor_mag" and m.attrs["instance"] == 1
+    np.testing.assert_allclose(m["mag_x"], 0.21, rtol=1e-6)
+    np.testing.assert_allclose(m["mag_z"], 0.41, rtol=1e-6)
+    np.testing.assert_allclose(m.t, 1.00002 + 0.1 * np.arange(20))
+    assert [s for s in f.streams if s.startswith("mag")] == ["mag"]  # instance 0 not written
+    assert any(
+        w.startswith(f"sensor_mag instance 0 ({key} = 0) disabled")
+        and w.endswith("mag is sensor_mag instance 1 (the raw driver output)")
+        for w in f.meta.warnings
+    ), f.meta.warnings
+
+
+def test_disabled_slot_found_by_device_id(tmp_path):
+    """Calibration slots follow the device ids, not the uORB instances: slot 0 is device 1002
+    (instance 1) and disabled, so instance 0 is the one read."""
+    f = wio.read(mag_log(tmp_path / "d.ulg", {"CAL_MAG0_ID": 1002, "CAL_MAG0_EN": 0}))
+    assert f["mag"].attrs["instance"] == 0 and "mag_1" not in f
+    assert any("sensor_mag instance 1 (CAL_MAG0_EN = 0)" in w for w in f.meta.warnings)
+
+
+def test_vehicle_magnetometer_preferred(tmp_path):
+    """The calibrated vehicle_magnetometer is the mag stream, whatever sensor_mag holds."""
+    f = wio.read(mag_log(tmp_path / "v.ulg", {"CAL_MAG0_EN": 0}, vehicle_mag=True))
+    m = f["mag"]
+    assert m.attrs["source"] == "vehicle_magnetometer"
+    np.testing.assert_allclose(
+        np.stack([m["mag_x"], m["mag_y"], m["mag_z"]]).T, [[0.2, 0.02, 0.4]] * 20, rtol=1e-6
+    )
+    assert f.meta.info["mag_source"] == "vehicle_magnetometer (calibrated, body frame)"
+    assert any(
+        w.endswith("mag is vehicle_magnetometer (calibrated, body frame)") for w in f.meta.warnings
+    )
+    # all enabled: no warning, the calibrated field still wins
+    f = wio.read(mag_log(tmp_path / "v2.ulg", {}, vehicle_mag=True))
+    assert f["mag"].attrs["source"] == "vehicle_magnetometer" and f.meta.warnings == []
+
+
+def test_every_sensor_mag_disabled_gives_no_mag(tmp_path):
+    f = wio.read(mag_log(tmp_path / "a.ulg", {"CAL_MAG0_EN": 0, "CAL_MAG1_EN": 0}))
+    assert "mag" not in f and "attitude" in f
+    assert any("every sensor_mag is disabled" in w for w in f.meta.warnings)
+
+
 def test_truncated_file_is_salvaged(tmp_path):
     data = synthetic(tmp_path / "full.ulg", n=200).read_bytes()
     cut = tmp_path / "cut.ulg"

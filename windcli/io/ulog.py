@@ -10,7 +10,10 @@ Topics and the streams they become (``t`` = ``timestamp`` * 1e-6, seconds since 
 ``vehicle_gps_position`` / ``sensor_gps``  ``gps`` (old int ``lat``/``lon`` 1e-7 deg and ``alt``
                                            mm, or new ``latitude_deg`` / ``altitude_msl_m``)
 ``vehicle_local_position``                 ``position`` (the EKF's NED position and velocity)
-``sensor_mag`` / ``vehicle_magnetometer``  ``mag``, ``mag_1``... (gauss)
+``vehicle_magnetometer`` / ``sensor_mag``  ``mag``, ``mag_1``... (gauss): the calibrated
+                                           ``vehicle_magnetometer`` when logged, else the
+                                           enabled ``sensor_mag`` instances (``CAL_MAGn_EN``
+                                           / ``CAL_MAGn_PRIO`` not 0), the first as ``mag``
 ``sensor_baro`` / ``vehicle_air_data``     ``baro`` (Pa; old ``sensor_baro`` was in mbar)
 ``airspeed`` / ``airspeed_validated``      ``airspeed`` (indicated and true airspeed)
 ``wind`` / ``wind_estimate``               ``wind_onboard`` (blowing-to north, east)
@@ -336,27 +339,45 @@ class _Builder:
             self.add(name, cols, attrs=attrs)
 
     def mag(self) -> None:
-        for topic, fields in (
-            ("sensor_mag", ("x", "y", "z")),
-            (
-                "vehicle_magnetometer",
-                ("magnetometer_ga[0]", "magnetometer_ga[1]", "magnetometer_ga[2]"),
-            ),
+        """``mag`` from the calibrated ``vehicle_magnetometer``, else the first enabled
+        ``sensor_mag`` instance, else (old logs) ``sensor_combined``.
+
+        ``vehicle_magnetometer`` is the field PX4's estimator uses: calibrated (offsets,
+        scale, rotation) and in the body frame. ``sensor_mag`` is the driver's raw output;
+        an instance the user disabled (``CAL_MAGn_EN = 0``, or ``CAL_MAGn_PRIO = 0`` since
+        PX4 v1.12) is often a broken or disturbed sensor and is never read.
+        """
+        raw, calibrated = [], []
+        for topic, fields, out in (
+            ("sensor_mag", ("x", "y", "z"), raw),
+            ("vehicle_magnetometer", [f"magnetometer_ga[{i}]" for i in range(3)], calibrated),
         ):
-            found = False
             for k, d in self.instances(topic):
                 xyz = [_f(d, f) for f in fields]
-                if any(v is None for v in xyz):
-                    continue
-                cols = {"t": self.t(d), **{f"mag_{a}": v for a, v in zip("xyz", xyz, strict=True)}}
-                temp = _f(d, "temperature")
-                if temp is not None and np.any(temp != 0):
-                    cols["temperature"] = temp
-                name = "mag" if k == 0 else f"mag_{k}"
-                self.add(name, cols, attrs={"source": topic, "instance": k, "primary": k == 0})
-                found = True
-            if found:
-                return
+                if all(v is not None for v in xyz):
+                    out.append((k, d, xyz))
+        disabled = {k: why for k, d, _ in raw if (why := self._mag_disabled(k, d))}
+        enabled = [r for r in raw if r[0] not in disabled]
+        used = None
+        if calibrated:
+            for k, d, xyz in calibrated:
+                self._add_mag("mag" if k == 0 else f"mag_{k}", "vehicle_magnetometer", k, d, xyz)
+            used = "vehicle_magnetometer (calibrated, body frame)"
+        elif enabled:
+            first = enabled[0][0]
+            for k, d, xyz in enabled:
+                self._add_mag("mag" if k == first else f"mag_{k}", "sensor_mag", k, d, xyz)
+            used = f"sensor_mag instance {first} (the raw driver output)"
+        if used is not None and raw:
+            self.flight.meta.info["mag_source"] = used
+        if disabled:
+            off = ", ".join(f"{k} ({why})" for k, why in disabled.items())
+            what = f"mag is {used}" if used else "no mag stream: every sensor_mag is disabled"
+            self.flight.warn(
+                f"sensor_mag instance {off} disabled by its parameters, not read; {what}"
+            )
+        if raw or calibrated:
+            return
         # old logs: the magnetometer rides in sensor_combined, repeated at the gyro rate
         d = self.data.get(("sensor_combined", 0))
         if d is None or "magnetometer_ga[0]" not in d:
@@ -367,6 +388,38 @@ class _Builder:
         cols = {"t": t}
         cols.update({f"mag_{a}": _f(d, f"magnetometer_ga[{i}]")[keep] for i, a in enumerate("xyz")})
         self.add("mag", cols, attrs={"source": "sensor_combined", "instance": 0, "primary": True})
+
+    def _add_mag(self, name: str, topic: str, k: int, d: dict, xyz: list) -> None:
+        cols = {"t": self.t(d), **{f"mag_{a}": v for a, v in zip("xyz", xyz, strict=True)}}
+        temp = _f(d, "temperature")
+        if temp is not None and np.any(temp != 0):
+            cols["temperature"] = temp
+        self.add(name, cols, attrs={"source": topic, "instance": k, "primary": name == "mag"})
+
+    def _mag_disabled(self, k: int, d: dict) -> str | None:
+        """Why ``sensor_mag`` instance ``k`` is disabled ("CAL_MAG1_EN = 0"), or None.
+
+        The calibration slot n of an instance is the one whose ``CAL_MAGn_ID`` is the
+        instance's ``device_id`` (the slots follow the order the drivers started in, not the
+        uORB instance; a device in no slot is uncalibrated, and enabled). Without device ids
+        in the log or in the parameters, n = k.
+        """
+        ids = {}
+        for n in range(8):
+            v = self.params.get(f"CAL_MAG{n}_ID")
+            if isinstance(v, int | float) and v != 0:
+                ids[int(v) & 0xFFFFFFFF] = n  # an int32 parameter holds the uint32 device id
+        dev = _f(d, "device_id")
+        slot = k
+        if ids and dev is not None and len(dev) and dev[-1] != 0:
+            slot = ids.get(int(dev[-1]) & 0xFFFFFFFF)
+            if slot is None:
+                return None
+        for key in (f"CAL_MAG{slot}_EN", f"CAL_MAG{slot}_PRIO"):
+            v = self.params.get(key)
+            if isinstance(v, int | float) and v == 0:
+                return f"{key} = 0"
+        return None
 
     def _relative(self, d, rel_field: str):
         """Sample times of a sensor carried in sensor_combined, one row per new sample."""
