@@ -565,6 +565,49 @@ def test_3x_round_trip(tmp_path):
     assert m["ATT"][0]["Roll"] == pytest.approx(12.34) and params["RC3_MAX"] == 2000.0
 
 
+def test_copter_33_rcou_ch_fields_give_motors(tmp_path):
+    """ArduCopter 3.3 logs: RCOU with TimeMS and Ch1..Ch8 (neither C1 nor Chan1)."""
+    w = DataFlashWriter()
+    w.add_format("RCOU", "Ihhhhhhhh", "TimeMS," + ",".join(f"Ch{i}" for i in range(1, 9)))
+    w.params.update({"RC3_MIN": 1000, "RC3_MAX": 1900})
+    tms = 5_000 + 20 * np.arange(30)
+    pwm = {i: 1100 + 10 * i + np.arange(30) for i in range(1, 5)}  # motors 1..4 driven
+    w.add_messages("RCOU", TimeMS=tms, **{f"Ch{i}": v for i, v in pwm.items()}, Ch5=1500)
+    p = w.write(tmp_path / "copter33.bin")
+    mot = io.read(p)["motors"]
+    assert np.array_equal(mot.t, tms * 1e-3)
+    for i in range(1, 5):
+        assert np.array_equal(mot[f"pwm_{i}"], pwm[i])
+        assert np.allclose(mot[f"cmd_{i}"], (pwm[i] - 1000) / 900)
+    assert np.all(mot["pwm_5"] == 1500)
+    assert "pwm_6" not in mot.columns  # Ch6..Ch8 are 0 throughout: never driven
+
+
+def test_real_copter_33_motors_equal_pymavlink_rcou():
+    """The real ArduCopter 3.3 quadrotor flight: motors from RCOU Ch1..Ch4, row for row."""
+    path = real_log("ardupilot/copter_3.3_loiter_log171.bin")
+    f = io.read(path)
+    m, params = pymavlink_messages(path)
+    rcou = m["RCOU"]
+    assert len(rcou) == 11916 and sorted(k for k in rcou[0] if k.startswith("Ch")) == [
+        "Ch1",
+        "Ch2",
+        "Ch3",
+        "Ch4",
+    ]
+    mot = f["motors"]
+    assert len(mot) == len(rcou)
+    assert np.array_equal(mot.t, col(rcou, "TimeMS") * 1e-3)
+    assert [c for c in mot.columns if c.startswith("pwm_")] == ["pwm_1", "pwm_2", "pwm_3", "pwm_4"]
+    for i in range(1, 5):
+        assert np.array_equal(mot[f"pwm_{i}"], col(rcou, f"Ch{i}"))
+    # no MOT_PWM_* in 3.3: the throttle channel's range
+    assert (mot.attrs["pwm_min"], mot.attrs["pwm_max"]) == (params["RC3_MIN"], params["RC3_MAX"])
+    assert np.allclose(mot["cmd_1"], np.clip((col(rcou, "Ch1") - 1000.0) / 900.0, 0, 1))
+    assert mot["pwm_1"].max() > 1500  # it flew
+    assert {"imu", "gps", "mag", "battery", "attitude"} <= set(f.streams)
+
+
 def test_writer_rejects_bad_definitions():
     w = DataFlashWriter()
     with pytest.raises(ValueError, match="columns"):

@@ -817,7 +817,8 @@ def _motors(log: _Log, flight: Flight) -> None:
         return
     pwm = {}
     for lab in tab:
-        m = re.fullmatch(r"(?:C|Chan)(\d+)", lab)
+        # C1.. (4.x), Chan1.. (some 3.x), Ch1.. (Copter 3.3): the channel's PWM in us
+        m = re.fullmatch(r"(?:C|Ch|Chan)(\d+)", lab)
         if m:
             pwm[int(m.group(1))] = _f64(tab[lab])
     add_motors(flight, t, pwm, source="RCOU")
