@@ -41,6 +41,11 @@ from windcli.atomic import publish_mode
 
 SCHEMA_VERSION = 1
 
+#: UTC epochs (s) windcli uses: 1980-01-01 to 2100-01-01. Outside, the log's clock is wrong
+#: (unset, corrupted) and a date from it would mislead the alignment with truth, or overflow
+#: the date functions (year 33658 from ``time_of_day="1e12"``).
+UTC_EPOCH_RANGE = (315532800.0, 4102444800.0)
+
 #: Units of the standard column names. Readers may add others through ``Stream(units=...)``.
 STANDARD_UNITS: dict[str, str] = {
     "t": "s",
@@ -242,6 +247,19 @@ class FlightMeta:
     info: dict[str, Any] = field(default_factory=dict)
     schema_version: int = SCHEMA_VERSION
 
+    def __post_init__(self):
+        self.utc_epoch = self.utc_epoch  # checked by __setattr__ now that warnings exist
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        # Every reader sets ``meta.utc_epoch`` (and from_json rebuilds it from a folder that
+        # may be crafted): checking it here is the one place for all of them. During
+        # __init__ ``warnings`` is not set yet; __post_init__ repeats the assignment.
+        if name == "utc_epoch" and "warnings" in self.__dict__:
+            value, why = check_utc_epoch(value)
+            if why and why not in self.warnings:
+                self.warnings.append(why)
+        object.__setattr__(self, name, value)
+
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), default=_json_default, allow_nan=True)
 
@@ -250,6 +268,43 @@ class FlightMeta:
         d = json.loads(text)
         names = {f.name for f in dataclasses.fields(cls)}
         return cls(**{k: v for k, v in d.items() if k in names})
+
+
+def check_utc_epoch(value: Any) -> tuple[float | None, str | None]:
+    """``value`` as a UTC epoch (s), or ``None`` and the warning saying why it is not used.
+
+    ``None`` stays ``None`` (no warning). A number must be finite and inside
+    :data:`UTC_EPOCH_RANGE`; anything else (NaN, 1e300, a string) is not used.
+    """
+    if value is None:
+        return None, None
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        return None, f"utc_epoch {_short(repr(value), 40)} is not a number: no UTC time used"
+    v = float(value)
+    lo, hi = UTC_EPOCH_RANGE
+    if not lo <= v < hi:  # NaN fails too
+        return None, (
+            f"the UTC time of t = 0 ({v:.6g} s since 1970) is not between 1980 and 2100 "
+            "(an unset or corrupted clock): no UTC time used"
+        )
+    return v, None
+
+
+def utc_text(epoch: float | None) -> str | None:
+    """``epoch`` (UTC s) as ``YYYY-MM-DD HH:MM:SS``, or None outside :data:`UTC_EPOCH_RANGE`."""
+    import datetime as dt
+
+    v, _ = check_utc_epoch(epoch)
+    if v is None:
+        return None
+    return dt.datetime.fromtimestamp(v, tz=dt.UTC).strftime("%Y-%m-%d %H:%M:%S")
+
+
+def _short(text: str, limit: int) -> str:
+    """``text`` cut to ``limit`` characters, the cut marked with how much was left out."""
+    if len(text) <= limit:
+        return text
+    return f"{text[:limit]}... ({len(text) - limit} more characters)"
 
 
 def _json_default(o):

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import datetime as dt
 import os
 from collections.abc import Callable
 from pathlib import Path
 
 from windcli import io
 from windcli.errors import LogError
-from windcli.flight import Flight, is_flight_folder, summary_rows
+from windcli.flight import Flight, is_flight_folder, summary_rows, utc_text
 
 
 def output_name(path: Path) -> str:
@@ -68,9 +67,10 @@ def format_summary(flight: Flight, title: str) -> str:
     t0, t1 = flight.time_range()
     if flight.streams:
         bits.append(f"t {t0:.2f}..{t1:.2f} s")
-    if m.utc_epoch is not None:
-        start = dt.datetime.fromtimestamp(m.utc_epoch + t0, tz=dt.UTC)
-        bits.append("UTC start " + start.strftime("%Y-%m-%d %H:%M:%S"))
+    if m.utc_epoch is not None and flight.streams:
+        # utc_epoch is in range (FlightMeta checks it) but t0 need not be
+        start = utc_text(m.utc_epoch + t0)
+        bits.append(f"UTC start {start}" if start else "UTC start out of range")
     if m.parameters:
         bits.append(f"{len(m.parameters)} parameters")
     head.append("  " + ", ".join(bits))

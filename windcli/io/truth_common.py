@@ -517,6 +517,11 @@ def load_mapping(
     t = m.get("time")
     if isinstance(t, list) and not (t and all(isinstance(x, str) for x in t)):
         raise LogError(mpath, "key 'time' must be a column name or a list of column names")
+    off = m.get("utc_offset", 0.0)
+    if not (math.isfinite(off) and abs(off) <= 24):  # zones span -12..+14 h
+        raise LogError(
+            mpath, f"utc_offset must be hours between -24 and 24 (clock ahead of UTC), not {off!r}"
+        )
     miss = m.get("missing", [])
     if not all(isinstance(x, int | float) and not isinstance(x, bool) for x in miss):
         raise LogError(mpath, "key 'missing' must be a list of numbers")
