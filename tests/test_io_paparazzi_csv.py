@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import calendar
+import math
 import random
 import shutil
 import time
@@ -288,3 +289,129 @@ def test_corrupted_exports(tmp_path):
             outcomes["error"] += 1
     assert sum(outcomes.values()) == 220
     assert outcomes["flight"] > 150
+
+
+# ---------------------------------------------------------------- a GPS without altitude or fix
+def gps_export(path: Path, *, geo=True, utm=False, climb=True, baro=False) -> dict:
+    """An export whose GPS message has speed, course (and climb) but no alt and no mode.
+
+    20 Hz rows; a new GPS message every 0.25 s (held in between), course turning 10 deg per
+    message at 20 m/s, climbing 1.5 m/s for 10 s then sinking 1 m/s; AIR_DATA pressure
+    falling 12 Pa/m of height when ``baro``; attitude and airspeed (for the wind triangle).
+    Returns the GPS messages written (t of the row
+    first showing each, and its raw fields).
+    """
+    from windcli import geometry
+
+    cols = ["Time", "UTC"]
+    cols += ["GPS_lat(deg)", "GPS_long(deg)"] if geo else []
+    cols += ["GPS:utm_east", "GPS:utm_north", "GPS:utm_zone"] if utm else []
+    cols += ["GPS:course", "GPS:speed"] + (["GPS:climb"] if climb else [])
+    cols += ["AIR_DATA:pressure"] if baro else []
+    cols += ["ATTITUDE:phi", "ATTITUDE:psi", "ATTITUDE:theta", "AIRSPEED:airspeed"]
+    rows = ["\t".join(cols)]
+    sent = {"t": [], "course": [], "speed": [], "climb": [], "lat": [], "lon": []}
+    east, north, h = 594169.0, 5760797.0, 0.0  # UTM zone 31, Delft
+    for k in range(400):
+        t = 100.0 + 0.05 * k
+        if k % 5 == 0:  # a GPS message
+            j = k // 5
+            course = (100 * j) % 3600  # decideg
+            speed, cl = 2000, (150 if t < 110 else -100)  # cm/s
+            c = math.radians(course / 10)
+            north += 20 * math.cos(c) * 0.25
+            east += 20 * math.sin(c) * 0.25
+            lat, lon = (float(v) for v in geometry.utm_to_geodetic(east, north, 31))
+            for key, v in zip(sent, (t, course, speed, cl, lat, lon), strict=True):
+                sent[key].append(v)
+        h += (1.5 if t < 110 else -1.0) * 0.05
+        row = [f"{t:.3f}", f"12:00:{t - 60:.3f}"]
+        row += [f"{lat:.9f}", f"{lon:.9f}"] if geo else []
+        row += [f"{east * 100:.0f}", f"{north * 100:.0f}", "31"] if utm else []
+        row += [str(course), str(speed)] + ([str(cl)] if climb else [])
+        row += [f"{95000 - 12 * h:.1f}"] if baro else []
+        row += ["0.1", f"{c:.4f}", "0.05", f"{18 + 0.001 * k:.3f}"]
+        rows.append("\t".join(row))
+    path.write_text("\n".join(rows) + "\n")
+    return {k: np.array(v) for k, v in sent.items()}
+
+
+def test_gps_without_alt_and_mode_uses_velocity_and_integrated_climb(tmp_path):
+    from windcli.filters.runner import lacking
+
+    csv = tmp_path / "nofix.csv"
+    sent = gps_export(csv)
+    f = io.read(csv)
+    gps = f["gps"]
+    assert len(gps) == len(sent["t"]) == 80
+    assert np.allclose(gps.t, sent["t"])
+    c = np.radians(sent["course"] / 10)
+    assert np.allclose(gps["vel_n"], 20 * np.cos(c)) and np.allclose(gps["vel_e"], 20 * np.sin(c))
+    assert np.allclose(gps["vel_d"], -sent["climb"] / 100)
+    assert np.allclose(gps["lat"], sent["lat"], atol=1e-9)
+    # alt: trapezoids of the climb between GPS messages, 0 at the first
+    h = [0.0]
+    for k in range(1, len(sent["t"])):
+        dt = sent["t"][k] - sent["t"][k - 1]
+        h.append(h[-1] + 0.5 * (sent["climb"][k] + sent["climb"][k - 1]) / 100 * dt)
+    assert np.allclose(gps["alt"], h)
+    assert gps["alt"][39] == pytest.approx(1.5 * 9.75)  # 10 s at 1.5 m/s, to the 40th message
+    assert np.allclose(gps["pos_d"], -np.array(h), atol=0.01)
+    assert gps.attrs["alt_source"] == "integrated GPS climb (vel_d)"
+    assert f.meta.origin["alt"] == 0.0
+    w = f.meta.warnings
+    assert not any("3-D fix" in x for x in w), w
+    assert any("no fix-mode field (mode)" in x for x in w)
+    assert any("no altitude field" in x and "integrated from the GPS climb" in x for x in w)
+    assert lacking(f, "gps") is None
+
+
+def test_gps_without_alt_estimate_runs(tmp_path):
+    import pandas as pd
+    from click.testing import CliRunner
+
+    from windcli.cli import main
+
+    csv = tmp_path / "nofix.csv"
+    gps_export(csv)
+    out = tmp_path / "est"
+    r = CliRunner().invoke(main, ["estimate", str(csv), "--filter", "triangle", "-o", str(out)])
+    assert r.exit_code == 0, r.output
+    assert "KeyError" not in r.output and "internal error" not in r.output
+    est = pd.read_parquet(out / "triangle.parquet")
+    assert len(est) > 100 and np.isfinite(est["wind_n"]).mean() > 0.9
+
+
+def test_gps_utm_without_alt_or_climb_takes_the_barometer(tmp_path):
+    csv = tmp_path / "baro.csv"
+    sent = gps_export(csv, geo=False, utm=True, climb=False, baro=True)
+    f = io.read(csv)
+    gps = f["gps"]
+    assert np.allclose(gps["lat"], sent["lat"], atol=1e-6)
+    assert "vel_d" not in gps and np.allclose(gps["ground_speed"], 20.0)
+    # the ISA pressure altitude of the baro stream, interpolated onto the GPS times
+    b = f["baro"]
+    isa = (1 - (b["pressure"] / 101325.0) ** (1 / 5.25588)) / 2.25577e-5
+    assert np.allclose(gps["alt"], np.interp(gps.t, b.t, isa))
+    assert isa[0] == pytest.approx(540.4, abs=0.5)  # 95000 Pa
+    # 1 Pa ~ 0.088 m there: 12 Pa/m of height -> about 1.06 m per m climbed
+    assert gps["alt"][39] - gps["alt"][0] == pytest.approx(1.06 * 1.5 * 9.75, rel=0.02)
+    assert gps.attrs["alt_source"] == "baro stream"
+    assert any("no altitude field" in x and "pressure altitude" in x for x in f.meta.warnings)
+
+
+def test_gps_without_any_height_leaves_alt_out(tmp_path):
+    from click.testing import CliRunner
+
+    from windcli.cli import main
+    from windcli.filters.runner import lacking
+
+    csv = tmp_path / "flat.csv"
+    gps_export(csv, climb=False)
+    f = io.read(csv)
+    assert "alt" not in f["gps"] and "pos_d" not in f["gps"]
+    assert np.allclose(f["gps"]["ground_speed"], 20.0)
+    assert any("no altitude, no climb and no barometer" in x for x in f.meta.warnings)
+    assert lacking(f, "gps") == "gps (no alt)"
+    r = CliRunner().invoke(main, ["estimate", str(csv), "--filter", "triangle", "-o", "e"])
+    assert r.exit_code == 2 and "gps (no alt)" in r.output and "KeyError" not in r.output

@@ -43,7 +43,7 @@ import numpy as np
 
 from windcli import geometry
 from windcli.errors import LogError
-from windcli.flight import Flight, clean_time
+from windcli.flight import Flight, Stream, clean_time
 
 NAME = "paparazzi"
 DESCRIPTION = (
@@ -627,6 +627,8 @@ _VOLT = {
 _CURRENT = {"a": 1.0, "1e-1a": 0.1, "da": 0.1, "1e-2a": 0.01, "ca": 0.01, "ma": 0.001}
 _PRESSURE = {"pa": 1.0, "hpa": 100.0, "mbar": 100.0, "kpa": 1000.0}
 _TIME = {"s": 1.0, "ms": 0.001}
+# latitude / longitude in degrees (GPS_LLA sends 1e7 deg; the log plotter's columns are deg)
+_LATLON = {"1e7deg": 1e-7, "deg": 1.0, "degree": 1.0, "degrees": 1.0}
 _TEMP = {
     "degc": 1.0,
     "c": 1.0,
@@ -650,6 +652,7 @@ _KINDS = {
     "pressure": _PRESSURE,
     "time": _TIME,
     "temperature": _TEMP,
+    "latlon": _LATLON,
 }
 
 
@@ -807,17 +810,21 @@ def _imu_streams(flight, msgs, cu, used):
 
 
 def _gps_from_utm(m: MessageData, name: str, cu: _Units) -> dict[str, np.ndarray]:
+    """Columns of a GPS / GPS_LLA message; ``fix`` and ``alt`` only when it has the field."""
     n = len(m)
     nan = np.full(n, np.nan)
     e = _col(m, "utm_east")
     no = _col(m, "utm_north")
     z = _col(m, "utm_zone")
     fix = _col(m, "mode")
-    cols = {"t": m.t, "fix": fix if fix is not None else nan.copy()}
+    cols = {"t": m.t}
+    if fix is not None:
+        cols["fix"] = fix
     if e is not None and no is not None and z is not None:
         fe = cu.factor(name, "utm_east", "length", "cm")
         fn = cu.factor(name, "utm_north", "length", "cm")
-        zone_ok = (z >= 1) & (z <= 60)
+        # zone 0 and a 0/0 position: what a receiver without a fix sends
+        zone_ok = (z >= 1) & (z <= 60) & ((e != 0) | (no != 0))
         with np.errstate(all="ignore"):
             # Paparazzi writes southern northings without the false northing (negative)
             lat, lon = geometry.utm_to_geodetic(e * fe, no * fn, np.where(zone_ok, z, 31))
@@ -826,13 +833,16 @@ def _gps_from_utm(m: MessageData, name: str, cu: _Units) -> dict[str, np.ndarray
     else:
         lat = _col(m, "lat")
         lon = _col(m, "lon")
-        lat = lat * 1e-7 if lat is not None else nan.copy()
-        lon = lon * 1e-7 if lon is not None else nan.copy()
+        lat = lat * cu.factor(name, "lat", "latlon", "1e7deg") if lat is not None else nan.copy()
+        lon = lon * cu.factor(name, "lon", "latlon", "1e7deg") if lon is not None else nan.copy()
+        none = (lat == 0) & (lon == 0)
+        lat, lon = np.where(none, np.nan, lat), np.where(none, np.nan, lon)
     cols["lat"], cols["lon"] = lat, lon
     # GPS sends hmsl in "alt"; GPS_LLA has both: keep the same reference
     aname = "hmsl" if _col(m, "hmsl") is not None else "alt"
     alt = _col(m, aname)
-    cols["alt"] = alt * cu.factor(name, aname, "length", "mm") if alt is not None else nan.copy()
+    if alt is not None:
+        cols["alt"] = alt * cu.factor(name, aname, "length", "mm")
     course = _col(m, "course")
     speed = _col(m, "speed")
     climb = _col(m, "climb")
@@ -860,7 +870,8 @@ def _gps_from_ecef(m: MessageData, name: str, cu: _Units) -> dict[str, np.ndarra
     x, y, z = (_col(m, f"ecef_{a}") for a in "xyz")
     cols = {"t": m.t}
     fix = _col(m, "fix")
-    if x is not None and y is not None and z is not None:
+    have_ecef = x is not None and y is not None and z is not None
+    if have_ecef:
         f = cu.factor(name, "ecef_x", "length", "cm")
         x, y, z = x * f, y * f, z * f
         ok = np.hypot(np.hypot(x, y), z) > 6.0e6
@@ -875,7 +886,8 @@ def _gps_from_ecef(m: MessageData, name: str, cu: _Units) -> dict[str, np.ndarra
         use = ~ok & ((la != 0) | (lo != 0))
         lat = np.where(use, la * 1e-7, lat)
         lon = np.where(use, lo * 1e-7, lon)
-    cols["fix"] = fix if fix is not None else np.where(np.isfinite(lat), 3.0, 0.0)
+    if fix is not None:
+        cols["fix"] = fix
     cols["lat"], cols["lon"] = lat, lon
     hmsl = _col(m, "hmsl")
     alt = _col(m, "alt")
@@ -883,7 +895,7 @@ def _gps_from_ecef(m: MessageData, name: str, cu: _Units) -> dict[str, np.ndarra
         cols["alt"] = hmsl * cu.factor(name, "hmsl", "length", "mm")
     elif alt is not None:
         cols["alt"] = alt * cu.factor(name, "alt", "length", "mm")
-    else:
+    elif have_ecef:
         cols["alt"] = h
     vx, vy, vz = (_col(m, f"ecef_{a}d") for a in "xyz")
     if vx is not None and vy is not None and vz is not None:
@@ -918,35 +930,46 @@ def _gps_stream(flight, msgs, cu, used):
             continue
         cols = _gps_from_ecef(m, name, cu) if name == "GPS_INT" else _gps_from_utm(m, name, cu)
         valid = (
-            (cols["fix"] >= 3)
-            & np.isfinite(cols["lat"])
+            np.isfinite(cols["lat"])
             & np.isfinite(cols["lon"])
             & (np.abs(cols["lat"]) <= 90)
             & (np.abs(cols["lon"]) <= 180)
         )
+        if "fix" in cols:
+            valid &= cols["fix"] >= 3
         candidates.append((int(valid.sum()), name, cols, valid))
     if not candidates:
         return
     best = max(candidates, key=lambda c: c[0])  # ties keep the first: GPS_INT, GPS, GPS_LLA
     n_valid, name, cols, valid = best
     used.add(name)
+    has_fix = "fix" in cols
+    fix_field = "fix" if name == "GPS_INT" else "mode"
     if n_valid == 0:
-        flight.warn(f"{name}: none of its {len(cols['t'])} messages has a 3-D fix; no gps stream")
+        why = "has a 3-D fix" if has_fix else "has a position (no fix-mode field either)"
+        flight.warn(f"{name}: none of its {len(cols['t'])} messages {why}; no gps stream")
         return
+    if not has_fix:
+        flight.warn(
+            f"{name}: no fix-mode field ({fix_field}); every message with a position "
+            "(finite, in range, not 0/0) is taken as a fix"
+        )
     # without a fix the receiver sends zeros or stale garbage: not positions
     for k in ("lat", "lon", "alt", "vel_n", "vel_e", "vel_d", "ground_speed", "course"):
         if k in cols:
             cols[k] = np.where(valid, cols[k], np.nan)
     i0 = int(np.flatnonzero(valid)[0])
-    alt0 = float(cols["alt"][i0]) if np.isfinite(cols["alt"][i0]) else 0.0
+    has_alt = "alt" in cols
+    alt0 = float(cols["alt"][i0]) if has_alt and np.isfinite(cols["alt"][i0]) else 0.0
     origin = {"lat": float(cols["lat"][i0]), "lon": float(cols["lon"][i0]), "alt": alt0}
     flight.meta.origin = origin
-    alt = np.where(np.isfinite(cols["alt"]), cols["alt"], alt0)
+    alt = np.where(np.isfinite(cols["alt"]), cols["alt"], alt0) if has_alt else alt0
     pn, pe, pd = geometry.geodetic_to_ned(
         cols["lat"], cols["lon"], alt, origin["lat"], origin["lon"], origin["alt"]
     )
     cols["pos_n"], cols["pos_e"] = pn, pe
-    cols["pos_d"] = np.where(np.isfinite(cols["alt"]), pd, np.nan)
+    if has_alt:
+        cols["pos_d"] = np.where(np.isfinite(cols["alt"]), pd, np.nan)
     sol = msgs.get("GPS_SOL")
     if sol and name != "GPS_INT":
         names = [n for n in ("numSV", "Pacc", "Sacc") if _col(sol, n) is not None]
@@ -964,13 +987,108 @@ def _gps_stream(flight, msgs, cu, used):
         "instance": 0,
         "primary": True,
         "source": name + ("+GPS_SOL" if "GPS_SOL" in used and name != "GPS_INT" else ""),
-        "alt_reference": "msl"
-        if name != "GPS_INT" or _col(msgs[name], "hmsl") is not None
-        else "ellipsoid",
-        "note": "positions and velocities are NaN in messages without a 3-D fix",
+        "note": "positions and velocities are NaN in messages without a 3-D fix"
+        if has_fix
+        else f"no fix-mode field ({fix_field}): positions and velocities are NaN in messages "
+        "without a position",
     }
+    if has_alt:
+        attrs["alt_reference"] = (
+            "msl" if name != "GPS_INT" or _col(msgs[name], "hmsl") is not None else "ellipsoid"
+        )
     units = {"p_acc": "m"}
     _add(flight, "gps", cols, units, attrs)
+
+
+def gps_height(flight: Flight, what: str | None = None) -> None:
+    """Give a gps stream without altitude a height, and say where it came from.
+
+    Tried in turn: the GPS climb (``vel_d``) integrated over the stream's time (trapezoids;
+    0 m at the first sample, so a height relative to it that drifts with the climb error);
+    the ``baro`` stream's ``alt`` (QNH-referenced), else its ``pressure`` as a
+    standard-atmosphere pressure altitude (offset by the day's QNH), both linearly
+    interpolated onto the GPS times (NaN across baro gaps over 2 s). The climb comes first:
+    it is the receiver's own measurement on its own times, and leaves the barometer an
+    independent measurement for the filters that use it. With none of them the stream is
+    left without ``alt`` (and ``pos_d``), so that the filters' column check names it.
+
+    Parameters
+    ----------
+    flight
+        The flight; its ``gps`` stream (if it lacks ``alt``) is replaced, ``meta.origin``
+        gets the height of the first fix (m) and a warning says which source was used.
+    what
+        How to name the GPS source in the warning; the stream's ``source`` attribute (the
+        message name) by default.
+    """
+    gps = flight.streams.get("gps")
+    if gps is None or "alt" in gps:
+        return
+    what = what or str(gps.attrs.get("source", "gps"))
+    t = gps.t
+    ok = np.isfinite(gps["lat"]) & np.isfinite(gps["lon"])
+    h = None
+    vd = gps["vel_d"] if "vel_d" in gps else None
+    if vd is not None and np.count_nonzero(ok & np.isfinite(vd)) >= 2:
+        idx = np.flatnonzero(ok & np.isfinite(vd))
+        h = np.full(len(t), np.nan)
+        step = 0.5 * (vd[idx[1:]] + vd[idx[:-1]]) * np.diff(t[idx])
+        h[idx] = -np.concatenate([[0.0], np.cumsum(step)])  # vel_d is down, height up
+        ref = "relative to the first GPS sample (integrated climb)"
+        how = "the height integrated from the GPS climb (vel_d), 0 m at its first sample"
+        src = "integrated GPS climb (vel_d)"
+    baro = flight.streams.get("baro")
+    if h is None and baro is not None:
+        if "alt" in baro:
+            hb, ref = baro["alt"], "msl (barometric, QNH-referenced)"
+            how = f"the barometric altitude of the baro stream ({baro.attrs.get('source')})"
+        elif "pressure" in baro:
+            with np.errstate(all="ignore"):
+                hb = (1.0 - (baro["pressure"] / 101325.0) ** (1.0 / 5.25588)) / 2.25577e-5
+            ref = "standard-atmosphere pressure altitude (offset by the day's QNH)"
+            how = (
+                f"the standard-atmosphere pressure altitude of the baro stream's pressure "
+                f"({baro.attrs.get('source')}; offset from MSL by the day's QNH)"
+            )
+        else:
+            hb = None
+        if hb is not None:
+            good = np.isfinite(hb)
+            h = _interp(t, baro.t[good], hb[good], max_gap=2.0)
+            h = np.where(ok, h, np.nan)
+            how += ", interpolated onto the GPS times"
+            src = "baro stream"
+            if not np.isfinite(h).any():
+                h = None
+    if h is None:
+        flight.warn(
+            f"{what}: no altitude, no climb and no barometer to derive one from: the gps stream "
+            "has no alt, so the filters needing a GPS position cannot run on it"
+        )
+        return
+    flight.warn(f"{what}: no altitude field; alt is {how}")
+    i0 = int(np.flatnonzero(np.isfinite(h))[0])
+    origin = {"lat": float(gps["lat"][i0]), "lon": float(gps["lon"][i0]), "alt": float(h[i0])}
+    flight.meta.origin = origin
+    pn, pe, pd = geometry.geodetic_to_ned(
+        gps["lat"],
+        gps["lon"],
+        np.where(np.isfinite(h), h, origin["alt"]),
+        origin["lat"],
+        origin["lon"],
+        origin["alt"],
+    )
+    cols: dict[str, np.ndarray] = {}
+    for k, v in gps.columns.items():
+        if k in ("pos_n", "pos_e", "pos_d"):
+            continue
+        cols[k] = v
+        if k == "lon":
+            cols["alt"] = h
+    cols["pos_n"], cols["pos_e"] = pn, pe
+    cols["pos_d"] = np.where(np.isfinite(h), pd, np.nan)
+    attrs = {**gps.attrs, "alt_reference": ref, "alt_source": src}
+    flight.add(Stream("gps", cols, gps.units, attrs))
 
 
 def _attitude_stream(flight, msgs, cu, used):
@@ -1227,6 +1345,7 @@ def build_streams(
         _air_streams(flight, msgs, cu, used)
         _battery_stream(flight, msgs, cu, used)
         _other_streams(flight, msgs, cu, used)
+        gps_height(flight)
     return used
 
 

@@ -43,6 +43,7 @@ from windcli.io.paparazzi import (
     check_file_date,
     definitions_from_file,
     file_name_time,
+    gps_height,
     gps_utc_epoch,
     vehicle_type,
 )
@@ -196,6 +197,13 @@ def _read(path: Path, progress, definitions) -> Flight:
             others.append(name)
     if others:
         flight.meta.info["ignored_columns"] = others
+    geo = "GPS_lat(deg)" in names and "GPS_long(deg)" in names
+    gps_fields = {f for f, _, _ in groups.get("GPS", ())}
+    if geo and gps_fields and not {"utm_east", "utm_north", "utm_zone"} <= gps_fields:
+        # the exporter computes these two columns from the GPS message's position: they are
+        # that message's lat/lon when its UTM fields were not exported
+        for fname, col in (("lat", "GPS_lat(deg)"), ("lon", "GPS_long(deg)")):
+            groups["GPS"].append((fname, labels[names.index(col)], "deg"))
 
     msgs: dict[str, MessageData] = {}
     csv_defs: dict[str, MessageDef] = dict(defs)
@@ -256,7 +264,7 @@ def _read(path: Path, progress, definitions) -> Flight:
     flight.meta.skipped_records += n_dropped + n_bad
 
     used = build_streams(flight, msgs, csv_defs)
-    if "gps" not in flight.streams and "GPS_lat(deg)" in names and "GPS_long(deg)" in names:
+    if "gps" not in flight.streams and geo:
         _geo_stream(flight, df, labels, names, t, good_t)
     period = np.diff(t[good_t])
     flight.meta.info["export_period_s"] = float(np.median(period)) if len(period) else None
@@ -311,3 +319,4 @@ def _geo_stream(flight, df, labels, names, t, good_t) -> None:
     rows = idx[change]
     attrs = {"source": "GPS_lat(deg)/GPS_long(deg) columns of the export", "primary": True}
     flight.add_columns("gps", {"t": t[rows], "lat": lat[rows], "lon": lon[rows]}, attrs=attrs)
+    gps_height(flight, "the GPS_lat/GPS_long columns")
