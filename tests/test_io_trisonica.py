@@ -320,6 +320,64 @@ def test_csv_with_columns_toml(tmp_path):
         read(write(tmp_path, text, "log.txt"), columns=broken)
 
 
+def vehicle_record(tmp_path: Path) -> Path:
+    """A hexacopter's record with its onboard TriSonica: hovering (no ground velocity), nose
+    east (yaw 90 deg), level, in a 3 m/s wind blowing to the north. The air relative to the
+    vehicle moves to its left, (0, -3, 0) in body FRD; the TriSonica (orientuv otsm, N mark
+    forward) writes U = -x, V = -y, W = -z: U = 0, V = 3, W = 0."""
+    rows = [
+        "Time,Latitude,Longitude,Altitude,VelocityN,VelocityE,VelocityD,Roll,Pitch,Yaw,S,D,U,V,W,T"
+    ]
+    for i in range(50):
+        rows.append(
+            f"{0.1 * i:.1f},47.0,8.0,500.0,0.0,0.0,0.0,0.0,0.0,90.0,3.0,270,0.0,3.0,0.0,21.5"
+        )
+    return write(tmp_path, "\n".join(rows) + "\n", "hexa.csv")
+
+
+def test_csv_with_vehicle_columns_is_not_a_ground_station(tmp_path):
+    """Read as a station, the relative air velocity became ground wind and the vehicle's
+    Roll/Pitch the instrument's RO/PI: the reader refuses and says which way to read it."""
+    p = vehicle_record(tmp_path)
+    with pytest.raises(LogError) as e:
+        io.read(p)  # detected as TriSonica by its U, V, W columns
+    msg = str(e.value)
+    assert "looks like an on-vehicle anemometer record, not a ground station" in msg
+    assert "vehicle columns Latitude, Longitude, VelocityN, VelocityE, VelocityD, Yaw" in msg
+    assert "its Roll and Pitch would be taken for the anemometer's own tilt" in msg
+    assert "--format flight-csv --columns" in msg and "anem_x, anem_y, anem_z" in msg
+    assert "[tags]" in msg and "\n" not in msg
+    # a ground station after all: [tags] says which columns are the anemometer's
+    m = write(tmp_path, 'time = "Time"\n[tags]\nU = "U"\nV = "V"\nW = "W"\n', "station.toml")
+    f = read(p, columns=m)
+    assert list(f.meta.info["columns"]) == ["U", "V", "W"]
+    assert "raw_ro" not in f["wind_truth"].columns
+
+
+def test_vehicle_record_read_the_way_the_error_says(tmp_path):
+    """The advice works: flight-csv with anem_x/y/z, then the on-vehicle truth gives the
+    wind in NED (3 m/s to the north)."""
+    from windcli.compare.core import read_truth
+
+    p = vehicle_record(tmp_path)
+    m = write(
+        tmp_path,
+        'time = "Time"\ntime_format = "relative"\nvelocity_frame = "ned"\n[columns]\n'
+        'lat = "Latitude"\nlon = "Longitude"\nalt = "Altitude"\n'
+        'vel_x = "VelocityN"\nvel_y = "VelocityE"\nvel_z = "VelocityD"\n'
+        'roll = {column = "Roll", unit = "deg"}\npitch = {column = "Pitch", unit = "deg"}\n'
+        'yaw = {column = "Yaw", unit = "deg"}\n'
+        'anem_x = {column = "U", scale = -1.0}\nanem_y = {column = "V", scale = -1.0}\n'
+        'anem_z = {column = "W", scale = -1.0}\n',
+        "hexa.toml",
+    )
+    flight = io.read(p, format="flight-csv", columns=m)
+    assert "anemometer" in flight and "wind_truth" not in flight
+    w = read_truth(flight)["wind_truth"]
+    np.testing.assert_allclose(w["wind_n"], 3.0, atol=1e-9)
+    np.testing.assert_allclose(w["wind_e"], 0.0, atol=1e-9)
+
+
 # ---------------------------------------------------------------------------------- untagged
 def test_untagged_lines_need_the_order(tmp_path):
     p = write(tmp_path, "05.2  112 -01.9  04.7  01.1  22.6\n" * 3)

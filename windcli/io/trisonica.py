@@ -595,6 +595,8 @@ def _read_csv(path, flight, lines, mapping):
     if table.skipped:
         flight.meta.skipped_records += table.skipped
         flight.warn(f"{table.skipped} lines skipped (not {len(table.names)} fields as the header)")
+    if not mapping.get("tags"):
+        _refuse_vehicle_record(path, table.names)
     stamps, tidx = tc.time_column_cells(path, table, mapping)
     chosen: dict[str, int] = {}
     if mapping.get("tags"):
@@ -635,6 +637,47 @@ def _read_csv(path, flight, lines, mapping):
     if len(table) == 0:
         raise LogError(path, "has a header but no complete data line")
     return vals, units, stamps, table.row_index
+
+
+# the vehicle's own columns in a CSV (names lower case, units and separators removed): a
+# TriSonica record with these was logged on the vehicle, next to its GPS and attitude
+_VEHICLE_COLUMN_RE = re.compile(
+    r"(gps)?(lat|latitude|lon|lng|long|longitude)|.*(latitude|longitude).*|.*yaw.*"
+    r"|.*(velocity|groundspeed).*|vel.*|[xyz]speed|speed[xyzned]|v[xyzned]"
+)
+
+
+def _refuse_vehicle_record(path: Path, names: Sequence[str]) -> None:
+    """Raise when a TriSonica CSV also carries the vehicle's position, velocity or yaw.
+
+    Such a file is an on-vehicle anemometer record, not a ground station: read as a station
+    its anemometer's relative air velocity would be written as the earth-frame wind, and the
+    vehicle's roll and pitch taken for the instrument's own tilt (RO / PI tags).
+    """
+    vehicle, tilt = [], []
+    for name in names:
+        key = re.sub(r"\s*[\(\[].*?[\)\]]\s*$", "", name.strip().strip('"'))
+        key = re.sub(r"[^a-z0-9]", "", key.lower())
+        if _tag_of_header(name) in ("RO", "PI"):
+            tilt.append(name)
+        elif _tag_of_header(name) is None and _VEHICLE_COLUMN_RE.fullmatch(key):
+            vehicle.append(name)
+    if not vehicle:
+        return
+    shown = ", ".join(vehicle[:6]) + (f" and {len(vehicle) - 6} more" if len(vehicle) > 6 else "")
+    tilt_note = (
+        f" (its {' and '.join(tilt)} would be taken for the anemometer's own tilt)" if tilt else ""
+    )
+    raise LogError(
+        path,
+        f"looks like an on-vehicle anemometer record, not a ground station: it has vehicle "
+        f"columns {shown}{tilt_note}. Which is it? On the vehicle: ingest it as a flight with "
+        "--format flight-csv --columns MAP.toml (windcli ingest --columns-template prints one; "
+        "map the anemometer's U, V, W to anem_x, anem_y, anem_z in body axes, with the vehicle's "
+        "position, velocity and attitude), then give that flight folder to compare --truth or "
+        "calibrate --truth, which turn it into NED wind. A ground station after all: name its "
+        'anemometer columns under [tags] in a --columns TOML (U = "U", V = "V", ...)',
+    )
 
 
 # ---------------------------------------------------------------------------------- wind
