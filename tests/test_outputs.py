@@ -20,7 +20,7 @@ from packaging.requirements import Requirement
 from packaging.version import Version
 
 from windcli.cli import main
-from windcli.flight import Flight, FlightMeta, Stream
+from windcli.flight import Flight, FlightMeta, Stream, bounded
 from windcli.ingest import format_summary
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -56,8 +56,8 @@ def error_lines(result) -> list[str]:
 def paparazzi_log(folder: Path, stem: str, **attrs: str) -> Path:
     """A short Paparazzi .log + .data pair (9 s of the sample) with ``.log`` attributes set.
 
-    ``time_of_day`` replaces the configuration's, any other keyword is added to the
-    ``<aircraft>`` element (as a hostile log would carry it).
+    ``time_of_day`` replaces the configuration's, any other keyword the ``<aircraft>``
+    element's attribute of that name (``airframe`` becomes ``info["airframe_file"]``).
     """
     folder.mkdir(parents=True, exist_ok=True)
     lines = SAMPLE_DATA.read_text().splitlines()[:3000]
@@ -67,8 +67,9 @@ def paparazzi_log(folder: Path, stem: str, **attrs: str) -> Path:
     if "time_of_day" in attrs:
         tod = attrs.pop("time_of_day")
         log = re.sub(r'time_of_day="[^"]*"', f'time_of_day="{tod}"', log, count=1)
-    extra = "".join(f' {k}="{v}"' for k, v in attrs.items())
-    log = log.replace("<aircraft ", f"<aircraft{extra} ", 1)
+    for k, v in attrs.items():
+        attr = re.compile(rf'(<aircraft\b[^>]*?\s{k}=")[^"]*"')
+        log = attr.sub(lambda m, v=v: f'{m[1]}{v}"', log, count=1)
     (folder / f"{stem}.log").write_text(log)
     return folder / f"{stem}.log"
 
@@ -161,3 +162,55 @@ def test_flight_folder_with_nan_utc_epoch_reads_without_it(tmp_path):
     assert r.exit_code == 0, r.output
     assert "UTC start" not in r.output and "no UTC time used" in r.output
     assert Flight.read(out).meta.utc_epoch is None
+
+
+# ------------------------------------------------------------------ item 5: bounded metadata
+def test_huge_log_attribute_is_cut_in_every_stream_file(tmp_path):
+    big = "A" * (2 << 20)  # 2 MB; the issue's 200 MB made 3.3 GB of output
+    log = paparazzi_log(tmp_path, "big", airframe=big)
+    r = run("ingest", log, "-o", tmp_path / "out")
+    assert r.exit_code == 0, r.output
+    assert "metadata cut to 64 KB per text" in r.output
+    assert "info.airframe_file cut from 2097152 characters" in r.output
+    out = tmp_path / "out" / "big"
+    files = sorted(out.glob("*.parquet"))
+    assert len(files) >= 5
+    for p in files:  # each file carries the metadata once: 64 KB, not 2 MB
+        assert 64 << 10 < len(pq.read_schema(p).metadata[b"windcli.flight"]) < 100 << 10
+    f = Flight.read(out)
+    assert f.meta.info["airframe_file"] == "A" * 65536
+    assert max(len(ln) for ln in r.output.splitlines()) < 1000
+    r2 = run("info", out)
+    assert r2.exit_code == 0 and max(len(ln) for ln in r2.output.splitlines()) < 1000
+
+
+def test_bounded_cuts_texts_and_keys_and_deep_nesting():
+    notes = []
+    deep = [0]
+    for _ in range(40):
+        deep = [deep]
+    value = {"a": "x" * 70000, "y" * 70000: 1, "deep": deep, "n": 3.5, "ok": ["s", None]}
+    b = bounded(value, "info", notes)
+    assert b["a"] == "x" * 65536 and b["y" * 65536] == 1 and b["n"] == 3.5
+    assert b["ok"] == ["s", None]
+    d, depth = b["deep"], 1
+    while isinstance(d, list):
+        d, depth = d[0], depth + 1
+    assert d is None and depth == 32  # the 32nd level is dropped
+    assert notes[0] == "info.a cut from 70000 characters"
+    assert notes[1].endswith("(key) cut from 70000 characters")
+    assert "dropped: nested deeper than 32 levels" in notes[2]
+
+
+def test_printed_summary_is_capped():
+    f = make_flight()
+    f.meta.info["firmware"] = "F" * (5 << 20)
+    f.meta.vehicle_type = "V" * 100000
+    for i in range(30):
+        f.warn(f"warning {i} " + "W" * 100000)
+    text = format_summary(f, "x")
+    assert len(text) < 20000
+    assert max(len(ln) for ln in text.splitlines()) < 700
+    assert "warning 19 " in text and "warning 20 " not in text
+    assert "... and 10 more warnings" in text
+    assert "F" * 80 in text and "F" * 81 not in text

@@ -46,6 +46,15 @@ SCHEMA_VERSION = 1
 #: the date functions (year 33658 from ``time_of_day="1e12"``).
 UTC_EPOCH_RANGE = (315532800.0, 4102444800.0)
 
+#: Longest text (characters) kept in a written flight's metadata. Every stream file carries
+#: the flight metadata: a 200 MB ``.log`` attribute copied into each made gigabytes that
+#: Parquet readers then refuse (footer size limits). Longer texts are cut, with a warning.
+MAX_META_TEXT = 64 * 1024
+
+#: Deepest nesting of lists and objects kept in metadata (readers write two or three
+#: levels; a crafted folder's 900 exhausted the recursion of copying and comparing).
+MAX_META_DEPTH = 32
+
 #: Units of the standard column names. Readers may add others through ``Stream(units=...)``.
 STANDARD_UNITS: dict[str, str] = {
     "t": "s",
@@ -279,7 +288,7 @@ def check_utc_epoch(value: Any) -> tuple[float | None, str | None]:
     if value is None:
         return None, None
     if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
-        return None, f"utc_epoch {_short(repr(value), 40)} is not a number: no UTC time used"
+        return None, f"utc_epoch {shorten(repr(value), 40)} is not a number: no UTC time used"
     v = float(value)
     lo, hi = UTC_EPOCH_RANGE
     if not lo <= v < hi:  # NaN fails too
@@ -300,11 +309,38 @@ def utc_text(epoch: float | None) -> str | None:
     return dt.datetime.fromtimestamp(v, tz=dt.UTC).strftime("%Y-%m-%d %H:%M:%S")
 
 
-def _short(text: str, limit: int) -> str:
+def shorten(text: str, limit: int) -> str:
     """``text`` cut to ``limit`` characters, the cut marked with how much was left out."""
     if len(text) <= limit:
         return text
     return f"{text[:limit]}... ({len(text) - limit} more characters)"
+
+
+def bounded(value: Any, where: str, notes: list[str], depth: int = 0) -> Any:
+    """A copy of the JSON-like ``value`` whose texts fit :data:`MAX_META_TEXT` and whose
+    nesting fits :data:`MAX_META_DEPTH`.
+
+    Longer strings (values or keys) are cut; lists and objects nested deeper are replaced by
+    ``None``. Each change is described in ``notes`` by its place (``info.airframe``).
+    Other values (numbers, None, numpy arrays) are returned as they are.
+    """
+    if isinstance(value, str):
+        if len(value) > MAX_META_TEXT:
+            notes.append(f"{where} cut from {len(value)} characters")
+            return value[:MAX_META_TEXT]
+        return value
+    if not isinstance(value, Mapping | list | tuple):
+        return value
+    if depth >= MAX_META_DEPTH:
+        notes.append(f"{where} dropped: nested deeper than {MAX_META_DEPTH} levels")
+        return None
+    if isinstance(value, Mapping):
+        out = {}
+        for k, v in value.items():
+            at = f"{where}.{shorten(str(k), 40)}"
+            out[bounded(k, f"{at} (key)", notes)] = bounded(v, at, notes, depth + 1)
+        return out
+    return [bounded(v, f"{where}[{i}]", notes, depth + 1) for i, v in enumerate(value)]
 
 
 def _json_default(o):
@@ -357,6 +393,24 @@ class Flight:
         self.add(Stream(name, cols, units, attrs))
         return dropped
 
+    def bound_metadata(self) -> None:
+        """Cut over-long texts and over-deep nesting (:func:`bounded`) in the metadata, the
+        stream attributes and units, in place, with one warning saying what was cut."""
+        notes: list[str] = []
+        m = self.meta
+        for name in ("source_path", "format", "vehicle_type", "parameters", "origin", "info"):
+            setattr(m, name, bounded(getattr(m, name), name, notes))
+        m.warnings = [shorten(w, MAX_META_TEXT) for w in m.warnings]
+        for s in self.streams.values():
+            s.attrs = bounded(s.attrs, f"{s.name} attrs", notes)
+            s.units = bounded(s.units, f"{s.name} units", notes)
+        if notes:
+            more = f"; and {len(notes) - 5} more" if len(notes) > 5 else ""
+            self.warn(
+                f"metadata cut to {MAX_META_TEXT // 1024} KB per text and {MAX_META_DEPTH} "
+                f"levels (a damaged or hostile log?): {'; '.join(notes[:5])}{more}"
+            )
+
     def warn(self, message: str) -> None:
         """Record a reader warning (shown by ``ingest``/``info`` and kept in the metadata)."""
         if message not in self.meta.warnings:
@@ -403,6 +457,7 @@ class Flight:
         folder = Path(folder)
         if folder.exists() and not force:
             raise FileExistsError(f"{folder} exists (use --force to replace it)")
+        self.bound_metadata()
         folder.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".tmp", dir=folder.parent))
         try:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from windcli import io
 from windcli.errors import LogError
-from windcli.flight import Flight, is_flight_folder, summary_rows, utc_text
+from windcli.flight import Flight, is_flight_folder, shorten, summary_rows, utc_text
 
 
 def output_name(path: Path) -> str:
@@ -55,15 +55,21 @@ def ingest(
     return flight, target
 
 
+#: What the summary prints at most: a log's texts are the log's, of any length.
+SUMMARY_TEXT = 80  # characters of the format, vehicle, firmware, stream names
+SUMMARY_WARNING = 500  # characters of each warning
+SUMMARY_WARNINGS = 20  # warnings listed (the others are counted)
+
+
 def format_summary(flight: Flight, title: str) -> str:
-    """The per-stream table printed by ``ingest`` and ``info``."""
+    """The per-stream table printed by ``ingest`` and ``info`` (texts from the log capped)."""
     m = flight.meta
     head = [f"{title}"]
-    bits = [m.format or "?"]
+    bits = [shorten(m.format or "?", SUMMARY_TEXT)]
     if m.vehicle_type:
-        bits.append(m.vehicle_type)
+        bits.append(shorten(str(m.vehicle_type), SUMMARY_TEXT))
     if m.info.get("firmware"):
-        bits.append(str(m.info["firmware"]))
+        bits.append(shorten(str(m.info["firmware"]), SUMMARY_TEXT))
     t0, t1 = flight.time_range()
     if flight.streams:
         bits.append(f"t {t0:.2f}..{t1:.2f} s")
@@ -75,6 +81,8 @@ def format_summary(flight: Flight, title: str) -> str:
         bits.append(f"{len(m.parameters)} parameters")
     head.append("  " + ", ".join(bits))
     rows = summary_rows(flight)
+    for r in rows:
+        r["stream"] = shorten(r["stream"], SUMMARY_TEXT)
     w = max([len(r["stream"]) for r in rows] + [6])
     head.append(f"  {'stream':<{w}} {'rows':>9} {'rate_Hz':>8} {'dur_s':>8}  columns")
     for r in rows:
@@ -89,6 +97,8 @@ def format_summary(flight: Flight, title: str) -> str:
         head.append("  (no streams)")
     if m.skipped_records:
         head.append(f"  skipped records: {m.skipped_records}")
-    for wmsg in m.warnings:
-        head.append(f"  warning: {wmsg}")
+    for wmsg in m.warnings[:SUMMARY_WARNINGS]:
+        head.append(f"  warning: {shorten(wmsg, SUMMARY_WARNING)}")
+    if len(m.warnings) > SUMMARY_WARNINGS:
+        head.append(f"  ... and {len(m.warnings) - SUMMARY_WARNINGS} more warnings")
     return "\n".join(head)
