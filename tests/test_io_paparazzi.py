@@ -261,14 +261,40 @@ def test_delft_uses_bundled_definitions_and_reports_mismatches(delft):
     counts = Counter(p[2] for p in lines_of(data))
     nfields = {p[2]: len(p) - 3 for p in lines_of(data)}
     mm = m.info["field_count_mismatch"]
-    assert set(mm) == {"ENERGY", "IMU_ACCEL", "IMU_GYRO", "IMU_MAG"}
+    assert set(mm) == {"ENERGY"}
     assert mm["ENERGY"] == {"definition": 7, "log": nfields["ENERGY"], "lines": counts["ENERGY"]}
-    assert mm["IMU_GYRO"] == {"definition": 4, "log": 3, "lines": counts["IMU_GYRO"]}
-    for name in mm:
+    # the 2020 IMU_* lines predate the leading id field of today's messages.xml
+    fitted = m.info["id_field_fitted"]
+    assert set(fitted) == {"IMU_ACCEL", "IMU_GYRO", "IMU_MAG"}
+    assert fitted["IMU_GYRO"] == {"definition": 4, "log": 3, "lines": counts["IMU_GYRO"]}
+    for name in [*mm, *fitted]:
         assert any(w.startswith(f"{name}: the definitions have") for w in m.warnings)
-    assert m.skipped_records == sum(d["lines"] for d in mm.values()) == 976
-    assert "imu" not in delft and "mag" not in delft and "battery" not in delft
+    assert any("IMU_GYRO: " in w and "without the definitions' leading id" in w for w in m.warnings)
+    assert m.skipped_records == counts["ENERGY"] == 193
+    assert "battery" not in delft
     assert m.info["firmware"] == "v5.15_devel-232-gea25c49d7-dirty"
+
+
+def test_delft_imu_read_without_the_id_field(delft):
+    data = real_log(DELFT)
+    imu, mag = delft["imu"], delft["mag"]
+    gyro = lines_of(data, msg="IMU_GYRO")
+    assert len(imu) == distinct_times(gyro) == 354
+    # "3.490 185 IMU_GYRO -0.005127 0.001221 -0.003662": float rad/s, no id
+    i = row_at(imu, 3.49)
+    assert (imu["gyro_x"][i], imu["gyro_y"][i], imu["gyro_z"][i]) == (
+        -0.005127,
+        0.001221,
+        -0.003662,
+    )
+    assert imu.attrs["instance"] == 0 and imu.attrs["source"] == "IMU_GYRO+IMU_ACCEL"
+    # accel interpolated onto the gyro times from the IMU_ACCEL lines around it
+    acc = [(float(p[0]), float(p[3])) for p in lines_of(data, msg="IMU_ACCEL")]
+    ta, ax = np.array(acc).T
+    j = np.searchsorted(ta, 4.082)
+    assert imu["accel_x"][row_at(imu, 4.082)] == pytest.approx(np.interp(4.082, ta, ax))
+    assert ta[j - 1] < 4.082 < ta[j]
+    assert len(mag) == len(lines_of(data, msg="IMU_MAG")) == 163
 
 
 def test_progress_is_reported():
@@ -366,6 +392,56 @@ def test_scaled_imu_interpolation_and_instances(tmp_path):
     assert "accel_x" not in imu2 and imu2["gyro_z"][0] == 1.0  # no accel of instance 2
     mag = f["mag"]
     assert mag["mag_x"][0] == 1.0 and mag["mag_z"][0] == -0.5 and mag.units["mag_x"] == "1"
+
+
+SD_PROTOCOL = """<protocol><msg_class name="telemetry">
+<message name="IMU_GYRO_SCALED" id="1"><field name="gp" type="int32"/>
+<field name="gq" type="int32"/><field name="gr" type="int32"/></message>
+<message name="IMU_ACCEL_SCALED" id="2"><field name="ax" type="int32"/>
+<field name="ay" type="int32"/><field name="az" type="int32"/></message>
+</msg_class></protocol>"""
+
+
+def test_extra_leading_id_field_is_matched(tmp_path):
+    """An SD-card .data whose IMU lines carry a sensor id its .log's protocol lacks."""
+    (tmp_path / "15_01_01__10_00_00_SD.log").write_text(
+        '<configuration time_of_day="1420106400" data_file="15_01_01__10_00_00_SD.data">'
+        + SD_PROTOCOL
+        + "</configuration>"
+    )
+    lines = []
+    for k in range(10):
+        t = 1.0 + 0.1 * k
+        lines.append(f"{t:.3f} 3 IMU_GYRO_SCALED 2 {4096 * k} -4096 2048")
+        lines.append(f"{t:.3f} 3 IMU_ACCEL_SCALED 2 {1024 * k} 512 -10045")
+    f = read_data(write_data(tmp_path / "15_01_01__10_00_00_SD.data", lines))
+    assert f.meta.info["definitions"] == "protocol section of 15_01_01__10_00_00_SD.log"
+    imu = f["imu"]
+    assert len(imu) == 10 and imu.attrs["instance"] == 2
+    assert list(imu["gyro_x"]) == [float(k) for k in range(10)]  # 4096 k / 2^12 rad/s
+    assert list(imu["gyro_y"]) == [-1.0] * 10 and list(imu["gyro_z"]) == [0.5] * 10
+    assert list(imu["accel_x"]) == [float(k) for k in range(10)]
+    assert imu["accel_y"][0] == 0.5 and imu["accel_z"][0] == pytest.approx(-10045 / 1024)
+    fitted = f.meta.info["id_field_fitted"]
+    assert fitted["IMU_GYRO_SCALED"] == {"definition": 3, "log": 4, "lines": 10}
+    w = [x for x in f.meta.warnings if x.startswith("IMU_ACCEL_SCALED: ")]
+    assert len(w) == 1 and "3 fields" in w[0] and "have 4" in w[0] and "sensor id" in w[0]
+    assert "field_count_mismatch" not in f.meta.info and f.meta.skipped_records == 0
+
+
+def test_extra_leading_value_that_is_no_id_is_not_guessed(tmp_path):
+    (tmp_path / "x.log").write_text(
+        '<configuration time_of_day="1420106400" data_file="x.data">'
+        + SD_PROTOCOL
+        + "</configuration>"
+    )
+    lines = [f"{1 + 0.1 * k:.3f} 3 IMU_GYRO_SCALED 2.5 {4096 * k} -4096 2048" for k in range(5)]
+    # the accel lines fit the protocol as they are
+    lines += [f"{1 + 0.1 * k:.3f} 3 IMU_ACCEL_SCALED {1024 * k} 0 -10045" for k in range(5)]
+    f = read_data(write_data(tmp_path / "x.data", lines))
+    assert "gyro_x" not in f["imu"] and list(f["imu"]["accel_x"]) == [0.0, 1.0, 2.0, 3.0, 4.0]
+    assert "id_field_fitted" not in f.meta.info
+    assert f.meta.info["field_count_mismatch"]["IMU_GYRO_SCALED"]["log"] == 4
 
 
 def test_gps_int_ecef_and_rotorcraft(tmp_path):

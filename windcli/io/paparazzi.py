@@ -1474,6 +1474,37 @@ def _scan(data: bytes, progress: Callable[[float], None] | None):
     return groups, bad
 
 
+def _id_fitted(
+    mdef: MessageDef, n_log: int, rests: list[bytes], counts: np.ndarray
+) -> tuple[MessageDef, str] | None:
+    """The definition fitted to lines that differ from it by a leading ``id`` field, or None.
+
+    pprzlink added a leading sensor ``id`` (uint8) to the IMU_* messages (and others) in
+    2022, so the same message comes with and without it: lines one field short of a
+    definition starting with ``id`` are read without it; lines one field longer than a
+    definition without ``id`` are read with one, when that first value is an integer 0..255
+    on every line of the right length (else it is not an id, and nothing is guessed).
+    Returns the fitted definition and what was done, for the warning.
+    """
+    fields = mdef.fields
+    if n_log == len(fields) - 1 and fields and fields[0].name == "id":
+        return (
+            MessageDef(mdef.name, mdef.msg_class, fields[1:]),
+            "read without the definitions' leading id field (the layout before 2022; instance 0)",
+        )
+    if n_log != len(fields) + 1 or mdef.field("id") is not None:
+        return None
+    firsts = [r.split(b" ", 1)[0] for r, c in zip(rests, counts, strict=True) if c == n_log]
+    ids = _floats(b" ".join(firsts), len(firsts))
+    if ids is None or not np.all((ids >= 0) & (ids <= 255) & (ids == np.round(ids))):
+        return None
+    uniq = ", ".join(str(int(v)) for v in np.unique(ids)[:8])
+    return (
+        MessageDef(mdef.name, mdef.msg_class, (FieldDef("id", "uint8"), *fields)),
+        f"their first value read as a leading sensor id field (the layout since 2022; ids {uniq})",
+    )
+
+
 def _pick_aircraft(path, groups, aircraft, flight, log: LogInfo | None):
     per_ac: dict[int, int] = {}
     bad = 0
@@ -1627,6 +1658,7 @@ def _read(path: Path, progress, aircraft, definitions) -> Flight:
     msgs: dict[str, MessageData] = {}
     undefined: dict[str, int] = {}
     mismatch: dict[str, dict[str, int]] = {}
+    id_fitted: dict[str, dict[str, int]] = {}
     n_bad_lines = 0
     for k, (name, (ts, rests)) in enumerate(sorted(mine.items())):
         mdef = defs.get(name)
@@ -1637,8 +1669,15 @@ def _read(path: Path, progress, aircraft, definitions) -> Flight:
         nf = len(mdef.fields)
         mode = int(np.bincount(tok).argmax()) if len(tok) else nf
         if mode != nf:
-            mismatch[name] = {"definition": nf, "log": mode, "lines": len(ts)}
-            continue
+            fitted = _id_fitted(mdef, mode, rests, tok)
+            if fitted is None:
+                mismatch[name] = {"definition": nf, "log": mode, "lines": len(ts)}
+                continue
+            mdef, how = fitted
+            id_fitted[name] = {"definition": nf, "log": mode, "lines": len(ts)}
+            flight.warn(
+                f"{name}: the definitions have {nf} fields, the log's lines have {mode}: {how}"
+            )
         if name in MAPPED_MESSAGES:
             m, nbad = _decode_message(ts, rests, mdef, tok)
             msgs[name] = m
@@ -1667,6 +1706,8 @@ def _read(path: Path, progress, aircraft, definitions) -> Flight:
     )
     if mismatch:
         flight.meta.info["field_count_mismatch"] = mismatch
+    if id_fitted:
+        flight.meta.info["id_field_fitted"] = id_fitted
     if undefined:
         flight.meta.info["undefined_messages"] = undefined
 
