@@ -258,7 +258,8 @@ def test_plots(cal, tmp_path):
     from windcli.calibrate import plot_calibration
 
     paths = plot_calibration(cal, tmp_path)
-    assert {p.name for p in paths} == {f"{cal.name}_thrust.png", f"{cal.name}_drag.png"}
+    names = {f"{cal.name}_{k}.png" for k in ("thrust", "drag", "tilt")}
+    assert {p.name for p in paths} == names
     assert all(p.stat().st_size > 1000 for p in paths)
 
 

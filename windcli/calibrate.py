@@ -84,11 +84,12 @@ class Calibration:
     Attributes
     ----------
     name, mass
-        Vehicle name and mass (kg).
+        Vehicle name and mass (kg; None for a tilt map alone).
     thrust
-        :class:`PolynomialThrust` or :class:`ProjectionThrust`.
+        :class:`PolynomialThrust` or :class:`ProjectionThrust`; None for a tilt map alone
+        (:func:`calibrate_tilt`: the ``static`` filter is then the only one it serves).
     drag
-        :class:`DragModel` (positive coefficients oppose ``v_r``).
+        :class:`DragModel` (positive coefficients oppose ``v_r``); None for a tilt map alone.
     tilt_map
         :class:`TiltMap` or None (too few samples).
     fits
@@ -107,9 +108,9 @@ class Calibration:
     """
 
     name: str
-    mass: float
-    thrust: PolynomialThrust | ProjectionThrust
-    drag: DragModel
+    mass: float | None
+    thrust: PolynomialThrust | ProjectionThrust | None
+    drag: DragModel | None
     tilt_map: TiltMap | None = None
     fits: dict[str, FitResult] = field(default_factory=dict)
     noise: dict[str, Any] = field(default_factory=dict)
@@ -119,9 +120,15 @@ class Calibration:
     method: dict[str, Any] = field(default_factory=dict)
     validation: dict[str, Any] = field(default_factory=dict)
 
+    @property
+    def tilt_only(self) -> bool:
+        """A tilt map without thrust and drag models (:func:`calibrate_tilt`)."""
+        return self.drag is None
+
     def table(self) -> str:
         """The printable report: coefficients with standard errors and fit statistics."""
-        lines = [f"calibration {self.name!r}: mass {self.mass:.3f} kg"]
+        what = "tilt map only (no thrust or drag)" if self.tilt_only else f"mass {self.mass:.3f} kg"
+        lines = [f"calibration {self.name!r}: {what}"]
         src = self.source
         if src:
             seg = src.get("segment", [math.nan, math.nan])
@@ -129,9 +136,11 @@ class Calibration:
             lags = "not estimated" if lag is None else f"{lag:+.2f} s (r={src['lag_corr']:.2f})"
             lines.append(
                 f"segment {seg[0]:.1f}-{seg[1]:.1f} s, clock offset "
-                f"{src.get('clock_offset', 0.0):+.2f} s, remaining truth lag {lags}"
+                f"{src.get('clock_offset', 0.0):+.2f} s"
+                + ("" if self.tilt_only else f", remaining truth lag {lags}")
             )
-        lines.append(f"{'fit':<8} {'coefficient':<14} {'value':>12} {'std err':>10}")
+        if self.fits:
+            lines.append(f"{'fit':<8} {'coefficient':<14} {'value':>12} {'std err':>10}")
         for key, fr in self.fits.items():
             for nm, c, s in zip(fr.names, fr.coef, fr.stderr, strict=True):
                 lines.append(f"{key:<8} {nm:<14} {c:>12.5g} {s:>10.2g}")
@@ -168,6 +177,14 @@ class Calibration:
             lines.append(
                 f"tilt map {tm.form} {np.round(tm.coefficients, 4).tolist()} (CV RMS {cv})"
             )
+        tv = val.get("tilt")
+        if tv:
+            lines.append(
+                f"tilt map on the {tv['samples']} samples: wind speed RMS {tv['speed_rmse']:.2f} "
+                f"m/s ({CV_FOLDS}-block cross-validated {tv['speed_cv_rmse']:.2f}), direction "
+                f"RMS {tv['direction_rmse_deg']:.1f} deg (winds over {tv['direction_min_speed']:g}"
+                f" m/s), vector RMS {tv['vector_rmse']:.2f} m/s"
+            )
         for w in self.warnings:
             lines.append(f"warning: {w}")
         return "\n".join(lines)
@@ -178,10 +195,12 @@ class Calibration:
         """Everything :func:`write_toml` writes."""
         d: dict[str, Any] = {
             "format": "windcli calibration 1",
-            "vehicle": {"name": self.name, "mass": self.mass},
-            "thrust": self.thrust.to_dict(),
-            "drag": self.drag.to_dict(),
+            "vehicle": {"name": self.name} | ({} if self.mass is None else {"mass": self.mass}),
         }
+        if self.thrust is not None:
+            d["thrust"] = self.thrust.to_dict()
+        if self.drag is not None:
+            d["drag"] = self.drag.to_dict()
         if self.tilt_map is not None:
             d["tilt_map"] = self.tilt_map.to_dict()
         if self.noise:
@@ -214,11 +233,14 @@ class Calibration:
                 np.empty(0),
                 np.empty((0, 0)),
             )
+        if "drag" not in d and "thrust" not in d and not tm:
+            raise KeyError("thrust, drag or tilt_map: it has none of the three")
+        tilt_only = "drag" not in d and "thrust" not in d
         return cls(
             name=str(d["vehicle"]["name"]),
-            mass=float(d["vehicle"]["mass"]),
-            thrust=thrust_from_dict(d["thrust"]),
-            drag=DragModel.from_dict(d["drag"]),
+            mass=None if tilt_only else float(d["vehicle"]["mass"]),
+            thrust=None if tilt_only else thrust_from_dict(d["thrust"]),
+            drag=None if tilt_only else DragModel.from_dict(d["drag"]),
             tilt_map=TiltMap.from_dict(tm) if tm else None,
             fits=fits,
             noise=dict(d.get("noise", {})),
@@ -383,13 +405,18 @@ def calibrate(
     apply_lag: bool | str = "auto",
     accel_smoothing: float = 0.0,
     allow_narrow: bool = False,
+    mount_deg=(0.0, 0.0, 0.0),
+    lever_arm=(0.0, 0.0, 0.0),
 ) -> Calibration:
     """Fit the thrust and drag models on a calibration hover with anemometer truth.
 
     Parameters
     ----------
     hover_log, truth_log
-        Paths (or already read :class:`Flight` objects) of the hover log and the truth.
+        The hover: a log, a CSV flight record, an ingested flight folder or a
+        :class:`Flight`. The truth: what :func:`windcli.compare.read_truth` reads (tower,
+        TriSonica, truth Parquet, a flight with an on-vehicle anemometer), or None for the
+        hover flight's own on-vehicle anemometer (its ``anemometer`` stream).
     mass
         Vehicle mass, kg.
     thrust
@@ -425,26 +452,31 @@ def calibrate(
     allow_narrow
         Fit even when a horizontal body axis's air-relative velocity spans less than
         :data:`MIN_SEPARABLE_RANGE` (refused otherwise: its drag and offset are collinear).
+    mount_deg, lever_arm
+        An on-vehicle anemometer's mounting (roll, pitch, yaw in deg relative to the body)
+        and position (m, body FRD from the centre of mass), for
+        :func:`windcli.compare.onvehicle.vehicle_anemometer_truth`.
 
     Returns
     -------
     Calibration
     """
-    from windcli.io import read
-
     if thrust not in ("polynomial", "projection"):
         raise ValueError(f"thrust must be 'polynomial' or 'projection', got {thrust!r}")
     if drag not in DRAG_FORMS:
         raise ValueError(f"drag must be one of {', '.join(DRAG_FORMS)}, got {drag!r}")
     if thrust_target not in ("accel", "projection"):
         raise ValueError(f"thrust_target must be 'accel' or 'projection', got {thrust_target!r}")
-    fl = hover_log if isinstance(hover_log, Flight) else read(hover_log)
-    tf = truth_log if isinstance(truth_log, Flight) else read(truth_log)
+    fl, tf = _inputs(hover_log, truth_log, mount_deg, lever_arm)
     hpath = fl.meta.source_path or str(hover_log)
-    _need(fl, ["imu", "attitude", "gps"], hpath)
-    if thrust == "polynomial":
-        _need(fl, ["motors", "battery"], hpath)
-    _need(tf, ["wind_truth"], tf.meta.source_path or str(truth_log))
+    need = ["imu", "attitude", "gps"] + (["motors", "battery"] if thrust == "polynomial" else [])
+    if any(n not in fl for n in need):
+        missing = ", ".join(n for n in need if n not in fl)
+        raise CalibrationError(
+            f"{hpath}: the thrust and drag fits need the stream(s) {missing} (the log has "
+            f"{', '.join(fl.streams) or 'none'}); with attitude and a wind truth alone, fit "
+            "the static tilt map: windcli calibrate --tilt-only"
+        )
     warnings: list[str] = []
 
     # ---- common grid: the motor outputs (PWM is what eq. 34 needs), else the attitude
@@ -717,6 +749,171 @@ def calibrate(
     return cal
 
 
+def _inputs(hover_log, truth_log, mount_deg, lever_arm) -> tuple[Flight, Flight]:
+    """The flight (log, CSV record, folder or Flight) and its truth, the truth defaulting to
+    the flight's own on-vehicle anemometer; the truth as a Flight with ``wind_truth``."""
+    from windcli.compare.core import read_truth
+    from windcli.compare.onvehicle import has_vehicle_anemometer
+    from windcli.ingest import load
+
+    fl = hover_log if isinstance(hover_log, Flight) else load(hover_log)
+    path = fl.meta.source_path or str(hover_log)
+    if truth_log is None:
+        if "wind_truth" not in fl and not has_vehicle_anemometer(fl):
+            raise CalibrationError(
+                f"{path}: no truth given (--truth) and the flight carries no anemometer of its "
+                f"own (streams: {', '.join(fl.streams) or 'none'})"
+            )
+        truth_log = fl
+    tf = read_truth(truth_log, mount_deg=mount_deg, lever_arm=lever_arm)
+    if "wind_truth" not in tf:
+        raise CalibrationError(
+            f"{tf.meta.source_path or truth_log}: holds no wind truth (no wind_truth stream or "
+            "on-vehicle anemometer; streams: "
+            f"{', '.join(tf.streams) or 'none'})"
+        )
+    return fl, tf
+
+
+def _euler(att) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Roll, pitch, yaw (rad) of an attitude stream given as Euler angles or a quaternion."""
+    if all(c in att for c in ("roll", "pitch", "yaw")):
+        return tuple(np.asarray(att[c], float) for c in ("roll", "pitch", "yaw"))
+    from windcli.geometry import quat_to_euler
+
+    q = np.stack([np.asarray(att[f"q{c}"], float) for c in "wxyz"], -1)
+    e = np.asarray(quat_to_euler(q))
+    return e[..., 0], e[..., 1], e[..., 2]
+
+
+#: winds below this speed (m/s) are left out of the tilt map's direction error (the tilt
+#: azimuth of a calm is noise)
+TILT_DIRECTION_MIN_SPEED = 1.5
+
+
+def calibrate_tilt(
+    flight_log,
+    truth_log=None,
+    name: str | None = None,
+    clock_offset: float = 0.0,
+    start: float | None = None,
+    end: float | None = None,
+    plot_dir=None,
+    mount_deg=(0.0, 0.0, 0.0),
+    lever_arm=(0.0, 0.0, 0.0),
+) -> Calibration:
+    """The static tilt map alone (paper 001's baseline) from attitude and a wind truth.
+
+    For records without motors, battery or IMU (a DJI/AirData CSV, 1 Hz tilt tables): the
+    wind speed is fitted as a function of the tilt (:func:`windcli.models.tilt.fit_tilt_map`,
+    the form of least 5-block cross-validated error), over the hover (:func:`detect_hover`
+    on the GPS height where there is one, else the whole overlap with the truth, or
+    ``start``..``end``). The map assumes a hover: the tilt balances the drag of the wind
+    alone. Reported in ``validation.tilt``: the speed error in-sample and cross-validated,
+    the direction error of the tilt azimuth (no fitted parameter) and the vector error.
+
+    Parameters are those of :func:`calibrate`; ``truth_log`` None takes the flight's own
+    on-vehicle anemometer. The result has no thrust, drag or mass (:attr:`Calibration.tilt_only`):
+    ``estimate`` runs only the ``static`` filter with it.
+    """
+    fl, tf = _inputs(flight_log, truth_log, mount_deg, lever_arm)
+    path = fl.meta.source_path or str(flight_log)
+    att = fl["attitude"] if "attitude" in fl else None
+    if att is None or not (
+        all(c in att for c in ("roll", "pitch", "yaw")) or all(f"q{c}" in att for c in "wxyz")
+    ):
+        raise CalibrationError(
+            f"{path}: the tilt map needs the attitude (roll, pitch, yaw or a quaternion); the "
+            f"record has {', '.join(fl.streams) or 'no stream'}"
+        )
+    warnings: list[str] = []
+    t = np.asarray(att.t, float)
+    roll, pitch, yaw = _euler(att)
+    try:
+        aligned = align_truth(fl, tf, clock_offset)
+    except ValueError as e:
+        raise CalibrationError(str(e)) from None
+    w = aligned.at(t)
+    g = fl["gps"] if "gps" in fl else None
+    seg_how = "given"
+    if start is None or end is None:
+        h = None
+        if g is not None and "vel_d" in g and ("pos_d" in g or "alt" in g):
+            h = -g["pos_d"] if "pos_d" in g else g["alt"]
+        if h is not None:
+            h0, h1 = detect_hover(g.t, h, g["vel_d"])
+            seg_how = "hover detected on the GPS height"
+        else:
+            h0, h1 = -math.inf, math.inf
+            seg_how = "whole record (no GPS height and vertical speed to find the hover)"
+            warnings.append(f"tilt map fitted on the {seg_how}: give --start/--end for the hover")
+        start = h0 if start is None else start
+        end = h1 if end is None else end
+    tilt = tilt_angle(roll, pitch)
+    speed = np.hypot(w[:, 0], w[:, 1])
+    use = (t >= start) & (t <= end) & np.isfinite(tilt) & np.isfinite(speed)
+    use &= np.isfinite(yaw)
+    if use.sum() < 5 * CV_FOLDS:
+        raise CalibrationError(
+            f"{path}: only {int(use.sum())} attitude samples with a truth value in "
+            f"{start:.1f}..{end:.1f} s (check the clocks: --clock-offset)"
+        )
+    if g is not None and "vel_n" in g and "vel_e" in g:
+        vg = np.hypot(interpolate(g.t, g["vel_n"], t), interpolate(g.t, g["vel_e"], t))[use]
+        if np.isfinite(vg).any() and np.nanpercentile(vg, 95) > 1.0:
+            warnings.append(
+                f"the vehicle moved at up to {np.nanpercentile(vg, 95):.1f} m/s (95 %) over "
+                "the samples: the tilt map assumes a hover, its speed is biased where it flew"
+            )
+    try:
+        tm = fit_tilt_map(tilt[use], speed[use], k=CV_FOLDS)
+    except ValueError as e:
+        raise CalibrationError(f"{path}: tilt map not fitted: {e}") from None
+    wn, we = tm.wind(roll[use], pitch[use], yaw[use])
+    err = np.column_stack([wn - w[use, 0], we - w[use, 1]])
+    strong = speed[use] > TILT_DIRECTION_MIN_SPEED
+    d_err = np.angle(np.exp(1j * (np.arctan2(we, wn) - np.arctan2(w[use, 1], w[use, 0]))))
+    validation = {
+        "tilt": {
+            "samples": int(use.sum()),
+            "speed_rmse": float(tm.rms),
+            "speed_cv_rmse": float(tm.cv_rmse[tm.form]),
+            "direction_rmse_deg": float(np.degrees(np.sqrt(np.mean(d_err[strong] ** 2))))
+            if strong.any()
+            else math.nan,
+            "direction_min_speed": TILT_DIRECTION_MIN_SPEED,
+            "vector_rmse": float(np.sqrt(np.mean(np.sum(err**2, axis=1)))),
+            "wind_speed_p5_p95": [float(v) for v in np.percentile(speed[use], [5, 95])],
+        }
+    }
+    source = {
+        "hover_log": path,
+        "hover_sha256": fl.meta.source_sha256,
+        "truth_log": tf.meta.source_path or str(truth_log or path),
+        "truth_sha256": tf.meta.source_sha256,
+        "clock_offset": float(clock_offset),
+        "truth_shift": float(aligned.shift),
+        "segment": [float(t[use][0]), float(t[use][-1])],
+        "segment_how": seg_how,
+        "samples": int(use.sum()),
+    }
+    cal = Calibration(
+        name=name or Path(path).stem,
+        mass=None,
+        thrust=None,
+        drag=None,
+        tilt_map=tm,
+        source=source,
+        warnings=warnings,
+        samples={"t": t[use], "tilt": tilt[use], "wind_speed": speed[use]},
+        method={"fit": "tilt map only (attitude and wind truth)"},
+        validation=validation,
+    )
+    if plot_dir is not None:
+        plot_calibration(cal, plot_dir)
+    return cal
+
+
 #: the accelerometer bias change of :func:`_bias_sensitivity`, m/s^2: a MEMS accelerometer's
 #: repeatability from one power-up (and temperature) to the next, after its calibration
 BIAS_REFERENCE = 0.05
@@ -816,7 +1013,7 @@ def _cv_label(cal: Calibration, key: str) -> str:
 
 
 def plot_calibration(cal: Calibration, folder) -> list[Path]:
-    """PNGs of measured vs fitted thrust and drag into ``folder``; returns the paths."""
+    """PNGs of measured vs fitted thrust, tilt map and drag into ``folder``; the paths."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -841,6 +1038,22 @@ def plot_calibration(cal: Calibration, folder) -> list[Path]:
         fig.savefig(p, dpi=110, bbox_inches="tight")
         plt.close(fig)
         out.append(p)
+    if cal.tilt_map is not None and "tilt" in s:
+        fig, ax = plt.subplots(figsize=(6, 4.5))
+        ax.plot(np.degrees(s["tilt"]), s["wind_speed"], ".", ms=2, label="truth")
+        grid = np.linspace(0.0, float(np.nanmax(s["tilt"])), 100)
+        ax.plot(np.degrees(grid), cal.tilt_map.speed(grid), "k-", lw=1.2, label="map")
+        ax.set_xlabel("tilt (deg)")
+        ax.set_ylabel("horizontal wind speed (m/s)")
+        cv = cal.tilt_map.cv_rmse.get(cal.tilt_map.form, math.nan)
+        ax.set_title(f"{cal.name}: tilt map {cal.tilt_map.form}, CV RMS {cv:.2f} m/s")
+        ax.legend()
+        p = folder / f"{cal.name}_tilt.png"
+        fig.savefig(p, dpi=110, bbox_inches="tight")
+        plt.close(fig)
+        out.append(p)
+    if cal.drag is None:
+        return out
     fig, axs = plt.subplots(1, 3, figsize=(13, 4))
     fit = cal.drag.force(s["v_r"])
     for i, ax in enumerate(axs):
@@ -941,12 +1154,37 @@ def write_toml(cal: Calibration, path=None) -> Path:
 
 
 def read_toml(path) -> Calibration:
-    """Read a calibration TOML written by :func:`write_toml` (or by hand, same tables)."""
+    """Read a calibration TOML written by :func:`write_toml` (or by hand, same tables).
+
+    Every mistake in the file is one :class:`CalibrationError` line naming it: not found, a
+    folder, unreadable, not TOML, or a model value of the wrong type, shape, sign or range
+    (:func:`windcli.validate.calibration`: a mass in (0, 1000) kg, eq. 34's normalisation
+    stds > 0, drag coefficients >= 0 with drag on body x and y ...), checked before any
+    filter runs on it.
+    """
     import tomllib
 
-    with open(path, "rb") as f:
-        d = tomllib.load(f)
+    from windcli import validate
+
+    p = Path(path)
+    if p.is_dir():
+        tomls = ", ".join(str(q) for q in sorted(p.glob("*.toml"))[:5]) or "none there"
+        raise CalibrationError(
+            f"{p}: is a folder, not a calibration file; give one TOML file (in it: {tomls})"
+        )
+    try:
+        with open(p, "rb") as f:
+            d = tomllib.load(f)
+    except FileNotFoundError:
+        raise CalibrationError(
+            f"{p}: calibration file not found (make one with windcli calibrate)"
+        ) from None
+    except OSError as e:
+        raise CalibrationError(f"{p}: cannot be read ({e.strerror or e})") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise CalibrationError(f"{p}: not a valid TOML file ({e})") from None
+    validate.calibration(d, f"{p}: ", CalibrationError)
     try:
         return Calibration.from_dict(d)
     except (KeyError, TypeError, ValueError) as e:
-        raise CalibrationError(f"{path}: not a windcli calibration ({e})") from None
+        raise CalibrationError(f"{p}: not a windcli calibration ({e})") from None

@@ -7,6 +7,7 @@ and exit code 2; an unexpected failure is one line asking for a bug report and e
 from __future__ import annotations
 
 import functools
+import math
 import sys
 from pathlib import Path
 
@@ -268,16 +269,56 @@ def info(path, fmt, **kw):
     click.echo(format_summary(flight, str(path)))
 
 
+def _triple(what: str, unit: str):
+    def parse(ctx, param, value):
+        if value is None:
+            return (0.0, 0.0, 0.0)
+        try:
+            parts = tuple(float(x) for x in value.split(","))
+        except ValueError:
+            parts = ()
+        if len(parts) != 3 or not all(math.isfinite(x) for x in parts):
+            raise click.BadParameter(f"give three numbers {what} in {unit}, e.g. 0,0,90")
+        return parts
+
+    return parse
+
+
+def anemometer_options(f):
+    """--mount and --lever-arm: an on-vehicle anemometer's mounting and position."""
+    f = click.option(
+        "--lever-arm",
+        callback=_triple("X,Y,Z", "m"),
+        metavar="X,Y,Z",
+        help="On-vehicle anemometer: its position from the centre of mass, m, body "
+        "front-right-down (the body rate's term omega x r is removed). Default 0,0,0.",
+    )(f)
+    return click.option(
+        "--mount",
+        callback=_triple("ROLL,PITCH,YAW", "deg"),
+        metavar="ROLL,PITCH,YAW",
+        help="On-vehicle anemometer (a flight with an anemometer stream as the truth): the "
+        "sensor axes relative to the body, deg (yaw 90: its x axis points right). Default "
+        "0,0,0.",
+    )(f)
+
+
 @main.command()
 @click.argument("hover_log", type=click.Path(path_type=Path))
 @click.option(
     "--truth",
     "truth_log",
-    required=True,
     type=click.Path(path_type=Path),
-    help="The anemometer log of the hover (TriSonica capture or tower CSV).",
+    help="The anemometer of the hover: a TriSonica capture, a tower CSV, a truth Parquet, or "
+    "a flight with an on-vehicle anemometer. Default: the hover record's own anemometer.",
 )
-@click.option("--mass", required=True, type=float, help="Vehicle mass (kg).")
+@click.option("--mass", type=float, help="Vehicle mass (kg); needed for the thrust and drag fits.")
+@click.option(
+    "--tilt-only",
+    is_flag=True,
+    help="Fit only the static tilt map (wind speed from the tilt), from the attitude and the "
+    "truth: for records without motors, battery or IMU. The estimate filter 'static' uses it.",
+)
 @click.option(
     "--thrust",
     type=click.Choice(["polynomial", "projection"]),
@@ -317,12 +358,18 @@ def info(path, fmt, **kw):
     help="Fit even when the hover's air-relative velocity spans under 1 m/s on a horizontal "
     "body axis (refused otherwise: drag and wind cannot be told apart).",
 )
+@anemometer_options
 @guarded
 def calibrate(
-    hover_log, truth_log, mass, thrust, drag, name, out_path, clock_offset, start, end, plot, force,
-    allow_narrow,
+    hover_log, truth_log, mass, tilt_only, thrust, drag, name, out_path, clock_offset, start, end,
+    plot, force, allow_narrow, mount, lever_arm,
 ):  # fmt: skip
     """Fit thrust and drag models from a calibration hover and its anemometer (paper 001).
+
+    HOVER_LOG is a log, a CSV flight record or an ingested flight folder (a CSV that needs
+    a column mapping: windcli ingest it with --columns first, then calibrate the folder).
+    With --tilt-only only the static tilt map is fitted, with its cross-validated error
+    (records without motors, battery or IMU: a DJI/AirData CSV, 1 Hz tilt tables).
 
     Aligns the anemometer with the log (UTC epochs, --clock-offset, estimated lag reported),
     finds the hover, computes the body-frame drag force and the air-relative velocity, fits
@@ -335,29 +382,33 @@ def calibrate(
       windcli calibrate sample_logs/quad_calibration.bin \\
           --truth sample_logs/quad_calibration_trisonica.txt --mass 7.91 --clock-offset 0.8
       windcli calibrate hover.bin --truth anemo.txt --mass 7.91 --drag both --plot -o sk8.toml
+      windcli calibrate flights/dji_hover --tilt-only --mount 0,0,90 -o dji.toml
     """
     from windcli.calibrate import calibrate as do_calibrate
-    from windcli.calibrate import write_toml
+    from windcli.calibrate import calibrate_tilt, write_toml
 
     stem = name or hover_log.stem
     target = out_path or Path("calibration") / f"{stem}.toml"
     if target.exists() and not force:
         raise WindcliError(f"{target} exists; use --force to replace it")
-    cal = do_calibrate(
-        hover_log,
-        truth_log,
-        mass,
-        thrust=thrust,
-        drag=drag,
-        name=stem,
-        clock_offset=clock_offset,
-        start=start,
-        end=end,
-        plot_dir=target.parent if plot else None,
-        allow_narrow=allow_narrow,
-    )
+    common = dict(name=stem, clock_offset=clock_offset, start=start, end=end,
+                  mount_deg=mount, lever_arm=lever_arm)  # fmt: skip
+    if tilt_only:
+        cal = calibrate_tilt(hover_log, truth_log, **common)
+    else:
+        if mass is None:
+            raise WindcliError(
+                "--mass is needed for the thrust and drag fits (or --tilt-only for the tilt map)"
+            )
+        cal = do_calibrate(hover_log, truth_log, mass, thrust=thrust, drag=drag,
+                           allow_narrow=allow_narrow, **common)  # fmt: skip
     click.echo(cal.table())
     click.echo(f"wrote {write_toml(cal, target)}")
+    if plot:
+        from windcli.calibrate import plot_calibration
+
+        for p in plot_calibration(cal, target.parent):
+            click.echo(f"wrote {p}")
 
 
 @main.command()
@@ -464,7 +515,8 @@ def _lag_option(ctx, param, value):
     "--truth",
     "truth_path",
     type=click.Path(path_type=Path),
-    help="Ground truth: tower CSV, TriSonica log, or NAME_truth.parquet from windcli simulate.",
+    help="Ground truth: tower CSV, TriSonica log, NAME_truth.parquet from windcli simulate, or "
+    "a flight with an on-vehicle anemometer (see --mount, --lever-arm).",
 )
 @click.option(
     "--against-onboard",
@@ -541,6 +593,7 @@ def _lag_option(ctx, param, value):
     "without a health column count whole (a note says so).",
 )
 @click.option("--force", is_flag=True, help="Replace an existing --aligned file or plots.")
+@anemometer_options
 @guarded
 def compare(
     estimates,
@@ -563,6 +616,8 @@ def compare(
     aligned_path,
     healthy_only,
     force,
+    mount,
+    lever_arm,
 ):
     """Compare wind estimates with a ground truth: mean error / RMSE table, plots.
 
@@ -616,6 +671,8 @@ def compare(
         window=window,
         min_speed=min_speed,
         healthy_only=healthy_only,
+        mount_deg=mount,
+        lever_arm=lever_arm,
     )
     scripted = as_json or as_csv
     if as_json:

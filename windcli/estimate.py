@@ -39,10 +39,7 @@ def _calibration(cal):
 
     if cal is None or isinstance(cal, Calibration):
         return cal
-    p = Path(cal)
-    if not p.exists():
-        raise WindcliError(f"{p}: calibration file not found (make one with windcli calibrate)")
-    return read_toml(p)
+    return read_toml(cal)  # one line for a missing file, a folder, bad TOML or bad values
 
 
 def read_configs(path: str | os.PathLike) -> dict:
@@ -58,18 +55,24 @@ def read_configs(path: str | os.PathLike) -> dict:
         airspeed_min = 12.0             # m/s
 
     Lists become tuples. Returns filter name -> Config (defaults for the keys not given).
-    Unknown filters or keys are errors naming the valid ones (the units of each key are in
-    the filter's ``Config`` docstring: ``python -c "import windcli.filters.iekf as m;
-    help(m.Config)"``).
+    Each value is checked against the Config's schema (:mod:`windcli.validate`: type, shape,
+    sign, finiteness, range), a bad one is one line naming the file, the table, the key, the
+    value and the expected form. Unknown filters or keys are errors naming the valid ones
+    (the units of each key are in the filter's ``Config`` docstring: ``python -c "import
+    windcli.filters.iekf as m; help(m.Config)"``).
     """
     import dataclasses
     import tomllib
+
+    from windcli import validate
 
     p = Path(path)
     try:
         data = tomllib.loads(p.read_text())
     except FileNotFoundError:
         raise WindcliError(f"{p}: config file not found") from None
+    except OSError as e:  # a folder, no permission
+        raise WindcliError(f"{p}: cannot be read ({e.strerror or e})") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise WindcliError(f"{p}: not a valid TOML file ({e})") from None
     out = {}
@@ -87,7 +90,9 @@ def read_configs(path: str | os.PathLike) -> dict:
             raise WindcliError(
                 f"{p}: [{name}] has no setting {', '.join(bad)}; it has {', '.join(sorted(fields))}"
             )
-        values = {k: tuple(v) if isinstance(v, list) else v for k, v in table.items()}
+        # type, shape, sign and range of each value first (windcli.validate): one line
+        # naming the file, the key and the expected form, not an error inside the filter
+        values = validate.config_values(cfg_type, table, f"{p}: [{name}] ")
         try:
             out[name] = cfg_type(**values)
         except (TypeError, ValueError) as e:
@@ -299,6 +304,7 @@ def estimate(
         return getattr(importlib.import_module(FILTERS[name]), "VEHICLE", "multirotor")
 
     default_set = filters is None
+    tilt_only = bool(getattr(cal, "tilt_only", False))
     if filters is None:
         kinds = {"multirotor": ("multirotor",), "fixedwing": ("fixedwing",)}.get(
             flight.meta.vehicle_type, ("multirotor", "fixedwing")
@@ -308,7 +314,9 @@ def estimate(
         filters = [
             f
             for f in runner.working_filters(flight, cal)
-            if vehicle(f) in kinds and (f != "static" or getattr(cal, "tilt_map", None) is not None)
+            if vehicle(f) in kinds
+            and (f != "static" or getattr(cal, "tilt_map", None) is not None)
+            and not (tilt_only and vehicle(f) == "multirotor" and f != "static")
         ]
         if not filters:
             have = ", ".join(flight.streams) or "none"
@@ -335,6 +343,12 @@ def estimate(
             raise runner.FilterError(
                 f"filter {name!r} needs the vehicle's calibration (--calibration, made by "
                 f"windcli calibrate); the fixed-wing filters need none"
+            )
+        if tilt_only and vehicle(name) == "multirotor" and name != "static":
+            raise runner.FilterError(
+                f"filter {name!r} needs the thrust and drag models, and the calibration "
+                f"{cal.name!r} is a tilt map only (windcli calibrate --tilt-only): use --filter "
+                "static, or calibrate on a hover log with motors, battery and IMU"
             )
         runner.check_needs(importlib.import_module(FILTERS[name]), flight, cal)
     if "static" in filters and getattr(cal, "tilt_map", None) is None:

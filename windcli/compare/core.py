@@ -838,6 +838,8 @@ def compare(
     min_speed: float = DIRECTION_MIN_SPEED,
     max_lag: float = 5.0,
     healthy_only: bool = False,
+    mount_deg=(0.0, 0.0, 0.0),
+    lever_arm=(0.0, 0.0, 0.0),
 ) -> Comparison:
     """Compare wind estimates with a ground truth; one :class:`Row` per estimator.
 
@@ -876,6 +878,10 @@ def compare(
     healthy_only
         Score only the paired samples whose estimate rows have ``health == 0`` (estimates
         without a health column: all, with a note).
+    mount_deg, lever_arm
+        A truth that is a flight with an on-vehicle anemometer: the sensor's mounting (roll,
+        pitch, yaw, deg, relative to the body) and position (m, body FRD from the centre of
+        mass), see :func:`windcli.compare.onvehicle.vehicle_anemometer_truth`.
 
     Height difference: with positions on both sides (the simulator's truth file), the mean
     aircraft height minus sensor height on the common frame; with a tower level's height
@@ -906,7 +912,7 @@ def compare(
     if isinstance(lag, float) and not math.isfinite(lag):
         raise WindcliError(f"--lag must be finite, not {lag}")
     ests = read_estimates(list(estimates))
-    tr = read_truth(truth, truth_format, height)
+    tr = read_truth(truth, truth_format, height, mount_deg, lever_arm)
     tname = str(truth)
     if isinstance(truth, Flight):
         lab = truth["wind_truth"].attrs.get("label") if "wind_truth" in truth else None
