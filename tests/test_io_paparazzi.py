@@ -97,6 +97,9 @@ def test_muret_default_aircraft_is_the_busiest_and_the_other_is_named(muret4):
     assert m.info["airframe"] == "Plaster White 1"
     assert m.info["definitions"] == "protocol section of test.log"
     assert m.vehicle_type == "fixedwing"
+    guess = [w for w in m.warnings if w.startswith("vehicle type 'fixedwing' is a guess")]
+    assert len(guess) == 1 and "no ROTORCRAFT_* message" in guess[0]
+    assert "the airframe in test.log names no firmware" in guess[0]
     assert m.utc_epoch == pytest.approx(1127312642.57)
     assert m.parameters["AILEVON_AILERON_RATE"] == 0.55
     assert m.skipped_records == 0
@@ -442,6 +445,38 @@ def test_extra_leading_value_that_is_no_id_is_not_guessed(tmp_path):
     assert "gyro_x" not in f["imu"] and list(f["imu"]["accel_x"]) == [0.0, 1.0, 2.0, 3.0, 4.0]
     assert "id_field_fitted" not in f.meta.info
     assert f.meta.info["field_count_mismatch"]["IMU_GYRO_SCALED"]["log"] == 4
+
+
+def test_vehicle_type_without_the_log_is_a_guess_and_says_so(tmp_path):
+    att = [f"{1 + 0.1 * k:.3f} 3 ATTITUDE 0.1 0.2 0.3" for k in range(5)]
+    f = read_data(write_data(tmp_path / "a.data", att))
+    assert f.meta.vehicle_type == "fixedwing"
+    w = [x for x in f.meta.warnings if "is a guess" in x]
+    assert w == [
+        "vehicle type 'fixedwing' is a guess from the message names (no ROTORCRAFT_* message; "
+        "no .log to read the airframe from); the filters picked by default depend on it"
+    ]
+    fp = [f"{1 + 0.1 * k:.3f} 3 ROTORCRAFT_FP 0 0 0 0 0 0 4096 0 0 0 0 0 0 0 5" for k in range(5)]
+    g = read_data(write_data(tmp_path / "b.data", fp))
+    assert g.meta.vehicle_type == "multirotor"
+    assert (
+        g.meta.info["vehicle_type_source"]
+        == "guessed from the message names (ROTORCRAFT_FP messages)"
+    )
+    assert any(x.startswith("vehicle type 'multirotor' is a guess") for x in g.meta.warnings)
+    # an airframe naming its firmware in the .log: no guess
+    (tmp_path / "a.log").write_text(
+        '<configuration time_of_day="1420106400" data_file="a.data">'
+        '<aircraft ac_id="3" name="q"><airframe name="quad"><firmware name="rotorcraft"/>'
+        '</airframe></aircraft><protocol><msg_class name="telemetry">'
+        '<message name="ATTITUDE" id="6"><field name="phi" type="float"/>'
+        '<field name="psi" type="float"/><field name="theta" type="float"/></message>'
+        "</msg_class></protocol></configuration>"
+    )
+    h = read_data(tmp_path / "a.data")
+    assert h.meta.vehicle_type == "multirotor"
+    assert h.meta.info["vehicle_type_source"] == "airframe firmware 'rotorcraft' in a.log"
+    assert not any("is a guess" in x for x in h.meta.warnings)
 
 
 def test_gps_int_ecef_and_rotorcraft(tmp_path):

@@ -116,6 +116,11 @@ def test_same_streams_as_the_data_reader(pair):
     assert fc.meta.info["export_period_s"] == pytest.approx(0.05, abs=1e-6)
     assert fc.meta.origin == fd.meta.origin
     assert fc.meta.vehicle_type == "fixedwing"
+    assert any(
+        w.startswith("vehicle type 'fixedwing' is a guess from the message names")
+        and "an export names no airframe" in w
+        for w in fc.meta.warnings
+    )
 
 
 def test_samples_are_the_data_messages_seen_through_the_export(pair):

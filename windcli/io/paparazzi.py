@@ -338,6 +338,10 @@ def _aircraft_config(el: ET.Element) -> dict[str, Any]:
         tag = _tag(child)
         if tag == "airframe":
             out["airframe"] = _attr(child, "name")
+            for fw in child.iter():
+                if _tag(fw) == "firmware" and _attr(fw, "name"):
+                    out["airframe_firmware"] = _attr(fw, "name")
+                    break
             for sec in child.iter():
                 if _tag(sec) != "section":
                     continue
@@ -1381,9 +1385,35 @@ def gps_utc_epoch(msgs: Mapping[str, MessageData], near: float | None = None) ->
     return None
 
 
-def vehicle_type(names) -> str:
-    """``multirotor`` when ROTORCRAFT_* messages appear, ``fixedwing`` otherwise."""
-    return "multirotor" if any(n.startswith("ROTORCRAFT_") for n in names) else "fixedwing"
+#: Paparazzi airframe ``<firmware name=...>`` -> FlightMeta.vehicle_type
+FIRMWARE_VEHICLE = {"fixedwing": "fixedwing", "fixed_wing": "fixedwing", "rotorcraft": "multirotor"}
+
+
+def guess_vehicle_type(flight: Flight, names, why: str) -> None:
+    """Set ``meta.vehicle_type`` from the message names, and warn that it is a guess.
+
+    ``multirotor`` when a ROTORCRAFT_* message appears (only the rotorcraft firmware sends
+    them), ``fixedwing`` otherwise: a rotorcraft whose log or export holds none of them
+    would be taken for a plane, hence the warning, which says what it was guessed from.
+
+    Parameters
+    ----------
+    flight
+        Gets ``meta.vehicle_type``, ``info["vehicle_type_source"]`` and the warning.
+    names
+        The message names seen.
+    why
+        Why nothing better was known (``"no .log to read the airframe from"`` ...).
+    """
+    rc = sorted(n for n in names if n.startswith("ROTORCRAFT_"))
+    kind = "multirotor" if rc else "fixedwing"
+    basis = f"{rc[0]} messages" if rc else "no ROTORCRAFT_* message"
+    flight.meta.vehicle_type = kind
+    flight.meta.info["vehicle_type_source"] = f"guessed from the message names ({basis})"
+    flight.warn(
+        f"vehicle type {kind!r} is a guess from the message names ({basis}; {why}); "
+        "the filters picked by default depend on it"
+    )
 
 
 def file_name_time(path: Path) -> float | None:
@@ -1642,7 +1672,7 @@ def _read(path: Path, progress, aircraft, definitions) -> Flight:
     flight.meta.info["aircraft_id"] = ac
     if log is not None and ac in log.aircraft:
         conf = log.aircraft[ac]
-        for k in ("name", "airframe", "airframe_file", "flight_plan"):
+        for k in ("name", "airframe", "airframe_file", "airframe_firmware", "flight_plan"):
             if k in conf:
                 flight.meta.info["aircraft_name" if k == "name" else k] = conf[k]
         flight.meta.parameters = dict(conf.get("parameters", {}))
@@ -1715,7 +1745,18 @@ def _read(path: Path, progress, aircraft, definitions) -> Flight:
     flight.meta.info["unmapped_messages"] = {
         n: c for n, c in counts.items() if n not in used and n not in undefined
     }
-    flight.meta.vehicle_type = vehicle_type(counts)
+    fw = log.aircraft.get(ac, {}).get("airframe_firmware") if log is not None else None
+    if fw is not None and fw.lower() in FIRMWARE_VEHICLE:
+        flight.meta.vehicle_type = FIRMWARE_VEHICLE[fw.lower()]
+        flight.meta.info["vehicle_type_source"] = f"airframe firmware {fw!r} in {log.path.name}"
+    else:
+        guess_vehicle_type(
+            flight,
+            counts,
+            "no .log to read the airframe from"
+            if log is None
+            else f"the airframe in {log.path.name} names no firmware",
+        )
 
     tod = None
     if log is not None:

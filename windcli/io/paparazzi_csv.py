@@ -45,7 +45,7 @@ from windcli.io.paparazzi import (
     file_name_time,
     gps_height,
     gps_utc_epoch,
-    vehicle_type,
+    guess_vehicle_type,
 )
 
 NAME = "paparazzi-csv"
@@ -270,7 +270,7 @@ def _read(path: Path, progress, definitions) -> Flight:
     flight.meta.info["export_period_s"] = float(np.median(period)) if len(period) else None
     flight.meta.info["message_samples"] = samples
     flight.meta.info["unmapped_messages"] = {m: n for m, n in samples.items() if m not in used}
-    flight.meta.vehicle_type = vehicle_type(groups)
+    guess_vehicle_type(flight, groups, "an export names no airframe")
     note = (
         "log-plotter export: one sample per change of the message's values; t is the first "
         "export row showing it (up to one export period late)"
