@@ -592,3 +592,38 @@ def test_a_truth_in_the_wrong_units_is_warned_of():
     wind = np.column_stack([-4 + _turbulence(rng, t), 7 + _turbulence(rng, t), 0 * t])
     c = compare(_estimates_flight(t, wind), _truth_flight(t, wind * 100.0))  # cm/s
     assert any("beyond any surface wind" in w for w in c.rows[0].warnings)
+
+
+# ----------------------------------------------------------------------------- relative clocks
+def test_a_truth_with_relative_stamps_is_never_re_based_silently(tmp_path):
+    """Issue 15: a tower CSV stamped 30.4 ... 713.2 s (seconds since its logger started) was
+    re-based to 0 and compared as if its clock were the log's."""
+    rng = np.random.default_rng(3)
+    tf = np.arange(0.0, 800.0, 0.1)
+    w = np.column_stack([-4 + _turbulence(rng, tf), 7 + _turbulence(rng, tf)])
+    est = _estimates_flight(tf, np.column_stack([w, 0 * tf]))  # no UTC on the log either
+    stamps = np.round(np.arange(30.4, 713.25, 0.1), 1)  # the log's clock, not from 0
+    wi = np.column_stack([np.interp(stamps, tf, w[:, j]) for j in range(2)])
+    path = tmp_path / "tower.csv"
+    lines = ["time,u_10,v_10"] + [
+        f"{s:.1f},{e:.3f},{n:.3f}" for s, n, e in zip(stamps, wi[:, 0], wi[:, 1], strict=True)
+    ]
+    path.write_text("\n".join(lines) + "\n")
+    from windcli.errors import LogError
+
+    with pytest.raises(LogError, match=r"unknown start .*--offset.*time_base"):
+        compare(est, path)
+    # the user says the stamps are the log's clock: they are used as written
+    (tmp_path / "m.toml").write_text(
+        'time = "time"\ntime_base = "log"\n[[level]]\nheight = 10.0\nu = "u_10"\nv = "v_10"\n'
+    )
+    from windcli.io import read
+
+    truth = read(path, format="tower", columns=tmp_path / "m.toml")
+    r = compare(est, truth).rows[0]
+    assert r.shift == pytest.approx(30.4) and r.metrics["n_rmse"] < 0.01
+    # or gives --offset, which relates the stamps as written: here the clocks are equal
+    r = compare(est, path, offset=0.0).rows[0]
+    assert r.shift == pytest.approx(30.4) and r.metrics["n_rmse"] < 0.01
+    r = compare(est, path, offset=5.0).rows[0]  # a truth clock 5 s ahead
+    assert r.shift == pytest.approx(25.4) and r.metrics["n_rmse"] > 0.3

@@ -396,7 +396,7 @@ def calibrate(
     thrust: str = "polynomial",
     drag: str = "quadratic",
     name: str | None = None,
-    clock_offset: float = 0.0,
+    clock_offset: float | None = None,
     start: float | None = None,
     end: float | None = None,
     plot_dir=None,
@@ -426,7 +426,9 @@ def calibrate(
     name
         Vehicle name (default: the hover log's file stem).
     clock_offset
-        Known amount (s) by which the truth's clock runs ahead of the log's GPS time.
+        Known amount (s) by which the truth's clock runs ahead of the log's GPS time; None
+        is 0, except that a truth whose stamps count from an unknown start needs it
+        (:func:`windcli.compare.align.truth_shift`).
     start, end
         Segment (s, flight clock) to use; auto-detected when omitted (:func:`detect_hover`
         on the barometric height where the log has one, else the GPS height).
@@ -506,10 +508,7 @@ def calibrate(
         height = interpolate(gps.t, gps["alt"], t)
 
     # ---- truth on the flight clock
-    try:
-        aligned = align_truth(fl, tf, clock_offset)
-    except ValueError as e:
-        raise CalibrationError(str(e)) from None
+    aligned = _align(fl, tf, clock_offset)
 
     # ---- hover segment
     if start is None or end is None:
@@ -542,7 +541,10 @@ def calibrate(
     if lag is not None:
         if apply_lag:
             aligned = AlignedTruth(
-                _shifted(aligned.stream, -lag.lag), aligned.shift - lag.lag, clock_offset, lag
+                _shifted(aligned.stream, -lag.lag),
+                aligned.shift - lag.lag,
+                aligned.clock_offset,
+                lag,
             )
             if significant:
                 warnings.append(
@@ -706,7 +708,7 @@ def calibrate(
         "hover_sha256": fl.meta.source_sha256,
         "truth_log": tf.meta.source_path or str(truth_log),
         "truth_sha256": tf.meta.source_sha256,
-        "clock_offset": float(clock_offset),
+        "clock_offset": float(clock_offset or 0.0),
         "truth_shift": float(aligned.shift),
         "lag": None if lag is None else float(lag.lag),
         "lag_corr": None if lag is None else float(lag.correlation),
@@ -775,6 +777,20 @@ def _inputs(hover_log, truth_log, mount_deg, lever_arm) -> tuple[Flight, Flight]
     return fl, tf
 
 
+def _align(fl: Flight, tf: Flight, clock_offset: float | None):
+    """The truth on the flight's clock (:func:`windcli.compare.align.align_truth`); a clock
+    that cannot be related is a CalibrationError naming the file at fault."""
+    from windcli.compare.align import ClockError
+
+    try:
+        return align_truth(fl, tf, clock_offset)
+    except ClockError as e:
+        who = fl if e.side == "flight" else tf
+        raise CalibrationError(
+            f"{who.meta.source_path or e.side}: {str(e).replace('--offset', '--clock-offset')}"
+        ) from None
+
+
 def _euler(att) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Roll, pitch, yaw (rad) of an attitude stream given as Euler angles or a quaternion."""
     if all(c in att for c in ("roll", "pitch", "yaw")):
@@ -795,7 +811,7 @@ def calibrate_tilt(
     flight_log,
     truth_log=None,
     name: str | None = None,
-    clock_offset: float = 0.0,
+    clock_offset: float | None = None,
     start: float | None = None,
     end: float | None = None,
     plot_dir=None,
@@ -829,10 +845,7 @@ def calibrate_tilt(
     warnings: list[str] = []
     t = np.asarray(att.t, float)
     roll, pitch, yaw = _euler(att)
-    try:
-        aligned = align_truth(fl, tf, clock_offset)
-    except ValueError as e:
-        raise CalibrationError(str(e)) from None
+    aligned = _align(fl, tf, clock_offset)
     w = aligned.at(t)
     g = fl["gps"] if "gps" in fl else None
     seg_how = "given"
@@ -891,7 +904,7 @@ def calibrate_tilt(
         "hover_sha256": fl.meta.source_sha256,
         "truth_log": tf.meta.source_path or str(truth_log or path),
         "truth_sha256": tf.meta.source_sha256,
-        "clock_offset": float(clock_offset),
+        "clock_offset": float(clock_offset or 0.0),
         "truth_shift": float(aligned.shift),
         "segment": [float(t[use][0]), float(t[use][-1])],
         "segment_how": seg_how,

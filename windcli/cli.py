@@ -344,9 +344,8 @@ def anemometer_options(f):
 @click.option(
     "--clock-offset",
     type=float,
-    default=0.0,
-    show_default=True,
-    help="Seconds the anemometer's clock runs ahead of the log's GPS time.",
+    help="Seconds the anemometer's clock runs ahead of the log's GPS time (default 0; "
+    "needed when the anemometer's stamps count from an unknown start).",
 )
 @click.option("--start", type=float, help="Start of the hover segment (s, log time).")
 @click.option("--end", type=float, help="End of the hover segment (s, log time).")

@@ -9,6 +9,7 @@ from windcli.compare.align import (
     align_truth,
     estimate_lag,
     interpolate,
+    truth_shift,
     truth_time_shift,
 )
 from windcli.compare.core import (
@@ -18,7 +19,6 @@ from windcli.compare.core import (
     compare,
     read_estimates,
     read_truth,
-    truth_shift,
 )
 from windcli.compare.metrics import (
     DIRECTION_MIN_SPEED,

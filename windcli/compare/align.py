@@ -24,23 +24,71 @@ import numpy as np
 from windcli.flight import Flight, Stream
 
 
-def truth_time_shift(flight: Flight, truth: Flight, clock_offset: float = 0.0) -> float:
-    """Seconds to add to truth times to put them on the flight's clock.
+class ClockError(ValueError):
+    """The truth's clock cannot be related to the flight's; ``side`` (``"flight"`` or
+    ``"truth"``) is the file at fault, the message says what to give."""
+
+    def __init__(self, side: str, problem: str):
+        self.side = side
+        super().__init__(problem)
+
+
+def truth_shift(flight_meta, truth_meta, offset: float | None = None) -> tuple[float, str]:
+    """Seconds to add to truth times to put them on the flight's clock, and how.
+
+    ``offset`` (s) is how far the truth's clock runs ahead of the flight's. With UTC epochs
+    on both sides: ``epoch_truth - epoch_flight - offset``. Without on either side, the
+    truth's ``info["time_base"]`` (set by the readers from stamps that are not UTC) decides:
+    ``"log"`` means its stamps are the flight log's clock; ``"unknown"`` / ``"relative"``
+    means they count from an unknown start, so ``offset`` must be given and relates the stamps
+    as written (``info["first_stamp"]``, the truth's ``t`` counting from it) to the log's
+    clock. Files without a time base (windcli's own truth files, simulated with the flight)
+    share its clock.
 
     Raises
     ------
-    ValueError
-        One file has a UTC epoch and the other not (the clocks cannot be related).
+    ClockError
+        One side has a UTC epoch and the other not, or the truth's stamps have an unknown
+        start, and no ``offset`` relates the clocks.
     """
-    fe, te = flight.meta.utc_epoch, truth.meta.utc_epoch
+    fe, te = flight_meta.utc_epoch, truth_meta.utc_epoch
+    off = 0.0 if offset is None else float(offset)
+    if fe is not None and te is not None:
+        return float(te) - float(fe) - off, f"UTC epochs, offset {off:+.2f} s"
+    info = truth_meta.info or {}
+    base = info.get("time_base")
+    first = float(info.get("first_stamp", 0.0) or 0.0)
     if fe is None and te is None:
-        return -float(clock_offset)
-    if fe is None or te is None:
-        which = "flight log" if fe is None else "truth file"
-        raise ValueError(
-            f"the {which} has no UTC time, so the truth cannot be put on the flight's clock"
+        if base == "log":
+            return first - off, f"the truth's stamps are the log's clock, offset {off:+.2f} s"
+        if base in ("unknown", "relative"):
+            if offset is None:
+                src = info.get("time_source", "no UTC")
+                raise ClockError(
+                    "truth",
+                    f"its time stamps count from an unknown start ({src}, first {first:g} s) "
+                    "and neither side has a UTC time: give --offset (seconds its clock runs "
+                    'ahead of the log\'s), or time_base = "log" in its --columns mapping when '
+                    "the stamps are the flight log's own clock",
+                )
+            return first - off, f"relative truth stamps related by --offset {off:+.2f} s alone"
+        return -off, f"no UTC time on either side: clocks taken as equal, offset {off:+.2f} s"
+    if offset is None:
+        side = "flight" if fe is None else "truth"
+        raise ClockError(
+            side,
+            f"has no UTC time while the {'truth' if side == 'flight' else 'flight'} has; the "
+            "clocks cannot be related: give --offset (seconds the truth clock is ahead of the "
+            "estimates')",
         )
-    return float(te) - float(fe) - float(clock_offset)
+    return (first if te is None else 0.0) - off, (
+        f"one side has no UTC time: clocks related by --offset {off:+.2f} s alone"
+    )
+
+
+def truth_time_shift(flight: Flight, truth: Flight, clock_offset: float | None = 0.0) -> float:
+    """:func:`truth_shift` of two Flights, the shift alone (s)."""
+    return truth_shift(flight.meta, truth.meta, clock_offset)[0]
 
 
 def interpolate(t_src, values, t_query, max_gap: float | None = None) -> np.ndarray:
@@ -226,7 +274,7 @@ class AlignedTruth:
 def align_truth(
     flight: Flight,
     truth: Flight,
-    clock_offset: float = 0.0,
+    clock_offset: float | None = 0.0,
     stream: str = "wind_truth",
     proxy: tuple[np.ndarray, np.ndarray] | None = None,
     truth_signal=None,
@@ -264,4 +312,4 @@ def align_truth(
         else:
             sig = np.asarray(truth_signal(shifted), dtype=np.float64)
         lag = estimate_lag(proxy[0], proxy[1], shifted.t, sig, max_lag=max_lag)
-    return AlignedTruth(shifted, shift, float(clock_offset), lag)
+    return AlignedTruth(shifted, shift, float(clock_offset or 0.0), lag)

@@ -8,8 +8,9 @@ the truth (a tower CSV or TriSonica log through :func:`windcli.io.read`, the
 
 1. puts the truth on the estimates' clock: ``t = t_truth + (truth UTC epoch - flight UTC
    epoch) - offset``, ``offset`` (s) being how far the truth's clock runs ahead
-   (:func:`truth_shift`); without a UTC epoch on one side the clocks are related by
-   ``offset`` alone, which must then be given;
+   (:func:`windcli.compare.align.truth_shift`); without a UTC epoch on one side the clocks
+   are related by ``offset`` alone, which must then be given, as for a truth whose stamps
+   count from an unknown start;
 2. cuts the comparison window, on the estimates' clock: the whole overlap, or ``start`` /
    ``end``, or the airborne part; ``skip_transient`` s after each filter's first estimate
    are left out;
@@ -46,7 +47,7 @@ from typing import Any
 
 import numpy as np
 
-from windcli.compare.align import LagEstimate, estimate_lag, interpolate
+from windcli.compare.align import ClockError, LagEstimate, estimate_lag, interpolate, truth_shift
 from windcli.compare.metrics import DIRECTION_MIN_SPEED, wind_metrics, windowed_metrics
 from windcli.errors import LogError, WindcliError
 from windcli.flight import Flight, FlightMeta, Stream, clean_time, is_flight_folder
@@ -276,27 +277,6 @@ def truth_levels(truth: Flight) -> list[Stream]:
 
 
 # ----------------------------------------------------------------------------- clocks
-def truth_shift(
-    flight_meta: FlightMeta, truth_meta: FlightMeta, offset: float | None
-) -> tuple[float, str]:
-    """Seconds to add to truth times to put them on the flight's clock, and how it was found.
-
-    Raises
-    ------
-    ValueError
-        One side has a UTC epoch, the other not, and no ``offset`` relates the clocks.
-    """
-    fe, te = flight_meta.utc_epoch, truth_meta.utc_epoch
-    off = 0.0 if offset is None else float(offset)
-    if fe is not None and te is not None:
-        return float(te) - float(fe) - off, f"UTC epochs, offset {off:+.2f} s"
-    if fe is None and te is None:
-        return -off, f"no UTC time on either side: clocks taken as equal, offset {off:+.2f} s"
-    if offset is None:
-        raise ValueError("no UTC time")
-    return -off, f"one side has no UTC time: clocks related by --offset {off:+.2f} s alone"
-
-
 # ----------------------------------------------------------------------------- windows
 def _positions(est: Estimates) -> Stream | None:
     """A stream of the estimates' flight with pos_n, pos_e, pos_d (the filter's own first)."""
@@ -584,14 +564,8 @@ def compare_one(
     ts = _choose_level(est, levels, height, notes, truth_name)
     try:
         shift, how = truth_shift(est.flight.meta, truth.meta, offset)
-    except ValueError:
-        lacking = est.source if est.flight.meta.utc_epoch is None else truth_name
-        other = truth_name if lacking == est.source else f"the estimates ({est.source})"
-        raise LogError(
-            lacking,
-            f"has no UTC time while {other} has; the clocks cannot be related: give --offset "
-            "(seconds the truth clock is ahead of the estimates')",
-        ) from None
+    except ClockError as e:
+        raise LogError(est.source if e.side == "flight" else truth_name, str(e)) from None
     notes.append(f"clocks: {how}")
     s = est.stream
     lo, hi, wnotes = _window(est, start, end, airborne, skip_transient)

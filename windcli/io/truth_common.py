@@ -16,6 +16,8 @@ Common keys of a ``--columns`` TOML file (each reader adds its own, see its docs
 
     time = "TIMESTAMP"     # the time column; a list ["Date", "Time"] joins columns with a space
     time_format = "auto"   # auto | iso | epoch | epoch_ms | relative
+    time_base = "relative" # stamps that are not UTC: "log" = the flight log's own clock,
+                           # "relative" = an unknown start (compare/calibrate need --offset)
     utc_offset = 0.0       # hours the logger clock is ahead of UTC (naive ISO stamps only)
     delimiter = ","        # "," ";" "\\t" or "whitespace" (default: from the header line)
     header_line = 1        # 1-based line holding the column names (TOA5 files: found alone)
@@ -62,6 +64,10 @@ NA_STRINGS = ["NAN", "Nan", "-NAN", "INF", "-INF", "inf", "-inf", "Inf", "-Inf"]
 
 TIME_FORMATS = ("auto", "iso", "epoch", "epoch_ms", "relative")
 
+#: What stamps that are not UTC count from (the ``time_base`` mapping key): ``log`` = the
+#: flight log's own clock, ``relative`` = an unknown start (compare needs ``--offset``).
+TIME_BASES = ("log", "relative")
+
 #: Time-stamp kinds that give an absolute (UTC) time.
 ABSOLUTE_KINDS = ("iso", "epoch", "epoch_ms")
 
@@ -74,6 +80,7 @@ _ZONE_RE = r"(?:Z|[+-]\d{2}(?::?\d{2})?)$"
 COMMON_KEYS: dict[str, tuple[type, ...]] = {
     "time": (str, list),
     "time_format": (str,),
+    "time_base": (str,),
     "utc_offset": (int, float),
     "delimiter": (str,),
     "header_line": (int,),
@@ -457,7 +464,21 @@ def time_base(
             if time_offset:
                 info["time_offset"] = float(time_offset)
         else:
-            flight.warn("the time stamps are seconds since an unknown start, not UTC: no utc_epoch")
+            # never re-based silently: t counts from the first stamp, and the stamp is kept
+            # so that compare relates the stamps as written to the log's clock (time_base
+            # "log") or asks for --offset (an unknown start)
+            base = mapping.get("time_base", "unknown")
+            info["time_base"], info["first_stamp"] = base, float(t0)
+            if base == "log":
+                flight.warn(
+                    f"the time stamps ({t0:g} s ...) are the flight log's clock (time_base = log)"
+                )
+            else:
+                flight.warn(
+                    f"the time stamps are seconds since an unknown start ({t0:g} s ...), not "
+                    'UTC: compare and calibrate need --offset (or time_base = "log" in the '
+                    "--columns mapping when they are the flight log's clock)"
+                )
             if time_offset:
                 flight.warn("option time_offset ignored: the time stamps are not absolute")
         return rel
@@ -473,9 +494,10 @@ def time_base(
     if len(idx):
         idx = idx - idx[0]
     info["time_source"] = f"row number / rate ({float(rate):g} Hz)"
+    info["time_base"], info["first_stamp"] = mapping.get("time_base", "unknown"), 0.0
     flight.warn(
         f"no time stamps: t = row / {float(rate):g} Hz and no utc_epoch "
-        "(truth cannot be matched to a flight by clock)"
+        "(compare and calibrate need --offset to match it to a flight)"
     )
     if time_offset:
         flight.warn("option time_offset ignored: the file has no time stamps")
@@ -514,6 +536,10 @@ def load_mapping(
     tf = m.get("time_format", "auto")
     if tf not in TIME_FORMATS:
         raise LogError(mpath, f"time_format must be one of {', '.join(TIME_FORMATS)}, not {tf!r}")
+    if m.get("time_base", "relative") not in TIME_BASES:
+        raise LogError(
+            mpath, f"time_base must be one of {', '.join(TIME_BASES)}, not {m['time_base']!r}"
+        )
     t = m.get("time")
     if isinstance(t, list) and not (t and all(isinstance(x, str) for x in t)):
         raise LogError(mpath, "key 'time' must be a column name or a list of column names")
