@@ -9,6 +9,7 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 
+from windcli.atomic import OutputError, OutputExists
 from windcli.flight import Flight, FlightMeta, Stream, clean_time, default_unit, is_flight_folder
 
 
@@ -99,7 +100,7 @@ def test_readable_by_polars_and_duckdb(tmp_path):
 def test_write_refuses_existing_folder_without_force(tmp_path):
     f = make_flight()
     f.write(tmp_path / "flight")
-    with pytest.raises(FileExistsError):
+    with pytest.raises(OutputExists, match="exists; use --force"):
         f.write(tmp_path / "flight")
     g = make_flight(seed=1)
     g.write(tmp_path / "flight", force=True)
@@ -122,7 +123,7 @@ def test_failed_write_leaves_nothing(tmp_path, monkeypatch):
         return real(*a, **k)
 
     monkeypatch.setattr(pyarrow.parquet, "write_table", boom)
-    with pytest.raises(OSError):
+    with pytest.raises(OutputError, match="flight: cannot be written: disk full"):
         f.write(tmp_path / "flight")
     assert list(tmp_path.iterdir()) == []
     assert not is_flight_folder(tmp_path / "flight")

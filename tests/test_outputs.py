@@ -7,6 +7,9 @@ import json
 import math
 import os
 import re
+import subprocess
+import sys
+import threading
 import tomllib
 from pathlib import Path
 
@@ -19,6 +22,7 @@ from click.testing import CliRunner
 from packaging.requirements import Requirement
 from packaging.version import Version
 
+from windcli import atomic, io
 from windcli.cli import main
 from windcli.flight import Flight, FlightMeta, Stream, bounded
 from windcli.ingest import format_summary
@@ -214,3 +218,217 @@ def test_printed_summary_is_capped():
     assert "warning 19 " in text and "warning 20 " not in text
     assert "... and 10 more warnings" in text
     assert "F" * 80 in text and "F" * 81 not in text
+
+
+# ------------------------------------------------------------------ item 6: concurrent writers
+def test_a_run_that_wrote_the_output_meanwhile_wins(tmp_path, monkeypatch):
+    """Two ingests to one -o: the second starts and finishes while the first reads its log
+    (after the first checked that the output did not exist). The first must lose, with one
+    error line and exit 2, and leave the second's flight in place."""
+    first = paparazzi_log(tmp_path / "a", "flight")
+    second = paparazzi_log(tmp_path / "b", "flight")
+    out = tmp_path / "out"
+    real_read = io.read
+    calls = []
+
+    def read_with_a_rival(path, **kw):
+        calls.append(Path(path))
+        if len(calls) == 1:  # the rival runs now, between the check and the write
+            assert run("ingest", second, "-o", out).exit_code == 0
+        return real_read(path, **kw)
+
+    monkeypatch.setattr(io, "read", read_with_a_rival)
+    r = run("ingest", first, "-o", out)
+    assert r.exit_code == 2, r.output
+    (line,) = error_lines(r)
+    assert f"{out / 'flight'}: exists; use --force" in line
+    assert Flight.read(out / "flight").meta.source_path == str(second)
+    assert sorted(p.name for p in out.iterdir()) == ["flight"]  # no temporary folder left
+
+
+def test_simultaneous_publishes_have_exactly_one_winner(tmp_path):
+    final = tmp_path / "flight"
+    tmps = []
+    for i in range(8):
+        d = atomic.make_tmp_dir(final)
+        (d / "who").write_text(str(i))
+        tmps.append(d)
+    barrier = threading.Barrier(len(tmps))
+    results = [None] * len(tmps)
+
+    def publish(i):
+        barrier.wait()
+        try:
+            atomic.publish_dir(tmps[i], final, replace=False)
+            results[i] = "won"
+        except atomic.OutputExists:
+            results[i] = "lost"
+
+    threads = [threading.Thread(target=publish, args=(i,)) for i in range(len(tmps))]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    assert results.count("won") == 1 and results.count("lost") == 7
+    assert (final / "who").read_text() == str(results.index("won"))
+    assert not (final / "flight").exists()  # never a folder moved inside the winner
+
+
+# ------------------------------------------------------------------ item 7: --force, stale temps
+KILLED_WRITE = """
+import os, sys
+import numpy as np
+from windcli import atomic
+from windcli.flight import Flight, FlightMeta, Stream
+
+out, step, fallback = sys.argv[1], int(sys.argv[2]), sys.argv[3] == "fallback"
+if fallback:  # as where renameat2 is missing
+    atomic._renameat2 = lambda *a: False
+renames = [0]
+real_rename = os.rename
+
+def rename(src, dst):  # the process is killed at this file-system step
+    renames[0] += 1
+    if renames[0] == step:
+        os._exit(9)
+    real_rename(src, dst)
+
+os.rename = rename
+if step == 0:  # killed while the stream files are written
+    import pyarrow.parquet as pq
+    pq.write_table = lambda *a, **k: os._exit(9)
+t = np.arange(100) * 0.01
+Flight({"imu": Stream("imu", {"t": t, "gyro_x": t * 0 + 2.0})}, FlightMeta(format="new")).write(
+    out, force=True
+)
+"""
+
+
+def killed_write(out: Path, step: int, mode: str = "exchange") -> int:
+    """Run a forced write of ``out`` in a process killed at rename number ``step`` (0: while
+    writing the files); returns its exit code."""
+    script = [sys.executable, "-c", KILLED_WRITE, os.fspath(out), str(step), mode]
+    return subprocess.run(script, cwd=ROOT, timeout=120).returncode
+
+
+@pytest.mark.parametrize("step", [1, 2])
+def test_force_replacement_killed_at_any_rename_leaves_a_flight(tmp_path, step):
+    out = make_flight().write(tmp_path / "flight")
+    code = killed_write(out, step)
+    # never an empty path: the old flight or the new one, complete
+    assert Flight.read(out).meta.format in ("dataflash", "new")
+    if code == 0:  # the swap used no rename (Linux renameat2): done in one step
+        assert Flight.read(out).meta.format == "new"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["flight"]
+
+
+def test_fallback_two_renames_killed_between_is_restored_by_the_next_run(tmp_path, caplog):
+    out = make_flight().write(tmp_path / "flight")
+    assert killed_write(out, 2, "fallback") == 9  # after flight -> .flight.PID.old
+    left = sorted(p.name for p in tmp_path.iterdir())
+    assert "flight" not in left and any(n.endswith(".old") for n in left)
+    make_flight(seed=1).write(tmp_path / "other")  # a write elsewhere leaves them alone
+    assert "flight" not in {p.name for p in tmp_path.iterdir()}
+    with caplog.at_level("WARNING", logger="windcli.atomic"):
+        g = make_flight(seed=2)
+        g.meta.format = "third"
+        g.write(out, force=True)  # the next run of this output: puts the old back, replaces it
+    assert "restored" in caplog.text
+    assert Flight.read(out).meta.format == "third"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["flight", "other"]
+
+
+def test_stale_temporary_folder_of_a_killed_run_is_removed_by_the_next(tmp_path, caplog):
+    out = make_flight().write(tmp_path / "flight")
+    assert killed_write(out, 0) == 9
+    (stale,) = [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+    assert stale.name.startswith(".flight.") and stale.is_dir()
+    live = tmp_path / f".flight.{os.getppid()}.abcd1234.tmp"  # a write in progress
+    live.mkdir()
+    other = tmp_path / ".flight.5.777.abcd1234.tmp"  # output "flight.5", not "flight"
+    other.mkdir()
+    with caplog.at_level("WARNING", logger="windcli.atomic"):
+        make_flight(seed=1).write(out, force=True)
+    assert not stale.exists() and live.exists() and other.exists()
+    assert f"removed {stale}, left by a killed run" in caplog.text
+    assert Flight.read(out).equals(make_flight(seed=1))
+
+
+# ------------------------------------------------------------------ item 8: symlinked output
+def test_force_over_a_symlinked_flight_folder_replaces_its_target(tmp_path):
+    store = tmp_path / "store"
+    target = make_flight().write(store / "flight")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "flight").symlink_to(target)
+    log = paparazzi_log(tmp_path / "logs", "flight")
+    for _ in range(3):  # each --force works (the old code exited 3 from the second on)
+        r = run("ingest", log, "-o", out, "--force")
+        assert r.exit_code == 0, r.output
+        assert (out / "flight").is_symlink() and (out / "flight").resolve() == target
+        assert Flight.read(target).meta.format == "paparazzi"
+        assert sorted(p.name for p in out.iterdir()) == ["flight"]
+        assert sorted(p.name for p in store.iterdir()) == ["flight"]
+    r = run("ingest", log, "-o", out)  # without --force: exists, as any folder
+    assert r.exit_code == 2 and "exists; use --force" in error_lines(r)[0]
+
+
+def test_force_never_replaces_what_is_not_a_flight_folder(tmp_path):
+    out = tmp_path / "out"
+    (out / "flight").mkdir(parents=True)
+    (out / "flight" / "thesis.tex").write_text("years of work")
+    (out / "elsewhere").symlink_to(tmp_path)  # a link to a folder of other things
+    for name in ("flight", "elsewhere"):
+        r = run("ingest", paparazzi_log(tmp_path / "logs", name), "-o", out, "--force")
+        assert r.exit_code == 2, r.output
+        assert "is not a flight folder: not replaced" in error_lines(r)[0]
+    assert (out / "flight" / "thesis.tex").read_text() == "years of work"
+    assert (out / "elsewhere").resolve() == tmp_path
+
+
+# ------------------------------------------------------------------ item 9: unwritable outputs
+@pytest.fixture
+def unwritable_dir(tmp_path):
+    """A folder nobody may create files in: mode 0555, or (root ignores modes) immutable."""
+    d = tmp_path / "ro"
+    d.mkdir()
+    if os.geteuid() != 0:
+        d.chmod(0o555)
+        yield d
+        d.chmod(0o755)
+        return
+    if subprocess.run(["chattr", "+i", d], capture_output=True).returncode != 0:
+        pytest.skip("running as root without chattr +i: no folder root cannot write")
+    yield d
+    subprocess.run(["chattr", "-i", d], check=True)
+
+
+def test_unwritable_output_is_a_user_error_before_the_log_is_read(
+    tmp_path, unwritable_dir, monkeypatch
+):
+    log = paparazzi_log(tmp_path / "logs", "flight")
+    read = []
+    monkeypatch.setattr(io, "read", lambda *a, **k: read.append(a) or pytest.fail("read"))
+    for out in (unwritable_dir, unwritable_dir / "sub" / "dir"):
+        r = run("ingest", log, "-o", out)
+        assert r.exit_code == 2, r.output
+        (line,) = error_lines(r)
+        assert "cannot be written" in line and str(unwritable_dir) in line
+    assert read == []
+
+
+def test_output_under_a_file_is_a_user_error(tmp_path):
+    (tmp_path / "notes.txt").write_text("x")
+    with pytest.raises(atomic.OutputError, match="notes.txt is not a folder"):
+        atomic.check_writable(tmp_path / "notes.txt" / "out" / "flight")
+    log = paparazzi_log(tmp_path / "logs", "flight")
+    r = run("ingest", log, "-o", tmp_path / "notes.txt" / "out")
+    assert r.exit_code == 2 and "is not a folder" in error_lines(r)[0]
+
+
+def test_write_errors_of_the_file_system_are_user_errors(tmp_path, unwritable_dir):
+    with pytest.raises(atomic.OutputError, match="cannot be written: .*(Permission|not permitted)"):
+        make_flight().write(unwritable_dir / "flight")
+    with pytest.raises(atomic.OutputError, match="cannot be written"):
+        atomic.check_writable(unwritable_dir / "cal.toml")  # what calibrate should call
+    assert list(unwritable_dir.iterdir()) == []

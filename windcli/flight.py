@@ -29,7 +29,6 @@ import json
 import math
 import os
 import shutil
-import tempfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -37,7 +36,15 @@ from typing import Any
 
 import numpy as np
 
-from windcli.atomic import publish_mode
+from windcli.atomic import (
+    OutputError,
+    OutputExists,
+    check_writable,
+    clean_stale,
+    make_tmp_dir,
+    output_error,
+    publish_dir,
+)
 
 SCHEMA_VERSION = 1
 
@@ -447,21 +454,41 @@ class Flight:
     def write(self, folder: str | os.PathLike, force: bool = False) -> Path:
         """Write the flight as ``folder/<stream>.parquet``, atomically.
 
-        The files are written into a temporary sibling folder which is then renamed, so a
-        crash never leaves a half-written flight. An existing folder is replaced only with
-        ``force`` (and then only after the new one is complete).
+        The files are written into a temporary sibling folder which is then moved in one
+        step (:func:`windcli.atomic.publish_dir`), so a crash never leaves a half-written
+        flight and of two runs writing ``folder`` at once only one wins (the other gets
+        :class:`~windcli.atomic.OutputExists`, exit code 2). An existing folder is replaced
+        only with ``force``, only if it is a flight folder (or empty), and by a swap that
+        never leaves ``folder`` missing. A symlinked ``folder`` is followed: the folder it
+        points to is replaced and the link kept. Leftovers of killed writes are removed
+        first (:func:`windcli.atomic.clean_stale`). Returns ``folder``.
         """
         import pyarrow as pa
         import pyarrow.parquet as pq
 
         folder = Path(folder)
-        if folder.exists() and not force:
-            raise FileExistsError(f"{folder} exists (use --force to replace it)")
+        # where a link points: the swap happens there, on the target's file system
+        real = Path(os.path.realpath(folder)) if folder.is_symlink() else folder
+        check_writable(real)
+        if os.path.lexists(real):
+            if not force:
+                raise OutputExists(folder)
+            if not (is_flight_folder(real) or real.is_dir() and not any(real.iterdir())):
+                raise OutputError(
+                    folder, "exists and is not a flight folder: not replaced (remove it first)"
+                )
+        for name in self.streams:
+            why = _bad_stream_name(name)
+            if why:
+                raise OutputError(folder, f"stream {shorten(repr(name), 60)} {why}")
         self.bound_metadata()
-        folder.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".tmp", dir=folder.parent))
         try:
-            publish_mode(tmp, is_dir=True)
+            real.parent.mkdir(parents=True, exist_ok=True)
+            clean_stale(real)
+            tmp = make_tmp_dir(real)
+        except OSError as e:
+            raise output_error(folder, e) from None
+        try:
             meta_json = self.meta.to_json()
             for name, s in self.streams.items():
                 fields = [
@@ -482,17 +509,11 @@ class Flight:
                 pq.write_table(table, tmp / f"{name}.parquet", compression="zstd")
             order = json.dumps(list(self.streams))
             (tmp / "streams.json").write_text(order + "\n")
-            if folder.exists():
-                trash = folder.with_name(f".{folder.name}.old")
-                shutil.rmtree(trash, ignore_errors=True)
-                folder.rename(trash)
-                tmp.rename(folder)
-                shutil.rmtree(trash, ignore_errors=True)
-            else:
-                tmp.rename(folder)
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
-            raise
+            publish_dir(tmp, real, replace=force)
+        except OSError as e:
+            raise output_error(folder, e) from None
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)  # gone already when published
         return folder
 
     @classmethod
@@ -526,6 +547,21 @@ def is_flight_folder(path: str | os.PathLike) -> bool:
     """True if ``path`` is a folder written by :meth:`Flight.write`."""
     p = Path(path)
     return p.is_dir() and ((p / "streams.json").exists() or any(p.glob("*.parquet")))
+
+
+def _bad_stream_name(name: Any) -> str | None:
+    """Why ``name`` cannot be a stream's file name in a flight folder (None when it can).
+
+    A stream ``name`` is the file ``name.parquet`` inside the folder: a path separator, a
+    ``..`` or a leading dot would reach outside it (or hide the file).
+    """
+    if not isinstance(name, str) or not name:
+        return "is not a name"
+    if "/" in name or "\\" in name or "\0" in name or name.startswith("."):
+        return "is not a plain file name (a path, or hidden)"
+    if len(name.encode()) > 200:
+        return "has a name too long for a file"
+    return None
 
 
 def clean_time(columns: dict[str, np.ndarray]) -> tuple[dict[str, np.ndarray], int]:

@@ -7,6 +7,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from windcli import io
+from windcli.atomic import check_writable
 from windcli.errors import LogError
 from windcli.flight import Flight, is_flight_folder, shorten, summary_rows, utc_text
 
@@ -43,13 +44,16 @@ def ingest(
 ) -> tuple[Flight, Path]:
     """Read one log and write it as ``out_dir/<name>/`` (one Parquet file per stream).
 
-    The folder is written atomically; an existing one is replaced only with ``force``
-    (checked before the log is read, so no time is wasted).
+    The folder is written atomically (:meth:`Flight.write`); an existing one is replaced
+    only with ``force``. That and whether the output can be written at all are checked
+    before the log is read, so no time is wasted; a run that wrote the same output
+    meanwhile still wins (:class:`~windcli.atomic.OutputExists` for this one).
     """
     path = Path(path)
     target = Path(out_dir) / (name or output_name(path))
-    if target.exists() and not force:
+    if os.path.lexists(target) and not force:
         raise LogError(path, f"output {target} exists; use --force to replace it")
+    check_writable(target)
     flight = io.read(path, format=format, progress=progress, **options)
     flight.write(target, force=force)
     return flight, target
