@@ -86,3 +86,33 @@ def test_a_wind_never_estimated_is_not_printed_as_a_calm_from_the_south():
     assert "no measurement was used: the wind is the filter's prior" in s
     s = summarise(_est(zero + 3.0, zero, used=10))  # 3 m/s towards north: from 180 deg
     assert "from 180 deg" in s and "prior" not in s
+
+
+def test_static_without_a_tilt_map_is_listed_not_dropped_silently():
+    from windcli.calibrate import read_toml
+
+    cal = read_toml(SK8)
+    cal.tilt_map = None
+    f = load(SAMPLES / "quad_hover.bin")
+    r = estimate(f, cal, start=20.0, end=40.0)
+    assert "static" not in r and "tekf" in r
+    assert [w for w in r.skipped if w.startswith("static")] == [
+        "static: not run: needs a tilt map, which the calibration 'sk8_paper' lacks"
+    ]
+
+
+def test_windcli_debug_shows_the_traceback_and_still_exits_3(monkeypatch):
+    from click.testing import CliRunner
+
+    import windcli.estimate
+    from windcli.cli import main
+
+    def broken(*a, **k):
+        raise RuntimeError("a bug")
+
+    monkeypatch.setattr(windcli.estimate, "estimate", broken)
+    args = ["estimate", str(SAMPLES / "quad_hover.bin"), "--calibration", str(SK8)]
+    r = CliRunner().invoke(main, args)
+    assert r.exit_code == 3 and "internal error: RuntimeError: a bug" in r.output
+    r = CliRunner(env={"WINDCLI_DEBUG": "1"}).invoke(main, args)
+    assert r.exit_code == 3 and "Traceback" in r.output and "RuntimeError: a bug" in r.output

@@ -41,8 +41,11 @@ def guarded(func):
         except Exception as e:  # never a traceback for users; WINDCLI_DEBUG=1 shows it
             import os
 
-            if os.environ.get("WINDCLI_DEBUG"):
-                raise
+            if os.environ.get("WINDCLI_DEBUG"):  # the traceback, and still exit code 3
+                import traceback
+
+                traceback.print_exc()
+                sys.exit(EXIT_INTERNAL)
             fail(
                 f"internal error: {type(e).__name__}: {e} (rerun with WINDCLI_DEBUG=1 and "
                 "report it at the project's issue tracker)",

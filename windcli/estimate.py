@@ -305,35 +305,40 @@ def estimate(
 
     default_set = filters is None
     tilt_only = bool(getattr(cal, "tilt_only", False))
+    not_run: list = []  # the default set's filters that cannot run, with the reason
     if filters is None:
         kinds = {"multirotor": ("multirotor",), "fixedwing": ("fixedwing",)}.get(
             flight.meta.vehicle_type, ("multirotor", "fixedwing")
         )
-        if cal is None:
-            kinds = tuple(k for k in kinds if k != "multirotor")
-        filters = [
-            f
-            for f in runner.working_filters(flight, cal)
-            if vehicle(f) in kinds
-            and (f != "static" or getattr(cal, "tilt_map", None) is not None)
-            and not (tilt_only and vehicle(f) == "multirotor" and f != "static")
+        filters = []
+        for name, path in FILTERS.items():
+            if vehicle(name) not in kinds:
+                continue
+            mod = importlib.import_module(path)
+            miss = [w for w in (runner.lacking(flight, x) for x in runner.needs(mod, cal)) if w]
+            if vehicle(name) == "multirotor" and cal is None:
+                why = "needs --calibration (windcli calibrate)"
+            elif miss:
+                why = f"needs {'+'.join(miss)}"
+            elif name == "static" and getattr(cal, "tilt_map", None) is None:
+                why = f"needs a tilt map, which the calibration {cal.name!r} lacks"
+            elif tilt_only and vehicle(name) == "multirotor" and name != "static":
+                why = f"needs thrust and drag; the calibration {cal.name!r} is a tilt map only"
+            else:
+                filters.append(name)
+                continue
+            not_run.append((name, why))
+        # one line per reason: "iekf, ekf, tekf: not run: needs --calibration ..."
+        reasons = dict.fromkeys(why for _, why in not_run)
+        not_run = [
+            f"{', '.join(n for n, w in not_run if w == why)}: not run: {why}" for why in reasons
         ]
         if not filters:
             have = ", ".join(flight.streams) or "none"
-            lacks = []
-            for name, path in FILTERS.items():
-                if vehicle(name) not in kinds:
-                    continue
-                mod = importlib.import_module(path)
-                miss = [w for w in (runner.lacking(flight, x) for x in runner.needs(mod, cal)) if w]
-                if miss:
-                    lacks.append(f"{name} needs {'+'.join(miss)}")
-                elif name == "static":
-                    lacks.append("static needs a tilt map in the calibration")
-            if cal is None and flight.meta.vehicle_type in ("multirotor", "vtol", None):
-                lacks.append("the multirotor filters need --calibration (windcli calibrate)")
             raise runner.FilterError(
-                f"no filter can run on this flight (it has: {have}; {'; '.join(lacks)})"
+                f"no filter can run on this flight (it has: {have}; "
+                + "; ".join(w.replace(": not run: ", " ") for w in not_run)
+                + ")"
             )
     filters = list(filters)
     for name in filters:  # every check before any filter runs
@@ -367,7 +372,7 @@ def estimate(
             segment = f"airborne part {start:.1f}-{end:.1f} s (choose with --start/--end)"
         else:
             segment = "whole log (no GPS height to find the airborne part)"
-    results = Results()
+    results = Results(skipped=not_run)
     common = [w for w in (_at_rest(flight),) if w]
     for name in filters:
         try:
