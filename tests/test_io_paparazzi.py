@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import real_log
+from conftest import ROOT, real_log
 from windcli import geometry, io
 from windcli.errors import LogError
 from windcli.io import paparazzi
@@ -708,3 +708,93 @@ def test_100_mb_data_ingests_well_under_a_minute(tmp_path):
     dt = time.perf_counter() - t0
     assert len(fl["gps"]) == 849 * k
     assert dt < 60, dt
+
+
+# ---------------------------------------------------------------- hostile .log, bounded parsing
+HOSTILE = r"""
+import json, sys, time
+from pathlib import Path
+from windcli.io import paparazzi as pz
+
+head = '<configuration time_of_day="1" data_file="x.data">'
+proto = '<protocol><class name="telemetry"><message name="A"><field name="x" type="float"/>'
+proto += "</message></class></protocol>"
+out = {}
+for mb in (1, 10):
+    n = mb * 1_000_000
+    shapes = {
+        "protocol": head + "<protocol " * (n // 10),  # issue 17's
+        "aircraft": head + proto + "<aircraft " * (n // 10),
+        "configuration": "<configuration " * (n // 15) + proto,
+        "attribute": head + proto + "<aircraft " + "a" * n + ">",
+    }
+    took, errors = 0.0, {}
+    for name, text in shapes.items():
+        p = Path(sys.argv[1]) / f"{name}.log"
+        p.write_text(text)
+        t0 = time.perf_counter()
+        errors[name] = pz._read_log(p).error
+        if name == "protocol":
+            try:
+                pz.definitions_from_file(p)
+            except pz.LogError as e:
+                errors["definitions"] = str(e)
+        took += time.perf_counter() - t0
+    out[mb] = {"s": took, "errors": errors}
+print(json.dumps(out))
+"""
+
+
+def test_hostile_log_fallback_parsing_is_linear(tmp_path):
+    """Issue 17: a .log invalid after repair was scanned by regexes that went quadratic.
+
+    1 MB of '<protocol ' took minutes (10 MB: days), so the reads run in a subprocess with a
+    generous limit, and linear time is checked as the 10 MB / 1 MB ratio (quadratic: 100).
+    """
+    import json
+    import subprocess
+    import sys
+
+    r = subprocess.run(
+        [sys.executable, "-c", HOSTILE, str(tmp_path)],
+        cwd=ROOT,  # the windcli of this tree
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    small, big = out["1"], out["10"]
+    assert big["s"] < 20 * small["s"] + 1.0, (small["s"], big["s"])
+    for res in (small, big):
+        e = res["errors"]
+        assert e["protocol"].startswith("is not valid XML, even after repair")
+        assert "holds no Paparazzi message definitions" in e["definitions"]
+        # the protocol section was found and read; the broken rest was scanned to the end
+        assert e["aircraft"] == e["configuration"] == e["attribute"] == ""
+
+
+def test_hostile_log_over_the_repair_limit_is_refused(tmp_path):
+    # a protocol the fallback could read, then 16.8 MB of comments and no closing tag (linear
+    # for the old code too, which read it: the test fails there rather than hanging)
+    pad = "<!-- padding -->" * (paparazzi.REPAIR_LIMIT // 16 + 1)
+    log = tmp_path / "big.log"
+    log.write_text(
+        '<configuration time_of_day="1" data_file="big.data"><protocol><class name="telemetry">'
+        '<message name="ATTITUDE"><field name="phi" type="float"/><field name="psi" '
+        'type="float"/><field name="theta" type="float"/></message></class></protocol>' + pad
+    )
+    write_data(
+        tmp_path / "big.data", [f"{1 + 0.1 * k:.3f} 3 ATTITUDE 0.1 0.2 0.3" for k in range(5)]
+    )
+    with pytest.raises(
+        LogError, match=r"big.log: is not valid XML .*too large to repair \(16.8 MB"
+    ):
+        io.read(log)
+    with pytest.raises(LogError, match="definitions file is not valid XML .*too large to repair"):
+        paparazzi.definitions_from_file(log)
+    # through the .data: the bundled definitions, with the reason
+    f = io.read(tmp_path / "big.data")
+    assert f.meta.info["definitions"] == paparazzi.BUNDLED_LABEL
+    assert any("big.log is not valid XML" in w and "too large" in w for w in f.meta.warnings)
+    assert list(f["attitude"]["roll"]) == [0.1] * 5

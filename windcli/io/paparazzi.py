@@ -214,7 +214,9 @@ def definitions_from_file(path: str | Path) -> dict[str, MessageDef]:
         raw = path.read_bytes()
     except OSError as e:
         raise LogError(path, f"definitions file cannot be read: {e.strerror or e}") from None
-    root, _, _ = _parse_xml(raw)
+    root, _, err = _parse_xml(raw)
+    if root is None and len(raw) > REPAIR_LIMIT:
+        raise LogError(path, f"definitions file is not valid XML ({err})")
     if root is None:
         section = _protocol_section(raw)
         root = section[0] if section else None
@@ -229,7 +231,20 @@ _CTRL_RE = re.compile(r"[\x00-\x08\x0b\x0c\x0e-\x1f]")
 _AMP_RE = re.compile(r"&(?!(?:[A-Za-z_][\w.-]*|#[0-9]+|#x[0-9A-Fa-f]+);)")
 _ATTVAL_RE = re.compile(r'(=\s*")([^"]*)(")')
 _BSLASH_RE = re.compile(r'\\(\\|")')
-_ATTR_RE = re.compile(r'([\w:.-]+)\s*=\s*"([^"]*)"')
+# name="value" pairs of a start tag. Possessive quantifiers and the look-behind (a name starts
+# where no name character precedes) keep it linear on hostile text (a 10 MB attribute name
+# would otherwise be re-scanned from each of its characters).
+_ATTR_RE = re.compile(r'(?<![\w:.-])([\w:.-]++)\s*+=\s*+"([^"]*+)"')
+# tags looked for by the fallback reading of a log that stays invalid XML: fixed prefixes
+# (no backtracking); what follows each is found with str.find
+_PROTOCOL_OPEN_RE = re.compile(r"<protocol\b", re.I)
+_PROTOCOL_CLOSE_RE = re.compile(r"</protocol\s*+>", re.I)
+_CONFIGURATION_RE = re.compile(r"<configuration\b")
+_AIRCRAFT_RE = re.compile(r"<aircraft\b")
+
+#: Largest .log (or definitions file) that is repaired and scanned when it is not valid XML
+#: (bytes). The real logs are 0.1-2 MB; a valid file of any size is parsed by expat alone.
+REPAIR_LIMIT = 16 << 20
 
 
 def _decode_text(raw: bytes) -> str:
@@ -256,6 +271,8 @@ def _parse_xml(raw: bytes) -> tuple[ET.Element | None, list[str], str]:
         err = str(e)
     except (ValueError, RecursionError) as e:
         err = str(e)
+    if len(raw) > REPAIR_LIMIT:
+        return None, [], f"{err}; too large to repair ({_too_large(raw)})"
     text = _decode_text(raw)
     text, n_ctrl = _CTRL_RE.subn("", text)
     text, n_amp = _AMP_RE.subn("&amp;", text)
@@ -298,14 +315,44 @@ def _parse_xml(raw: bytes) -> tuple[ET.Element | None, list[str], str]:
     return None, repairs, err
 
 
+def _too_large(raw: bytes) -> str:
+    return f"{len(raw) / 1e6:.1f} MB, over the {REPAIR_LIMIT >> 20} MiB windcli repairs"
+
+
 def _protocol_section(raw: bytes) -> tuple[ET.Element, list[str]] | None:
-    """The ``<protocol>`` element alone, for a log whose configuration part is unreadable."""
+    """The ``<protocol>`` element alone, for a log whose configuration part is unreadable.
+
+    From the first ``<protocol`` to the first ``</protocol>`` after it (what the lazy
+    ``<protocol\\b.*?</protocol\\s*>`` matched), found in linear time: that regex re-scanned
+    the rest of the text from every ``<protocol`` (minutes for 1 MB of them).
+    """
+    if len(raw) > REPAIR_LIMIT:
+        return None
     text = _decode_text(raw)
-    m = re.search(r"<protocol\b.*?</protocol\s*>", text, re.S | re.I)
+    m = _PROTOCOL_OPEN_RE.search(text)
     if not m:
         return None
-    root, repairs, _ = _parse_xml(m.group(0).encode("utf-8"))
+    end = _PROTOCOL_CLOSE_RE.search(text, m.end())
+    if not end:
+        return None
+    root, repairs, _ = _parse_xml(text[m.start() : end.end()].encode("utf-8"))
     return (root, repairs) if root is not None else None
+
+
+def _start_tags(text: str, tag_re: re.Pattern):
+    """The attribute text of each start tag matching ``tag_re`` (up to its ``>``), in order.
+
+    As ``re.finditer(tag + r"([^>]*)>")``, in linear time: each search goes on after the
+    ``>`` found, and the scan stops at the first tag with no ``>`` after it (none of the
+    later ones has one either).
+    """
+    pos = 0
+    while (m := tag_re.search(text, pos)) is not None:
+        end = text.find(">", m.end())
+        if end < 0:
+            return
+        yield text[m.end() : end]
+        pos = end + 1
 
 
 @dataclass
@@ -387,6 +434,9 @@ def _read_log(path: Path) -> LogInfo:
                 if ac is not None and ac.strip().isdigit():
                     info.aircraft[int(ac)] = _aircraft_config(el)
         info.defs = parse_protocol(root)
+    elif len(raw) > REPAIR_LIMIT:
+        info.error = f"is not valid XML ({err})"
+        return info
     else:
         section = _protocol_section(raw)
         if section is None:
@@ -394,11 +444,11 @@ def _read_log(path: Path) -> LogInfo:
             return info
         info.defs = parse_protocol(section[0])
         text = _decode_text(raw)
-        m = re.search(r"<configuration\b([^>]*)>", text)
-        if m:
-            info.attrs = dict(_ATTR_RE.findall(m.group(1)))
-        for m in re.finditer(r"<aircraft\b([^>]*)>", text):
-            a = {k.lower(): v for k, v in _ATTR_RE.findall(m.group(1))}
+        for conf in _start_tags(text, _CONFIGURATION_RE):
+            info.attrs = dict(_ATTR_RE.findall(conf))
+            break
+        for tag in _start_tags(text, _AIRCRAFT_RE):
+            a = {k.lower(): v for k, v in _ATTR_RE.findall(tag)}
             if a.get("ac_id", "").isdigit():
                 info.aircraft[int(a["ac_id"])] = {
                     k: v
