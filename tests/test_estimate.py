@@ -116,3 +116,19 @@ def test_windcli_debug_shows_the_traceback_and_still_exits_3(monkeypatch):
     assert r.exit_code == 3 and "internal error: RuntimeError: a bug" in r.output
     r = CliRunner(env={"WINDCLI_DEBUG": "1"}).invoke(main, args)
     assert r.exit_code == 3 and "Traceback" in r.output and "RuntimeError: a bug" in r.output
+
+
+def test_the_airborne_part_of_a_log_that_ends_in_the_air_keeps_its_end():
+    """Issue 18: the 2nd percentile of height taken as the ground cut the last 24 s off the
+    sample helix, which descends 100 m and ends in the air at 21 m/s."""
+    from windcli.estimate import airborne_segment
+
+    helix = load(SAMPLES / "fixedwing_helix.bin")
+    g = helix["gps"]
+    assert airborne_segment(helix) == pytest.approx((g.t[0] + 3.0, g.t[-1] - 3.0))
+    hover = load(SAMPLES / "quad_hover.bin")  # on the ground at both ends: both trimmed
+    a, b = airborne_segment(hover)
+    h = -hover["gps"]["pos_d"]
+    t = hover["gps"].t
+    up = t[np.flatnonzero(h > 2.0)[[0, -1]]]  # leaves 2 m and comes back below it
+    assert abs(a - 3.0 - up[0]) < 1.0 and abs(b + 3.0 - up[1]) < 1.0

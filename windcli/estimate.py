@@ -193,11 +193,15 @@ def unhealthy(results: dict[str, Stream], max_fraction: float = 0.10) -> list[st
 
 
 def airborne_segment(flight: Flight, margin: float = 3.0) -> tuple[float, float] | None:
-    """The time range (s) in which the vehicle is airborne, from the GPS height.
+    """The time range (s) in which the vehicle is airborne, from the GPS height and speed.
 
-    Airborne is more than max(2 m, 30 % of the flight's height range) above the ground level
-    (the 2nd percentile of height); ``margin`` s are trimmed at both ends, where take-off and
-    landing (ground contact, spin-up) break the flight models. ``None`` without a usable GPS.
+    On the ground means near the lowest height of the log (within max(2 m, 5 % of the height
+    range)) and slower than 3 m/s (a landed multirotor, a taxiing aircraft); airborne is
+    from the first sample not on the ground to the last. A log that starts or ends in the
+    air (a descending helix) keeps those parts. Without a GPS velocity: more than max(2 m,
+    30 % of the height range) above the 2nd percentile of height. ``margin`` s are trimmed
+    at both ends, where take-off and landing (ground contact, spin-up) break the flight
+    models. ``None`` without a usable GPS, or when the vehicle never leaves the ground.
     """
     if "gps" not in flight:
         return None
@@ -213,7 +217,12 @@ def airborne_segment(flight: Flight, margin: float = 3.0) -> tuple[float, float]
         return None
     h = h - np.nanpercentile(h[ok], 2)
     top = np.nanpercentile(h[ok], 98)
-    air = ok & (h > max(2.0, 0.3 * top))
+    if all(f"vel_{c}" in g for c in "ned"):
+        speed = np.sqrt(sum(np.asarray(g[f"vel_{c}"], float) ** 2 for c in "ned"))
+        low = h - np.nanmin(h[ok]) < max(2.0, 0.05 * top)
+        air = ok & np.isfinite(speed) & ~(low & (speed < 3.0))
+    else:
+        air = ok & (h > max(2.0, 0.3 * top))
     if not air.any():
         return None
     idx = np.flatnonzero(air)
