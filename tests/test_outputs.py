@@ -89,13 +89,14 @@ def make_flight(seed: int = 0, n: int = 200) -> Flight:
 def rewrite_parquet(path: Path, meta=None, stream=None, columns=None) -> None:
     """Rewrite one stream file of a flight folder as a crafted one would be.
 
-    ``meta(dict) -> dict`` edits the flight metadata, ``stream(dict) -> dict`` the stream's,
+    ``meta(dict) -> dict or str`` edits the flight metadata, ``stream(dict) -> dict`` the stream's,
     ``columns(dict) -> dict`` the columns (name -> numpy array).
     """
     table = pq.read_table(path)
     md = dict(table.schema.metadata)
-    if meta is not None:
-        md[b"windcli.flight"] = json.dumps(meta(json.loads(md[b"windcli.flight"])))
+    if meta is not None:  # a str result is written as it is (not JSON-encoded)
+        new = meta(json.loads(md[b"windcli.flight"]))
+        md[b"windcli.flight"] = new if isinstance(new, str) else json.dumps(new)
     if stream is not None:
         md[b"windcli.stream"] = json.dumps(stream(json.loads(md[b"windcli.stream"])))
     cols = {c: table.column(c).to_numpy() for c in table.column_names}
@@ -432,3 +433,102 @@ def test_write_errors_of_the_file_system_are_user_errors(tmp_path, unwritable_di
     with pytest.raises(atomic.OutputError, match="cannot be written"):
         atomic.check_writable(unwritable_dir / "cal.toml")  # what calibrate should call
     assert list(unwritable_dir.iterdir()) == []
+
+
+# ------------------------------------------------------------------ item 11: crafted folders
+def test_metadata_of_the_wrong_type_is_ignored_with_a_warning(tmp_path):
+    out = make_flight().write(tmp_path / "flight")
+
+    def craft(m):
+        return {
+            **m,
+            "info": [1],
+            "parameters": {"GOOD": 2.0, "BAD": [1, 2]},
+            "origin": {"lat": "north", "lon": 1.0, "alt": 0.0},
+            "warnings": ["kept", 3],
+            "skipped_records": "many",
+            "vehicle_type": 7,
+        }
+
+    rewrite_parquet(out / "imu.parquet", meta=craft)
+    r = run("info", out)
+    assert r.exit_code == 0, r.output
+    assert "metadata 'info' is a list, not dict: ignored" in r.output
+    m = Flight.read(out).meta
+    assert m.info == {} and m.parameters == {"GOOD": 2.0} and m.origin is None
+    assert m.skipped_records == 0 and m.vehicle_type is None and m.format == "dataflash"
+    assert m.warnings[:2] == ["kept", "3"]
+    for text in ("[1, 2]", '"a string"', "not json {"):
+        rewrite_parquet(out / "imu.parquet", meta=lambda m, text=text: text)
+        r = run("info", out)
+        assert r.exit_code == 0 and "flight metadata is" in r.output, r.output
+
+
+def test_deeply_nested_metadata_is_cut_at_32_levels(tmp_path):
+    out = make_flight().write(tmp_path / "flight")
+    deep = "[" * 900 + "]" * 900
+    for p in out.glob("*.parquet"):
+        table = pq.read_table(p)
+        md = dict(table.schema.metadata)
+        md[b"windcli.flight"] = md[b"windcli.flight"].replace(
+            b'"info": {', b'"info": {"deep": ' + deep.encode() + b", "
+        )
+        md[b"windcli.stream"] = b'{"name": "imu", "attrs": {"deep": ' + deep.encode() + b"}}"
+        pq.write_table(table.replace_schema_metadata(md), p)
+    r = run("info", out)
+    assert r.exit_code == 0, r.output
+    f = Flight.read(out)
+    d, depth = f.meta.info["deep"], 1
+    while isinstance(d, list):
+        d, depth = d[0] if d else None, depth + 1
+    assert depth == 32 and f.meta.info["firmware"] == "x"
+    assert any("nested deeper than 32 levels" in w for w in f.meta.warnings)
+    f.write(tmp_path / "again")  # and it can be copied, compared, written again
+    assert Flight.read(tmp_path / "again").equals(Flight.read(tmp_path / "again"))
+
+
+def test_streams_json_cannot_reach_outside_the_folder(tmp_path):
+    other = make_flight(seed=5).write(tmp_path / "other")
+    out = make_flight().write(tmp_path / "a" / "b" / "flight")
+    for entry in ("../../../other/imu", "/" + os.fspath(other / "imu"), ".hidden", ""):
+        (out / "streams.json").write_text(json.dumps(["imu", entry]))
+        r = run("info", out)
+        assert r.exit_code == 2, r.output
+        (line,) = error_lines(r)
+        assert "streams.json: names stream" in line and "only files inside the folder" in line
+    (out / "streams.json").write_text('{"imu": 1}')
+    r = run("info", out)
+    assert r.exit_code == 2 and "is not a JSON list of stream names" in error_lines(r)[0]
+    (out / "streams.json").write_text('["imu", "gyro"]')
+    (out / "gyro.parquet").symlink_to(other / "imu.parquet")
+    r = run("info", out)
+    assert r.exit_code == 2 and "link to a file outside the flight folder" in error_lines(r)[0]
+
+
+def test_flight_folder_time_is_cleaned_like_the_readers(tmp_path):
+    out = make_flight().write(tmp_path / "flight")
+    t = np.array([0.0, 0.1, 0.2, 0.2, 0.15, 0.3, np.nan, 0.4])
+
+    def craft(cols):
+        return {"t": t, "gyro_x": np.arange(len(t), dtype=np.float64)}
+
+    rewrite_parquet(out / "imu.parquet", columns=craft)
+    f = Flight.read(out)
+    assert f["imu"]["t"].tolist() == [0.0, 0.1, 0.2, 0.3, 0.4]
+    assert f["imu"]["gyro_x"].tolist() == [0.0, 1.0, 2.0, 5.0, 7.0]
+    assert f.meta.info["time_dropped"] == {"imu": 3}
+    assert any(w.startswith("dropped rows whose time") and "imu 3" in w for w in f.meta.warnings)
+    r = run("info", out)
+    assert r.exit_code == 0 and "imu 3" in r.output
+
+
+def test_stream_file_that_is_not_windcli_is_one_error_line(tmp_path):
+    out = make_flight().write(tmp_path / "flight")
+    rewrite_parquet(out / "imu.parquet", columns=lambda c: {"t": np.array(["a", "b"])})
+    r = run("info", out)
+    assert r.exit_code == 2, r.output
+    (line,) = error_lines(r)
+    assert "imu.parquet: is not a stream file of windcli" in line
+    (out / "imu.parquet").write_bytes(b"PAR1 not really")
+    r = run("info", out)
+    assert r.exit_code == 2 and "imu.parquet: is not a readable stream file" in error_lines(r)[0]

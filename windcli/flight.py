@@ -45,6 +45,7 @@ from windcli.atomic import (
     output_error,
     publish_dir,
 )
+from windcli.errors import LogError
 
 SCHEMA_VERSION = 1
 
@@ -281,9 +282,70 @@ class FlightMeta:
 
     @classmethod
     def from_json(cls, text: str) -> FlightMeta:
-        d = json.loads(text)
-        names = {f.name for f in dataclasses.fields(cls)}
-        return cls(**{k: v for k, v in d.items() if k in names})
+        """Metadata from its JSON (a flight folder's: data from anywhere, never trusted).
+
+        Each field must have its type (:data:`_FIELD_TYPES`; ``parameters`` values scalars,
+        ``origin`` finite ``lat``/``lon``/``alt``) and fit the :func:`bounded` limits; what
+        does not is ignored or cut, with a warning. Unknown keys are ignored; text that is
+        not a JSON object gives empty metadata and a warning.
+        """
+        notes: list[str] = []
+        try:
+            d = json.loads(text)
+        except (ValueError, RecursionError) as e:
+            d = None
+            notes.append(f"flight metadata is not valid JSON ({shorten(str(e), 80)}): ignored")
+        if not isinstance(d, dict):
+            if d is not None:
+                notes.append(f"flight metadata is a JSON {type(d).__name__}, not an object")
+            d = {}
+        kw = {}
+        for name, want in _FIELD_TYPES.items():
+            if name not in d:
+                continue
+            v = bounded(d[name], name, notes)
+            if name == "utc_epoch":  # any value: __setattr__ checks it
+                kw[name] = v
+            elif isinstance(v, want) and not (isinstance(v, bool) and bool not in want):
+                kw[name] = v
+            else:
+                kinds = " or ".join("null" if t is type(None) else t.__name__ for t in want)
+                notes.append(f"metadata {name!r} is a {type(v).__name__}, not {kinds}: ignored")
+        params = kw.get("parameters", {})
+        odd = [k for k, v in params.items() if not isinstance(v, str | int | float | None)]
+        for k in odd:
+            del params[k]
+        if odd:
+            notes.append(f"metadata parameters that are not numbers or texts ignored: {len(odd)}")
+        origin = kw.get("origin")
+        if origin is not None and not all(
+            isinstance(origin.get(k), int | float) and math.isfinite(origin[k])
+            for k in ("lat", "lon", "alt")
+        ):
+            kw["origin"] = None
+            notes.append("metadata origin is not finite lat, lon, alt: ignored")
+        meta = cls(**kw)
+        meta.warnings = [w if isinstance(w, str) else repr(w) for w in meta.warnings]
+        for n in notes:
+            if n not in meta.warnings:
+                meta.warnings.append(n)
+        return meta
+
+
+#: The JSON types of the FlightMeta fields in a flight folder (checked by from_json).
+_FIELD_TYPES: dict[str, tuple[type, ...]] = {
+    "source_path": (str,),
+    "source_sha256": (str,),
+    "format": (str,),
+    "vehicle_type": (str, type(None)),
+    "parameters": (dict,),
+    "utc_epoch": (),
+    "origin": (dict, type(None)),
+    "warnings": (list,),
+    "skipped_records": (int,),
+    "info": (dict,),
+    "schema_version": (int,),
+}
 
 
 def check_utc_epoch(value: Any) -> tuple[float | None, str | None]:
@@ -390,8 +452,11 @@ class Flight:
         """
         cols, dropped = clean_time(dict(columns))
         if dropped:
-            counts = self.meta.info.setdefault("time_dropped", {})
-            counts[name] = counts.get(name, 0) + dropped
+            counts = self.meta.info.get("time_dropped")
+            if not isinstance(counts, dict):  # absent, or damaged in a flight folder
+                counts = self.meta.info["time_dropped"] = {}
+            prev = counts.get(name, 0)
+            counts[name] = (prev if isinstance(prev, int) else 0) + dropped
             # one warning for the whole flight, rewritten as streams are added
             prefix = "dropped rows whose time was missing, repeated, out of order or a jump"
             self.meta.warnings = [w for w in self.meta.warnings if not w.startswith(prefix)]
@@ -518,29 +583,105 @@ class Flight:
 
     @classmethod
     def read(cls, folder: str | os.PathLike) -> Flight:
-        """Read a flight folder written by :meth:`write`."""
+        """Read a flight folder written by :meth:`write`.
+
+        The folder may come from anywhere and is data, never trusted: ``streams.json`` must
+        list plain stream names whose files lie inside the folder; the metadata is parsed
+        with type checks and bounds (:meth:`FlightMeta.from_json`, :func:`bounded`), a bad
+        entry ignored with a warning; time is cleaned as the readers clean it
+        (:meth:`add_columns`: rows with a missing, repeated or backward ``t`` dropped and
+        counted). A folder that cannot be read is a LogError naming the file at fault.
+        """
+        import pyarrow as pa
         import pyarrow.parquet as pq
 
         folder = Path(folder)
-        order_file = folder / "streams.json"
-        if order_file.exists():
-            names = json.loads(order_file.read_text())
-        else:
-            names = sorted(p.stem for p in folder.glob("*.parquet"))
-        if not names:
-            raise FileNotFoundError(f"{folder}: no stream files (*.parquet) in this folder")
+        tables = {}
+        for name in _stream_names(folder):
+            path = folder / f"{name}.parquet"
+            try:
+                tables[name] = pq.read_table(path)
+            except (OSError, pa.ArrowException, ValueError) as e:
+                problem = f"is not a readable stream file ({shorten(str(e), 200)})"
+                raise LogError(path, problem) from None
         flight = cls()
-        for name in names:
-            table = pq.read_table(folder / f"{name}.parquet")
+        for table in tables.values():  # the flight metadata of the first file that has it
             md = table.schema.metadata or {}
-            if b"windcli.flight" in md and not flight.meta.format:
-                flight.meta = FlightMeta.from_json(md[b"windcli.flight"].decode())
-            sinfo = json.loads(md.get(b"windcli.stream", b'{"attrs": {}}').decode())
-            units = {f.name: (f.metadata or {}).get(b"unit", b"").decode() for f in table.schema}
-            # copies: arrow's zero-copy views are read-only, and users edit columns in place
-            cols = {c: np.array(table.column(c).to_numpy()) for c in table.column_names}
-            flight.add(Stream(name, cols, units, sinfo.get("attrs", {})))
+            if b"windcli.flight" in md:
+                flight.meta = FlightMeta.from_json(md[b"windcli.flight"].decode(errors="replace"))
+                break
+        for name, table in tables.items():
+            path = folder / f"{name}.parquet"
+            md = table.schema.metadata or {}
+            notes: list[str] = []
+            attrs = _stream_attrs(md.get(b"windcli.stream"), name, notes)
+            units = {}
+            for f in table.schema:
+                unit = (f.metadata or {}).get(b"unit", b"").decode(errors="replace")
+                units[f.name] = bounded(unit, f"{name} unit", notes)
+            try:
+                # copies: arrow's zero-copy views are read-only, and users edit columns in place
+                cols = {c: np.array(table.column(c).to_numpy()) for c in table.column_names}
+                flight.add_columns(name, cols, units, attrs, why="in the flight folder")
+            except (pa.ArrowException, ValueError, TypeError) as e:
+                problem = f"is not a stream file of windcli ({shorten(str(e), 200)})"
+                raise LogError(path, problem) from None
+            for n in notes:
+                flight.warn(n)
         return flight
+
+
+def _stream_names(folder: Path) -> list[str]:
+    """The stream names of a flight folder: its ``streams.json``, else its Parquet files.
+
+    Every name must be a plain file name (:func:`_bad_stream_name`) and its file must lie in
+    the folder (no link out of it): a crafted ``streams.json`` naming ``../../other/imu``
+    would otherwise read any Parquet file on the machine.
+    """
+    order = folder / "streams.json"
+    if order.exists():
+        try:
+            with open(order, "rb") as fh:
+                raw = fh.read((1 << 20) + 1)  # a list of names: a few hundred bytes
+            names = json.loads(raw) if len(raw) <= 1 << 20 else None
+        except (OSError, ValueError, RecursionError) as e:
+            problem = f"is not a JSON list of stream names ({shorten(str(e), 80)})"
+            raise LogError(order, problem) from None
+        if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+            raise LogError(order, "is not a JSON list of stream names")
+        for n in names:
+            why = _bad_stream_name(n)
+            if why:
+                raise LogError(
+                    order,
+                    f"names stream {shorten(repr(n), 60)}, which {why}: only files inside "
+                    "the folder are read",
+                )
+    else:
+        names = sorted(p.stem for p in folder.glob("*.parquet"))
+    if not names:
+        raise LogError(folder, "no stream files (*.parquet) in this folder")
+    inside = folder.resolve()
+    for n in names:
+        p = folder / f"{n}.parquet"
+        if p.is_symlink() and p.resolve().parent != inside:
+            raise LogError(p, "is a link to a file outside the flight folder: not read")
+    return list(dict.fromkeys(names))
+
+
+def _stream_attrs(raw: bytes | None, name: str, notes: list[str]) -> dict[str, Any]:
+    """The ``attrs`` of a stream file's ``windcli.stream`` metadata, checked and bounded."""
+    if raw is None:
+        return {}
+    try:
+        info = json.loads(raw.decode(errors="replace"))
+    except (ValueError, RecursionError):
+        info = None
+    attrs = info.get("attrs", {}) if isinstance(info, dict) else None
+    if not isinstance(attrs, dict):
+        notes.append(f"stream {name!r}: its attributes are not a JSON object: ignored")
+        return {}
+    return bounded(attrs, f"{name} attrs", notes)
 
 
 def is_flight_folder(path: str | os.PathLike) -> bool:
