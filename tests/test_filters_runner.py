@@ -1,5 +1,7 @@
 """The shared filter runner: schedule, missing streams, divergence, packaging."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -103,9 +105,14 @@ def test_divergence_nan_measurement_reported_with_time():
     assert out["status"][0] == 1 and out["status"][2] == pytest.approx(t_bad)
 
 
-def test_divergence_broken_config_raises():
+def test_divergence_broken_config_raises(monkeypatch):
     cal = _projection_cal()
     cfg = tekf.Config(gps_pos_std=(0.0, 0.0, 0.0), p0_std=(0.0, 0.0, 0.0), q_pos=0.0)
+    # zero noise everywhere is refused up front by the settings check ...
+    with pytest.raises(runner.FilterError, match=r"gps_pos_std = \[0.0, 0.0, 0.0\]: expected"):
+        runner.run("tekf", _tiny_flight(), cal, cfg)
+    # ... and without that check the kernel's singular innovation covariance stops it
+    monkeypatch.setattr(runner.validate, "check_config", lambda *a, **k: None)
     with pytest.raises(runner.FilterDiverged) as e:
         runner.run("tekf", _tiny_flight(), cal, cfg)
     assert e.value.time == pytest.approx(1.0) and "diverged at t = 1.000 s" in str(e.value)
@@ -119,3 +126,100 @@ def test_nan_measurement_rows_dropped_and_counted():
     m = est.attrs["measurements"]["gps_pos"]
     assert m["dropped_nonfinite"] == 1 and m["used"] == 19
     assert np.all(np.isfinite(est["wind_n"]))
+
+
+# ------------------------------------------------------- plausibility and unusable streams
+SAMPLES = "sample_logs"
+
+
+@pytest.fixture(scope="module")
+def survey():
+    from windcli.ingest import load
+
+    return load(f"{SAMPLES}/fixedwing_survey.data")
+
+
+@pytest.fixture(scope="module")
+def hover():
+    from windcli.ingest import load
+
+    return load(f"{SAMPLES}/quad_hover.bin")
+
+
+def _gps_jump(flight, t_jump, north=1.0e6):
+    """A copy of ``flight`` whose GPS jumps ``north`` m (lat and pos_n) at ``t_jump`` and
+    stays there."""
+    import copy
+
+    f = copy.deepcopy(flight)
+    g = f["gps"]
+    after = g.t > t_jump
+    g.columns["lat"] = np.where(after, g["lat"] + np.degrees(north / 6.371e6), g["lat"])
+    g.columns["pos_n"] = np.where(after, g["pos_n"] + north, g["pos_n"])
+    return f
+
+
+def test_gps_jump_of_1000_km_stops_the_filters_as_diverged(survey, hover):
+    # before: fw-ekf went on to 3309 m/s winds with exit 0; v-ukf and tekf rejected every
+    # fix after the jump and dead-reckoned to the end of the log without a word but a flag
+    f = _gps_jump(survey, 75.0)
+    for name in ("fw-ekf", "v-ukf"):
+        with pytest.raises(runner.FilterDiverged) as e:
+            runner.run(name, f, None)
+        assert e.value.time == pytest.approx(75.0, abs=0.3), str(e.value)
+        assert "gps_pos update" in str(e.value) and "1000 km" in str(e.value)
+        assert "the GPS jumped" in str(e.value)
+    with pytest.raises(runner.FilterDiverged, match=r"at t = 60\.\d+ s .*every gps_pos update"):
+        runner.run("tekf", _gps_jump(hover, 60.0), read_toml(CAL), start=10.0, end=111.0)
+    # the unmodified logs run (no false alarm)
+    assert np.all(np.abs(runner.run("fw-ekf", survey, None)["wind_n"]) < 20)
+
+
+def test_gps_jump_through_the_cli_exits_2(survey, tmp_path):
+    from click.testing import CliRunner
+
+    from windcli.cli import main
+
+    folder = tmp_path / "jumped"
+    _gps_jump(survey, 75.0).write(folder)
+    r = CliRunner().invoke(
+        main, ["estimate", str(folder), "--filter", "fw-ekf", "-o", str(tmp_path / "est")]
+    )
+    assert r.exit_code == 2, r.output
+    assert re.search(r"^windcli: error: filter 'fw-ekf' diverged at t = 75\.[0-4]", r.output)
+    assert "mean horizontal wind" not in r.output and "m/s" not in r.output
+    assert "Traceback" not in r.output and not (tmp_path / "est").exists()
+
+
+def test_infinite_mass_calibration_stops_as_diverged(hover):
+    # a Calibration built in Python bypasses the TOML check (windcli.validate): with an
+    # infinite mass the drag has no effect and the ekf's wind ran away to 887 m/s, exit 0
+    from windcli.estimate import estimate
+
+    cal = read_toml(CAL)
+    cal.mass = float("inf")
+    with pytest.raises(runner.FilterDiverged) as e:
+        estimate(hover, cal, filters=["ekf"])
+    msg = str(e.value)
+    assert msg.startswith("filter 'ekf' diverged at t = ") and "beyond the physical limit" in msg
+    assert "wind speed" in msg and "max_wind_speed" in msg and "calibration" in msg
+    assert 10.0 < e.value.time < 111.0
+
+
+def test_all_nan_gps_refuses_the_filter_by_name(hover):
+    # before: ValueError "array of sample points is empty" (exit 3) from initial_state
+    import copy
+
+    from windcli.estimate import estimate
+
+    f = copy.deepcopy(hover)
+    g = f["gps"]
+    for c in g.columns:
+        if c != "t":
+            g.columns[c] = np.full(len(g), np.nan)
+    assert runner.lacking(f, "gps") == "gps (no row with finite lat, lon, alt)"
+    assert runner.lacking(hover, "gps") is None
+    with pytest.raises(runner.FilterError, match=r"filter 'iekf' needs stream\(s\) gps \(no row"):
+        estimate(f, CAL, filters=["iekf"])
+    with pytest.raises(runner.FilterError, match="no filter can run on this flight"):
+        estimate(f, CAL)

@@ -371,3 +371,70 @@ def test_healthy_only_without_a_health_column_counts_every_row():
     assert b.rows[0].healthy_fraction == pytest.approx(0.5, abs=0.01)
     assert b.rows[0].metrics["n_mean_error"] == pytest.approx(0.1, abs=1e-9)
     assert b.rows[0].metrics["duration"] < 50.0
+
+
+# ----------------------------------------------------------------------------- plausibility
+WIND_VR = ("wind_n", "wind_e", "wind_d", "vr_x", "vr_y", "vr_z")
+
+
+def _plausibility(X=None, innov=None, accepted=None, tm=None, states=WIND_VR, **settings):
+    """plausibility() on 100 rows at 10 Hz (calm, 15 m/s air-relative) and gps_pos updates."""
+    t = np.arange(100) * 0.1
+    if X is None:
+        X = np.tile([3.0, 0.0, 0.0, 15.0, 0.0, 0.0], (100, 1))
+    if innov is None:
+        innov = np.full((0, 3), np.nan)
+    n = len(innov)
+    tm = np.arange(n) * 1.0 if tm is None else tm
+    acc = np.ones(n, np.int8) if accepted is None else np.asarray(accepted, np.int8)
+    return health.plausibility(
+        states, X, t, ("gps_pos",), np.ones(n, np.int8), tm, innov, acc, Settings(**settings)
+    )
+
+
+def test_plausibility_wind_and_air_speed():
+    assert _plausibility() is None
+    X = np.tile([3.0, 0.0, 0.0, 15.0, 0.0, 0.0], (100, 1))
+    X[40:, 0] = 70.0  # a wind of 70 m/s from row 40
+    bad = _plausibility(X)
+    assert bad.row == 40 and bad.time == pytest.approx(4.0)
+    assert "wind speed 70 m/s" in bad.what and "max_wind_speed" in bad.what
+    assert _plausibility(X, max_wind_speed=80.0) is None  # the limit is a setting
+    X = np.tile([3.0, 0.0, 0.0, 15.0, 0.0, 0.0], (100, 1))
+    X[10:, 3] = 150.0
+    bad = _plausibility(X)
+    assert bad.row == 10 and "air-relative speed 150 m/s" in bad.what
+    # without body air-relative states: the ground velocity minus the wind
+    states = ("wind_n", "wind_e", "wind_d", "vel_n", "vel_e", "vel_d")
+    X = np.tile([3.0, 0.0, 0.0, 18.0, 0.0, 0.0], (100, 1))
+    assert _plausibility(X, states=states) is None
+    X[25:, 3] = 200.0
+    assert _plausibility(X, states=states).row == 25
+
+
+def test_plausibility_position_innovations():
+    n = 20  # 1 Hz gps_pos updates
+    small = np.full((n, 3), 0.5)
+    assert _plausibility(innov=small) is None
+    glitch = small.copy()
+    glitch[7] = [2.0e6, 0.0, 0.0]  # one corrupted fix the gate rejected: not divergence
+    acc = np.ones(n)
+    acc[7] = 0
+    assert _plausibility(innov=glitch, accepted=acc) is None
+    # the same fix accepted (no gate): the filter jumped 2000 km
+    bad = _plausibility(innov=glitch)
+    assert bad.update == 7 and bad.time == 7.0 and "accepted gps_pos update 2000 km" in bad.what
+    # a GPS that jumps 1000 km at update 5 and stays, every update rejected: diverged at 5
+    jump = small.copy()
+    jump[5:] = [1.0e6, 0.0, 0.0]
+    acc = np.ones(n)
+    acc[5:] = 0
+    bad = _plausibility(innov=jump, accepted=acc)
+    assert bad.update == 5 and bad.time == 5.0 and "for 14 s" in bad.what
+    # ... but not when the disagreement lasts no longer than max_position_gap (5 s)
+    short = small.copy()
+    short[5:9] = [1.0e6, 0.0, 0.0]
+    acc = np.ones(n)
+    acc[5:9] = 0
+    assert _plausibility(innov=short, accepted=acc) is None
+    assert _plausibility(innov=jump, accepted=acc, max_position_innovation=2.0e6) is None

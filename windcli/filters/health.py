@@ -45,6 +45,19 @@ consistent update with probability 1e-4 (fixed-wing) or 1e-6 (multirotor); even 
 1 % gives P(> 50 % of >= 10 updates rejected) = 2e-10. A GPS fix every 0.2-1 s makes 5 s
 without an accepted position (5-25 missed fixes) an outage or a locked-out gate, never chance.
 
+**Plausibility** (:func:`plausibility`, a stop, not a flag): a filter whose estimate leaves
+the physically possible has diverged even while every number is finite: a wind faster than
+``max_wind_speed`` (60 m/s: hurricane force is 33 m/s, no small UAV flies in it), an
+air-relative speed above ``max_air_speed`` (100 m/s, beyond the fastest small fixed-wing
+UAVs), or a position innovation above ``max_position_innovation`` (1 km: metres for a GPS)
+on an accepted update, or on every update for more than ``max_position_gap`` s (a GPS that
+jumped and stayed; a single glitch the gate rejects is not divergence). The runner raises
+:class:`~windcli.filters.runner.FilterDiverged` with the time, as for a non-finite state: a
+calibration with an infinite mass or no drag, or a GPS jump of 1000 km, ends with that line
+instead of winds of thousands of m/s and exit code 0. Filters without a loop (``static``,
+``triangle``) compute each row from that row's data: a glitch there is one bad row, not a
+run-away, and is not checked.
+
 Episodes: each (kind, bit) stretch of flagged rows; stretches less than ``merge_gap`` s
 (default: the window) apart are merged into one episode and the rows between them flagged too,
 so a blinking fault is one episode and one warning. The reported ``value`` is the statistic
@@ -56,9 +69,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
+
+from windcli import validate
 
 REJECTING = 1  #: bit: a kind's gate rejects more than max_rejected of its updates
 NIS_HIGH = 2  #: bit: a kind's windowed mean NIS/dim above max_nis_ratio
@@ -145,7 +160,20 @@ class Settings:
     merge_gap : float or None
         Flag stretches of one kind and bit closer than this (s) merge into one episode
         (None: the window).
+    max_wind_speed : float
+        A wind estimate faster than this (m/s, 3-D) stops the filter as diverged.
+    max_air_speed : float
+        An air-relative speed faster than this (m/s) stops the filter as diverged.
+    max_position_innovation : float
+        A position innovation longer than this (m) on an accepted update, or on every update
+        for more than ``max_position_gap`` s, stops the filter as diverged.
+
+    Every field is checked by :mod:`windcli.validate` (from its type; ``window`` > 0 by
+    :attr:`RANGES`): a :class:`~windcli.validate.SettingsError` (a ValueError) otherwise.
     """
+
+    #: ranges that differ from windcli.validate's name conventions
+    RANGES: ClassVar[dict] = {"window": validate.POSITIVE}
 
     window: float = 20.0
     max_rejected: float = 0.5
@@ -156,12 +184,12 @@ class Settings:
     max_position_gap: float = 5.0
     position_kinds: tuple[str, ...] = ("gps_pos",)
     merge_gap: float | None = None
+    max_wind_speed: float = 60.0
+    max_air_speed: float = 100.0
+    max_position_innovation: float = 1000.0
 
     def __post_init__(self):
-        if not self.window > 0:
-            raise ValueError(f"health window must be > 0 s, not {self.window}")
-        if not 0 <= self.max_rejected < 1:
-            raise ValueError(f"max_rejected must be in [0, 1), not {self.max_rejected}")
+        validate.check_config(self, "health setting ")
 
 
 @dataclass
@@ -413,10 +441,9 @@ def _ratio(x) -> str:
     return f"{x:.1f}" if x < 100 else f"{x:.0f}" if x < 1e5 else f"{x:.1e}"
 
 
-def assess_kernel(mod, prep, out: dict, t_rows: np.ndarray, settings=None) -> Health:
-    """:func:`assess` on a kernel's outputs (:data:`runner.KERNEL_OUTPUTS`) at the output row
-    times ``t_rows``; the update times come from the measurement arrays of ``prep`` (column 0
-    at ``meas_row``), the hints from the module's ``HEALTH_HINTS``."""
+def update_times(mod, prep, out: dict) -> np.ndarray:
+    """The time (s) of each attempted update of a kernel run: column 0 of its row
+    (``meas_row``) in ``prep``'s measurement array of its kind."""
     mk = np.asarray(out["meas_kind"])
     mt = np.full(len(mk), np.nan)
     for code, kind in enumerate(mod.MEASUREMENTS, start=1):
@@ -424,12 +451,19 @@ def assess_kernel(mod, prep, out: dict, t_rows: np.ndarray, settings=None) -> He
         a = prep.measurements.get(kind)
         if m.any() and a is not None:
             mt[m] = a[np.asarray(out["meas_row"])[m], 0]
+    return mt
+
+
+def assess_kernel(mod, prep, out: dict, t_rows: np.ndarray, settings=None) -> Health:
+    """:func:`assess` on a kernel's outputs (:data:`runner.KERNEL_OUTPUTS`) at the output row
+    times ``t_rows``; the update times from :func:`update_times`, the hints from the
+    module's ``HEALTH_HINTS``."""
     return assess(
         t_rows,
         tuple(mod.MEASUREMENTS),
         tuple(int(d) for d in mod.MEAS_DIMS),
-        mk,
-        mt,
+        np.asarray(out["meas_kind"]),
+        update_times(mod, prep, out),
         out["nis"],
         out["accepted"],
         settings,
@@ -452,3 +486,146 @@ def no_updates() -> Health:
             "note": "no measurement updates (no filter loop): nothing to check",
         },
     )
+
+
+WIND_STATES = ("wind_n", "wind_e", "wind_d")
+#: air-relative velocity: body states, else ground velocity minus wind (NED)
+AIR_STATES = ("vr_x", "vr_y", "vr_z")
+VEL_STATES = ("vel_n", "vel_e", "vel_d")
+SPEED_HINT = (
+    "a calibration that does not fit the vehicle (mass, drag coefficients) or noise settings "
+    "far off: check them; for a flight that really went beyond the limit, raise it in the "
+    "health settings"
+)
+POSITION_HINT = (
+    "the GPS jumped (a corrupted or re-initialised position, a wrong origin): check the gps "
+    "stream (windcli info) and cut the flight with --start/--end"
+)
+
+
+@dataclass
+class Implausible:
+    """The first implausible value of a run (:func:`plausibility`).
+
+    Attributes
+    ----------
+    time : float
+        When (s, log clock).
+    row : int or None
+        The output row (a state check), else None.
+    update : int or None
+        The index into the kernel's update arrays (an innovation check), else None.
+    what : str
+        What and by how much, naming the limit's setting.
+    hint : str
+        What to check.
+    """
+
+    time: float
+    row: int | None
+    update: int | None
+    what: str
+    hint: str = SPEED_HINT
+
+
+def _metres(x: float) -> str:
+    return f"{x / 1000:.0f} km" if x >= 10_000 else f"{x:.0f} m"
+
+
+def plausibility(
+    states: tuple[str, ...],
+    X: np.ndarray,
+    t_rows: np.ndarray,
+    kinds: tuple[str, ...],
+    meas_kind: np.ndarray,
+    meas_t: np.ndarray,
+    innov: np.ndarray,
+    accepted: np.ndarray,
+    settings: Settings | None = None,
+) -> Implausible | None:
+    """The earliest physically impossible value of a finite run, or None (module docstring).
+
+    Parameters
+    ----------
+    states
+        The filter's state names (``wind_n/e/d``; ``vr_x/y/z`` or ``vel_n/e/d``).
+    X
+        States at the output rows (n_rows, n_states).
+    t_rows
+        Output row times, s.
+    kinds
+        The filter's measurement kinds (code = position + 1).
+    meas_kind, meas_t, innov, accepted
+        Per attempted update: kind code, time (s), innovation (NaN-padded), 1 = accepted.
+    settings
+        The limits (:class:`Settings`).
+    """
+    st = settings or Settings()
+    col = {n: j for j, n in enumerate(states)}
+    X = np.asarray(X, dtype=np.float64)
+    t_rows = np.asarray(t_rows, dtype=np.float64)
+    found: list[Implausible] = []
+
+    def vec(names):
+        return X[:, [col[n] for n in names]] if all(n in col for n in names) else None
+
+    def first_row(speed, limit, what, setting):
+        over = np.flatnonzero(np.nan_to_num(speed, nan=0.0) > limit)
+        if over.size:
+            r = int(over[0])
+            found.append(
+                Implausible(
+                    float(t_rows[r]),
+                    r,
+                    None,
+                    f"{what} {speed[r]:.0f} m/s, beyond the physical limit of {limit:g} m/s "
+                    f"({setting})",
+                )
+            )
+
+    wind = vec(WIND_STATES)
+    if wind is not None and len(X):
+        first_row(np.linalg.norm(wind, axis=1), st.max_wind_speed, "wind speed", "max_wind_speed")
+        air = vec(AIR_STATES)
+        if air is None and vec(VEL_STATES) is not None:
+            air = vec(VEL_STATES) - wind
+        if air is not None:
+            first_row(
+                np.linalg.norm(air, axis=1), st.max_air_speed, "air-relative speed", "max_air_speed"
+            )
+    meas_kind = np.asarray(meas_kind)
+    innov = np.asarray(innov, dtype=np.float64)
+    for code, kind in enumerate(kinds, start=1):
+        if kind not in st.position_kinds or innov.ndim != 2 or innov.shape[1] < 3:
+            continue
+        ix = np.flatnonzero(meas_kind == code)
+        if not ix.size:
+            continue
+        size = np.linalg.norm(np.nan_to_num(innov[ix, :3], nan=0.0), axis=1)
+        big = size > st.max_position_innovation
+        acc = np.asarray(accepted)[ix] == 1
+        tm = np.asarray(meas_t, dtype=np.float64)[ix]
+        for s, e in _runs(big):
+            took = np.flatnonzero(acc[s:e])
+            if took.size:  # the filter took a position kilometres from its own
+                k = s + int(took[0])
+                what = f"an accepted {kind} update {_metres(size[k])} from the filter's position"
+            elif tm[e - 1] - tm[s] > st.max_position_gap:  # the GPS jumped and stayed
+                k = s
+                what = (
+                    f"every {kind} update at least {_metres(size[s:e].min())} from the filter's "
+                    f"position for {tm[e - 1] - tm[s]:.0f} s"
+                )
+            else:  # a glitch the gate rejected
+                continue
+            found.append(
+                Implausible(
+                    float(tm[k]),
+                    None,
+                    int(ix[k]),
+                    f"{what} (max_position_innovation {_metres(st.max_position_innovation)})",
+                    POSITION_HINT,
+                )
+            )
+            break
+    return min(found, key=lambda f: f.time) if found else None

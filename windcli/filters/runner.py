@@ -37,9 +37,21 @@ healthy fraction) and one line per episode in ``attrs["warnings"]``, after the w
 ``prepare`` (``info["warnings"]``, prefixed with the filter name). A module may declare
 ``HEALTH_HINTS = {kind: "what to try"}`` for those lines.
 
+**Settings**: :func:`run` checks the config against its schema first
+(:func:`windcli.validate.check_config`: type, shape, sign, finiteness, range): a bad value is
+one :class:`FilterError` line naming the setting and the expected form.
+
 **Divergence**: the kernel stops at the first event leaving a non-finite state or covariance
 (or a singular innovation covariance) and reports it; :func:`run` then raises
-:class:`FilterDiverged` with the time. Nothing non-finite is ever written out silently.
+:class:`FilterDiverged` with the time. Nothing non-finite is ever written out silently. A
+finite run that leaves the physically possible (a wind or air-relative speed beyond the
+health settings' limits, position innovations of kilometres:
+:func:`windcli.filters.health.plausibility`) is stopped the same way, at the time of the
+first such value.
+
+**Streams**: a needed stream must have its columns and at least one row where they are all
+finite (an all-NaN GPS): else the filter is refused by name (:func:`lacking`) before
+``prepare`` runs.
 """
 
 from __future__ import annotations
@@ -54,6 +66,7 @@ from typing import Any
 
 import numpy as np
 
+from windcli import validate
 from windcli.errors import WindcliError
 from windcli.filters import health as _health
 from windcli.filters.health import Settings as HealthSettings
@@ -78,13 +91,21 @@ class FilterError(WindcliError, ValueError):
 
 
 class FilterDiverged(WindcliError, RuntimeError):
-    """The filter's state or covariance became non-finite; ``time`` is when (s, log clock)."""
+    """The filter diverged: its state or covariance became non-finite, or (``what``) its
+    estimate left the physically possible; ``time`` is when (s, log clock)."""
 
-    def __init__(self, filter_name: str, time: float, event: int, detail: str = ""):
+    def __init__(
+        self,
+        filter_name: str,
+        time: float,
+        event: int,
+        detail: str = "",
+        what: str = "state or covariance became non-finite",
+    ):
         self.filter_name, self.time, self.event = filter_name, time, event
         super().__init__(
-            f"filter {filter_name!r} diverged at t = {time:.3f} s (event {event}): state or "
-            f"covariance became non-finite{'; ' + detail if detail else ''}"
+            f"filter {filter_name!r} diverged at t = {time:.3f} s (event {event}): "
+            f"{what}{'; ' + detail if detail else ''}"
         )
 
 
@@ -203,18 +224,25 @@ REQUIRED_COLUMNS: dict[str, tuple[tuple[str, ...], ...]] = {
 
 
 def lacking(flight: Flight, stream: str) -> str | None:
-    """Why ``flight`` cannot give ``stream`` to a filter (absent, or missing columns), or
-    None when it can."""
+    """Why ``flight`` cannot give ``stream`` to a filter (absent, missing columns, or no
+    row where they are all finite), or None when it can."""
     if stream not in flight:
         return stream
     alts = REQUIRED_COLUMNS.get(stream)
     if not alts:
         return None
     cols = flight[stream].columns
-    if any(all(c in cols for c in alt) for alt in alts):
-        return None
-    miss = [c for c in alts[0] if c not in cols]
-    return f"{stream} (no {', '.join(miss)})"
+    have = [alt for alt in alts if all(c in cols for c in alt)]
+    if not have:
+        miss = [c for c in alts[0] if c not in cols]
+        return f"{stream} (no {', '.join(miss)})"
+    for alt in have:
+        ok = np.ones(len(flight[stream]), bool)
+        for c in alt:
+            ok &= np.isfinite(np.asarray(cols[c], dtype=np.float64))
+        if ok.any():
+            return None
+    return f"{stream} (no row with finite {', '.join(have[0])})"
 
 
 def working_filters(flight: Flight, calibration=None) -> list[str]:
@@ -322,6 +350,7 @@ def run(
     mod = _module(filter_name)
     check_needs(mod, flight, calibration)
     config = config if config is not None else mod.Config()
+    validate.check_config(config, f"filter {mod.NAME!r}: setting ", FilterError)
     attrs: dict[str, Any] = {
         "filter": mod.NAME,
         "config": _jsonable(dataclasses.asdict(config)),
@@ -351,6 +380,7 @@ def run(
     cols: dict[str, np.ndarray] = {"t": tin[rows]}
     units: dict[str, str] = {}
     X, S = out["X"][rows], out["std"][rows]
+    _check_plausible(mod, prep, sched, out, rows, X, cols["t"], health)
     for j, (name, unit) in enumerate(zip(mod.STATES, mod.STATE_UNITS, strict=True)):
         cols[name] = X[:, j]
         cols[name + "_std"] = S[:, j]
@@ -385,6 +415,29 @@ def run(
     attrs["health"] = h.report
     attrs["warnings"] = [f"{mod.NAME}: {w}" for w in prep.info.get("warnings", [])] + h.warnings
     return Stream("estimates", cols, units=units, attrs=attrs)
+
+
+def _check_plausible(mod, prep, sched, out, rows, X, t_rows, health) -> None:
+    """Raise :class:`FilterDiverged` at the first physically impossible value of a finite
+    run (:func:`windcli.filters.health.plausibility`), naming its event."""
+    bad = _health.plausibility(
+        tuple(mod.STATES),
+        X,
+        t_rows,
+        tuple(mod.MEASUREMENTS),
+        out["meas_kind"],
+        _health.update_times(mod, prep, out),
+        out["innov"],
+        out["accepted"],
+        health,
+    )
+    if bad is None:
+        return
+    if bad.row is not None:  # the event of that output row's input sample
+        event = np.flatnonzero((sched.kind == 0) & (sched.index == rows[bad.row]))[0]
+    else:  # the kernel records the measurement events in schedule order
+        event = np.flatnonzero(sched.kind != 0)[bad.update]
+    raise FilterDiverged(mod.NAME, bad.time, int(event), bad.hint, bad.what)
 
 
 def _jsonable(d):
