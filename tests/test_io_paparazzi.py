@@ -577,6 +577,43 @@ def test_partner_found_through_data_file_attribute(tmp_path):
     assert g.meta.info["log_file"] == "session.log" and same_flight(f, g)
 
 
+ATT_PROTOCOL = (
+    '<protocol><msg_class name="telemetry"><message name="ATTITUDE" id="6">'
+    '<field name="phi" type="float"/><field name="psi" type="float"/>'
+    '<field name="theta" type="float"/></message></msg_class></protocol>'
+)
+
+
+@pytest.mark.parametrize("data_file", [".", "/", "..", "logs/.", "logs/"])
+def test_data_file_naming_a_folder_is_a_log_error(tmp_path, data_file):
+    """Issue 17 item 10: data_file="." or "/" was a ReaderBug ("a windcli bug")."""
+    from click.testing import CliRunner
+
+    from windcli.cli import main
+
+    write_data(tmp_path / "s.data", [f"{1 + 0.1 * k:.3f} 3 ATTITUDE 0.1 0.2 0.3" for k in range(5)])
+    log = tmp_path / "s.log"
+    log.write_text(f'<configuration data_file="{data_file}">{ATT_PROTOCOL}</configuration>')
+    msg = f"s.log: its data_file attribute '{data_file}' is not a file name"
+    with pytest.raises(LogError, match=msg):
+        io.read(log)
+    r = CliRunner().invoke(main, ["info", str(log)])
+    lines = [ln for ln in r.output.splitlines() if ln.strip()]
+    assert r.exit_code == 2 and len(lines) == 1 and msg in lines[0], r.output
+    assert "windcli bug" not in r.output
+    # the .data beside it is still read, with the log's protocol
+    f = io.read(tmp_path / "s.data")
+    assert f.meta.info["definitions"] == "protocol section of s.log"
+    assert list(f["attitude"]["pitch"]) == [0.3] * 5
+
+
+def test_data_file_name_too_long_is_a_log_error(tmp_path):
+    log = tmp_path / "s.log"
+    log.write_text(f'<configuration data_file="{"a" * 300}.data">{ATT_PROTOCOL}</configuration>')
+    with pytest.raises(LogError, match="its data file 'a+' cannot be looked up"):
+        io.read(log)
+
+
 def test_definitions_option(tmp_path):
     # the 2005 .data read with its own protocol given explicitly, without the .log next to it
     shutil.copy(real_log(MURET + ".data"), tmp_path / "alone.data")

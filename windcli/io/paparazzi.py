@@ -472,15 +472,36 @@ def _looks_like_log(head: bytes) -> bool:
 
 
 def _partner_data(log_path: Path, info: LogInfo) -> Path | None:
+    """The ``.data`` named by ``data_file`` (its file name only: never another folder), else
+    the one with the log's stem; None when neither is there.
+
+    Raises
+    ------
+    LogError
+        ``data_file`` names no file (``.``, ``/``, ``..``, ``dir/``) or a name the system
+        refuses.
+    """
     names = []
     df = info.attrs.get("data_file") or info.attrs.get("DATA_FILE")
     if df:
-        names.append(Path(df.replace("\\", "/")).name)
+        # the last component as written (Path would drop a trailing "/" or "/.")
+        name = df.replace("\\", "/").rsplit("/", 1)[-1].strip()
+        if name in ("", ".", ".."):
+            raise LogError(
+                log_path, f"its data_file attribute {df!r} is not a file name (a folder?)"
+            )
+        names.append(name)
     names.append(log_path.stem + ".data")
     for n in names:
-        p = log_path.with_name(n)
-        if p.is_file():
-            return p
+        try:
+            p = log_path.with_name(n)
+            if p.is_file():
+                return p
+        except (OSError, ValueError) as e:
+            why = e.strerror if isinstance(e, OSError) and e.strerror else str(e)
+            raise LogError(
+                log_path, f"its data file {n[:80]!r} cannot be looked up: {why}"
+            ) from None
     return None
 
 
