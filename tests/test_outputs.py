@@ -247,7 +247,10 @@ def test_a_run_that_wrote_the_output_meanwhile_wins(tmp_path, monkeypatch):
     assert sorted(p.name for p in out.iterdir()) == ["flight"]  # no temporary folder left
 
 
-def test_simultaneous_publishes_have_exactly_one_winner(tmp_path):
+@pytest.mark.parametrize("how", ["renameat2", "fallback"])
+def test_simultaneous_publishes_have_exactly_one_winner(tmp_path, monkeypatch, how):
+    if how == "fallback":  # as where renameat2 is missing: mkdir claim, rename over it
+        monkeypatch.setattr(atomic, "_renameat2", lambda *a: False)
     final = tmp_path / "flight"
     tmps = []
     for i in range(8):

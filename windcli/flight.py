@@ -19,7 +19,11 @@ Several instances of one sensor: the primary is ``imu``, the others ``imu_1``, `
 On disk a flight is a folder with one Parquet file per stream. Each file carries the flight
 metadata (JSON under the key ``windcli.flight``), the stream attributes (``windcli.stream``)
 and a ``unit`` entry in the metadata of every field, so the files open unchanged in pandas,
-polars, duckdb or pyarrow.
+polars, duckdb or pyarrow. :meth:`Flight.write` publishes the folder in one step, exclusive
+unless replacing, and a replacement never leaves the path empty (:mod:`windcli.atomic`);
+texts in the metadata are bounded (:data:`MAX_META_TEXT`, :data:`MAX_META_DEPTH`).
+:meth:`Flight.read` treats a folder as untrusted data: stream files only inside it,
+metadata type-checked and bounded, time cleaned as the readers clean it.
 """
 
 from __future__ import annotations
