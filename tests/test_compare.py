@@ -627,3 +627,22 @@ def test_a_truth_with_relative_stamps_is_never_re_based_silently(tmp_path):
     assert r.shift == pytest.approx(30.4) and r.metrics["n_rmse"] < 0.01
     r = compare(est, path, offset=5.0).rows[0]  # a truth clock 5 s ahead
     assert r.shift == pytest.approx(25.4) and r.metrics["n_rmse"] > 0.3
+
+
+def test_a_log_that_starts_in_the_air_does_not_pick_a_tower_level_by_its_height():
+    """Issue 18: heights count from the first GPS fix; for a log that starts flying that is
+    not the ground, and the nearest level by it was the wrong one."""
+    from windcli.estimate import estimate
+    from windcli.ingest import load
+
+    f = load(SAMPLES / "fixedwing_survey.data")  # starts at cruise, 15 m/s
+    res = estimate(f, None, filters=["mekf"], start=20.0, end=80.0)
+    assert res["mekf"].attrs["height_origin"] == "air"
+    est = Flight({"mekf": res["mekf"]}, f.meta)
+    r = compare(est, SAMPLES / "fixedwing_survey_tower.csv").rows[0]
+    assert any("height above the ground is unknown (the log starts in the air" in n
+               for n in r.notes)  # fmt: skip
+    hover = load(SAMPLES / "quad_hover.bin")
+    from windcli.estimate import height_origin
+
+    assert height_origin(hover) == "ground"

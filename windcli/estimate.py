@@ -192,17 +192,11 @@ def unhealthy(results: dict[str, Stream], max_fraction: float = 0.10) -> list[st
     return out
 
 
-def airborne_segment(flight: Flight, margin: float = 3.0) -> tuple[float, float] | None:
-    """The time range (s) in which the vehicle is airborne, from the GPS height and speed.
-
-    On the ground means near the lowest height of the log (within max(2 m, 5 % of the height
-    range)) and slower than 3 m/s (a landed multirotor, a taxiing aircraft); airborne is
-    from the first sample not on the ground to the last. A log that starts or ends in the
-    air (a descending helix) keeps those parts. Without a GPS velocity: more than max(2 m,
-    30 % of the height range) above the 2nd percentile of height. ``margin`` s are trimmed
-    at both ends, where take-off and landing (ground contact, spin-up) break the flight
-    models. ``None`` without a usable GPS, or when the vehicle never leaves the ground.
-    """
+def _heights(flight: Flight):
+    """``(t, h, on_ground)`` of the GPS: height (m, above the 2nd percentile) and the samples
+    on the ground (near the lowest height, within max(2 m, 5 % of the range), and slower than
+    3 m/s: a landed multirotor, a taxiing aircraft); ``on_ground`` None without a GPS
+    velocity. None without a usable GPS height."""
     if "gps" not in flight:
         return None
     g = flight["gps"]
@@ -216,18 +210,47 @@ def airborne_segment(flight: Flight, margin: float = 3.0) -> tuple[float, float]
     if ok.sum() < 2:
         return None
     h = h - np.nanpercentile(h[ok], 2)
+    if not all(f"vel_{c}" in g for c in "ned"):
+        return g.t, h, None
+    speed = np.sqrt(sum(np.asarray(g[f"vel_{c}"], float) ** 2 for c in "ned"))
     top = np.nanpercentile(h[ok], 98)
-    if all(f"vel_{c}" in g for c in "ned"):
-        speed = np.sqrt(sum(np.asarray(g[f"vel_{c}"], float) ** 2 for c in "ned"))
-        low = h - np.nanmin(h[ok]) < max(2.0, 0.05 * top)
-        air = ok & np.isfinite(speed) & ~(low & (speed < 3.0))
-    else:
-        air = ok & (h > max(2.0, 0.3 * top))
+    low = h - np.nanmin(h[ok]) < max(2.0, 0.05 * top)
+    return g.t, h, ok & np.isfinite(speed) & low & (speed < 3.0)
+
+
+def airborne_segment(flight: Flight, margin: float = 3.0) -> tuple[float, float] | None:
+    """The time range (s) in which the vehicle is airborne, from the GPS height and speed.
+
+    Airborne is from the first GPS sample not on the ground to the last (:func:`_heights`):
+    a log that starts or ends in the air (a descending helix) keeps those parts. Without a
+    GPS velocity: more than max(2 m, 30 % of the height range) above the 2nd percentile of
+    height. ``margin`` s are trimmed at both ends, where take-off and landing (ground
+    contact, spin-up) break the flight models. ``None`` without a usable GPS, or when the
+    vehicle never leaves the ground.
+    """
+    got = _heights(flight)
+    if got is None:
+        return None
+    t, h, ground = got
+    ok = np.isfinite(h)
+    air = (
+        ok & ~ground if ground is not None else ok & (h > max(2.0, 0.3 * np.percentile(h[ok], 98)))
+    )
     if not air.any():
         return None
     idx = np.flatnonzero(air)
-    t0, t1 = g.t[idx[0]] + margin, g.t[idx[-1]] - margin
+    t0, t1 = t[idx[0]] + margin, t[idx[-1]] - margin
     return (float(t0), float(t1)) if t1 > t0 else None
+
+
+def height_origin(flight: Flight) -> str | None:
+    """Where the local frame's origin (the first GPS fix, ``pos_d = 0``) lies: ``"ground"``
+    when the log starts on the ground, ``"air"`` when it starts flying (heights then do not
+    measure from the ground: a tower level cannot be matched by them), None when unknown."""
+    got = _heights(flight)
+    if got is None or got[2] is None or not len(got[2]):
+        return None
+    return "ground" if got[2][0] else "air"
 
 
 def _at_rest(flight: Flight, max_height: float = 1.0, max_speed: float = 0.3) -> str | None:
@@ -407,6 +430,9 @@ def estimate(
                 est.attrs.setdefault("warnings", []).append(f"{name}: {w}")
         est.name = name
         est.attrs["segment"] = segment
+        origin = height_origin(flight)
+        if origin is not None:
+            est.attrs["height_origin"] = origin
         est.attrs["summary"] = summarise(est)
         results[name] = est
     if not results:

@@ -530,13 +530,21 @@ def _choose_level(
             f"truth level {levels[0].name} (aircraft height unknown; choose with --height)"
         )
         return levels[0]
+    if est.stream.attrs.get("height_origin") == "air":
+        k = int(np.argmin(hs))
+        notes.append(
+            f"truth level {hs[k]:g} m, the lowest of {', '.join(f'{h:g}' for h in hs)} m: the "
+            "aircraft's height above the ground is unknown (the log starts in the air, and "
+            "its heights count from that first GPS fix); choose with --height"
+        )
+        return levels[k]
     t = est.stream.t
     sel = (pos.t >= t[0]) & (pos.t <= t[-1])
     ha = float(np.nanmean(-pos["pos_d"][sel] if sel.any() else -pos["pos_d"]))
     k = int(np.argmin([abs(h - ha) for h in hs]))
     notes.append(
         f"truth level {hs[k]:g} m (of {', '.join(f'{h:g}' for h in hs)} m), the nearest to the "
-        f"aircraft's mean height {ha:.1f} m; choose with --height"
+        f"aircraft's mean height {ha:.1f} m above its first GPS fix; choose with --height"
     )
     return levels[k]
 
