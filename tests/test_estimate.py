@@ -66,6 +66,10 @@ def test_a_bench_test_is_called_one():
             g.columns[c][:] = 0.0
         elif c in ("lat", "lon", "alt"):
             g.columns[c][:] = g.columns[c][0]
+    r = estimate(f, SK8, filters=["tekf"])  # the attitude still rocks: a hover, not a bench
+    assert not any("no flight" in w for w in warnings_of(r))
+    for c in ("roll", "pitch"):
+        f["attitude"].columns[c][:] = 0.01  # on the bench, level within a degree, still
     r = estimate(f, SK8, filters=["tekf"])
     w = [w for w in warnings_of(r) if "no flight" in w]
     assert len(w) == 1 and w[0].startswith("tekf: the GPS shows no flight (height range 0.00 m")

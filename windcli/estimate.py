@@ -256,8 +256,9 @@ def height_origin(flight: Flight) -> str | None:
 def _at_rest(flight: Flight, max_height: float = 1.0, max_speed: float = 0.3) -> str | None:
     """A warning when the GPS shows no flight at all (a bench or ground test): the height
     never rises ``max_height`` m above its lowest and the horizontal ground speed stays below
-    ``max_speed`` m/s (98th percentiles). The wind is not observable from a vehicle that never
-    moves through the air; its estimates would be read as a measured calm."""
+    ``max_speed`` m/s (98th percentiles), and roll and pitch stay within 0.5 deg (std; a
+    hover held in place still rocks in the gusts). The wind is not observable from a vehicle
+    that never moves through the air; its estimates would be read as a measured calm."""
     if "gps" not in flight or airborne_segment(flight) is not None:
         return None
     g = flight["gps"]
@@ -279,6 +280,11 @@ def _at_rest(flight: Flight, max_height: float = 1.0, max_speed: float = 0.3) ->
     speed = float(np.percentile(v, 98))
     if rise >= max_height or speed >= max_speed:
         return None
+    if "attitude" in flight and all(c in flight["attitude"] for c in ("roll", "pitch")):
+        att = flight["attitude"]  # a hover that holds its place still rocks in the gusts
+        wobble = max(float(np.nanstd(att["roll"])), float(np.nanstd(att["pitch"])))
+        if wobble > math.radians(0.5):
+            return None
     return (
         f"the GPS shows no flight (height range {rise:.2f} m, ground speed below {speed:.2f} "
         "m/s): a bench or ground test? The wind is not observable from a vehicle at rest; "
