@@ -97,9 +97,11 @@ def test_muret_default_aircraft_is_the_busiest_and_the_other_is_named(muret4):
     assert m.info["airframe"] == "Plaster White 1"
     assert m.info["definitions"] == "protocol section of test.log"
     assert m.vehicle_type == "fixedwing"
-    guess = [w for w in m.warnings if w.startswith("vehicle type 'fixedwing' is a guess")]
-    assert len(guess) == 1 and "no ROTORCRAFT_* message" in guess[0]
-    assert "the airframe in test.log names no firmware" in guess[0]
+    # the airframe in the .log names no firmware: guessed, but with a .log no warning
+    assert (
+        m.info["vehicle_type_source"] == "guessed from the message names (no ROTORCRAFT_* message)"
+    )
+    assert not any("is a guess" in w for w in m.warnings)
     assert m.utc_epoch == pytest.approx(1127312642.57)
     assert m.parameters["AILEVON_AILERON_RATE"] == 0.55
     assert m.skipped_records == 0
@@ -298,6 +300,11 @@ def test_delft_imu_read_without_the_id_field(delft):
     assert imu["accel_x"][row_at(imu, 4.082)] == pytest.approx(np.interp(4.082, ta, ax))
     assert ta[j - 1] < 4.082 < ta[j]
     assert len(mag) == len(lines_of(data, msg="IMU_MAG")) == 163
+    # 354 gyro messages in 223 s of telemetry: said to be too slow for a filter
+    assert imu.rate() == pytest.approx(353 / (imu.t[-1] - imu.t[0]))
+    assert any(
+        w.startswith("imu: IMU_GYRO+IMU_ACCEL at 1.6 Hz, too slow") for w in delft.meta.warnings
+    )
 
 
 def test_progress_is_reported():

@@ -97,6 +97,8 @@ GYRO_FRAC = 2.0**-12
 ACCEL_FRAC = 2.0**-10
 MAG_FRAC = 2.0**-11
 ANGLE_FRAC = 2.0**-12
+#: an IMU stream below this rate (Hz) is reported as too slow to propagate a filter with
+IMU_SLOW_HZ = 10.0
 
 
 # --------------------------------------------------------------------------- definitions
@@ -859,6 +861,13 @@ def _imu_streams(flight, msgs, cu, used):
                 attrs["source"] = aname
             name = "imu" if k == 0 else f"imu_{iid}"
             _add(flight, name, cols, attrs=attrs)
+            rate = flight[name].rate() if name in flight else math.nan
+            if k == 0 and rate < IMU_SLOW_HZ:
+                flight.warn(
+                    f"imu: {attrs['source']} at {rate:.1f} Hz, too slow for the filters, which "
+                    "propagate the state with it (a ground-station log holds what the telemetry "
+                    "sent; the aircraft's SD-card log has the full rate)"
+                )
         used.update(n for n in (gname, aname) if n in msgs)
         break
     for mname, scaled in (("IMU_MAG", False), ("IMU_MAG_SCALED", True)):
@@ -1460,12 +1469,13 @@ def gps_utc_epoch(msgs: Mapping[str, MessageData], near: float | None = None) ->
 FIRMWARE_VEHICLE = {"fixedwing": "fixedwing", "fixed_wing": "fixedwing", "rotorcraft": "multirotor"}
 
 
-def guess_vehicle_type(flight: Flight, names, why: str) -> None:
-    """Set ``meta.vehicle_type`` from the message names, and warn that it is a guess.
+def guess_vehicle_type(flight: Flight, names, why: str | None) -> None:
+    """Set ``meta.vehicle_type`` from the message names; warn that it is a guess.
 
     ``multirotor`` when a ROTORCRAFT_* message appears (only the rotorcraft firmware sends
     them), ``fixedwing`` otherwise: a rotorcraft whose log or export holds none of them
     would be taken for a plane, hence the warning, which says what it was guessed from.
+    ``info["vehicle_type_source"]`` always says so.
 
     Parameters
     ----------
@@ -1474,13 +1484,17 @@ def guess_vehicle_type(flight: Flight, names, why: str) -> None:
     names
         The message names seen.
     why
-        Why nothing better was known (``"no .log to read the airframe from"`` ...).
+        Why nothing better was known (``"no .log to read the airframe from"`` ...), for the
+        warning; None for no warning (a ``.log`` whose airframe names no firmware: the old
+        logs, all fixed-wing, and windcli's simulated ones).
     """
     rc = sorted(n for n in names if n.startswith("ROTORCRAFT_"))
     kind = "multirotor" if rc else "fixedwing"
     basis = f"{rc[0]} messages" if rc else "no ROTORCRAFT_* message"
     flight.meta.vehicle_type = kind
     flight.meta.info["vehicle_type_source"] = f"guessed from the message names ({basis})"
+    if why is None:
+        return
     flight.warn(
         f"vehicle type {kind!r} is a guess from the message names ({basis}; {why}); "
         "the filters picked by default depend on it"
@@ -1822,11 +1836,7 @@ def _read(path: Path, progress, aircraft, definitions) -> Flight:
         flight.meta.info["vehicle_type_source"] = f"airframe firmware {fw!r} in {log.path.name}"
     else:
         guess_vehicle_type(
-            flight,
-            counts,
-            "no .log to read the airframe from"
-            if log is None
-            else f"the airframe in {log.path.name} names no firmware",
+            flight, counts, "no .log to read the airframe from" if log is None else None
         )
 
     tod = None
