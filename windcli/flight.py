@@ -530,7 +530,9 @@ class Flight:
         only with ``force``, only if it is a flight folder (or empty), and by a swap that
         never leaves ``folder`` missing. A symlinked ``folder`` is followed: the folder it
         points to is replaced and the link kept. Leftovers of killed writes are removed
-        first (:func:`windcli.atomic.clean_stale`). Returns ``folder``.
+        first (:func:`windcli.atomic.clean_stale`). Over-long metadata texts are cut in
+        this flight too (:meth:`bound_metadata`), so what it shows is what was written.
+        File-system errors are :class:`~windcli.atomic.OutputError`. Returns ``folder``.
         """
         import pyarrow as pa
         import pyarrow.parquet as pq
