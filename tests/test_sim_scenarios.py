@@ -143,3 +143,18 @@ def test_onboard_anemometer_measures_the_air_relative_to_the_vehicle(tmp_path):
         expected = np.interp(tb, truth["t"], -truth[f"v_r_{c}"])
         ok = tb > t0 + 1
         assert np.std(air[f"air_{c}"][ok] - expected[ok]) < 0.1, c
+
+
+def test_simulate_does_not_overwrite_without_force_and_leaves_no_stale_plot(tmp_path):
+    """Issue 18: simulate -o DIR overwrote an earlier run and kept its plot beside the new."""
+    simulate_cli(tmp_path, "fixedwing-survey", "--duration", "5", "--seed", "1", "--plot")
+    first = (tmp_path / "fixedwing_survey_truth.parquet").read_bytes()
+    r = CliRunner().invoke(main, ["simulate", "fixedwing-survey", "--duration", "5", "--seed",
+                                  "2", "-o", str(tmp_path)])  # fmt: skip
+    assert (
+        r.exit_code == 2 and "--force" in r.output and "fixedwing_survey_truth.parquet" in r.output
+    )
+    assert (tmp_path / "fixedwing_survey_truth.parquet").read_bytes() == first
+    simulate_cli(tmp_path, "fixedwing-survey", "--duration", "5", "--seed", "2", "--force")
+    assert (tmp_path / "fixedwing_survey_truth.parquet").read_bytes() != first
+    assert not (tmp_path / "fixedwing_survey_truth.png").exists()  # seed 1's plot is gone

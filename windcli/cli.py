@@ -749,6 +749,9 @@ def _wind_mean(value: str | None):
 @click.option("--name", help="File name stem (default: the scenario name).")
 @click.option("--plot", is_flag=True, help="Also save NAME_truth.png (wind, path, attitude).")
 @click.option(
+    "--force", is_flag=True, help="Replace the files of an earlier simulation of the same name."
+)
+@click.option(
     "--anemometer",
     type=click.Choice(["mast", "onboard"]),
     default="mast",
@@ -768,6 +771,7 @@ def simulate(
     out_dir,
     name,
     plot,
+    force,
     anemometer,
 ):
     """Simulate a flight with known truth and write it in the real log formats.
@@ -789,6 +793,14 @@ def simulate(
     """
     from windcli.sim import scenarios
 
+    stem = name or scenario.replace("-", "_")
+    old = scenarios.existing_outputs(out_dir, stem)  # before the simulation runs
+    if old and not force:
+        raise WindcliError(
+            f"{out_dir} already holds a simulation named {stem} ("
+            + ", ".join(p.name for p in old)
+            + "); use --force to replace it, or --name / -o for another"
+        )
     mean = _wind_mean(wind_mean)
     if wind_from is not None:
         if mean is not None:
@@ -803,11 +815,12 @@ def simulate(
         length=length,
         sensor_errors=sensor_errors,
     )
+    for p in old:  # an earlier seed's plot or tower file must not stay beside the new one
+        p.unlink()
     files = scenarios.write(result, out_dir, name, anemometer=anemometer)
     if plot:
         from windcli.sim.plot import plot_truth
 
-        stem = name or result.scenario.replace("-", "_")
         files.append(plot_truth(result, Path(out_dir) / f"{stem}_truth.png"))
     click.echo(scenarios.describe(result, files))
 

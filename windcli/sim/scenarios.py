@@ -289,6 +289,19 @@ def _decimate(cols: dict, hz: float | None) -> dict:
     return {c: np.asarray(v)[::k] for c, v in cols.items()}
 
 
+#: what :func:`write` (and ``windcli simulate --plot``) may write, after the file stem
+OUTPUT_SUFFIXES = (
+    ".bin", ".log", ".data", "_trisonica.txt", "_tower.csv", "_truth.parquet", "_README.txt",
+    "_truth.png",
+)  # fmt: skip
+
+
+def existing_outputs(out_dir: str | os.PathLike, stem: str) -> list[Path]:
+    """The files of an earlier simulation named ``stem`` in ``out_dir`` (any scenario's)."""
+    out = Path(out_dir)
+    return [out / f"{stem}{x}" for x in OUTPUT_SUFFIXES if (out / f"{stem}{x}").exists()]
+
+
 def write(
     result: SimResult,
     out_dir: str | os.PathLike,
