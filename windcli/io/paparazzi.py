@@ -15,7 +15,11 @@ The field list of every message is taken from the ``.log``'s own protocol (layou
 changed over the years: GPS ``alt`` was in cm in 2005 and is in mm today, 2005 ATTITUDE was in
 int8 degrees). A ``.data`` without its ``.log`` is read with the bundled pprzlink
 ``messages.xml``; messages whose field count does not match it are reported and skipped, never
-guessed.
+guessed, but for one known change: the leading sensor ``id`` field pprzlink added in 2022
+(IMU_* ...), matched either way with a warning (:func:`_id_fitted`).
+
+A ``.log`` that stays invalid XML after repair is read for its protocol section alone, by
+linear-time scanning, up to :data:`REPAIR_LIMIT` bytes.
 
 Parsing is column-wise: one pass splits every line into its time, aircraft, message name and
 the rest; then the lines of each message are joined and converted to numbers by numpy in one

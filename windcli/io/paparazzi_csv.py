@@ -18,6 +18,11 @@ where at least one of its fields **changes** (compared with its last readable ro
   message really arrived;
 * two messages within one export period are one sample (the later one);
 * consecutive identical messages (a sensor reading exactly the same) collapse into one.
+
+The exporter's own ``GPS_lat(deg)``/``GPS_long(deg)`` columns, computed from the GPS message,
+are that message's position when its UTM fields were not exported. A GPS message exported
+without ``alt`` or ``mode`` keeps its velocity; its height comes from the climb or the
+barometer (:func:`windcli.io.paparazzi.gps_height`, which says which in a warning).
 """
 
 from __future__ import annotations
