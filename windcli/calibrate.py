@@ -551,14 +551,14 @@ def calibrate(
                     f"the truth lags the log by {lag.lag:+.2f} s after the clock offset (r = "
                     f"{lag.correlation:.2f}): applied (an anemometer on a mast away from the "
                     "hover point sees the gusts earlier or later); if the clocks are off "
-                    "instead, give the clock offset"
+                    "instead, give the clock offset (--clock-offset)"
                 )
         else:
             aligned.lag = lag
             if significant:
                 warnings.append(
                     f"the truth appears to lag the log by {lag.lag:+.2f} s after the clock "
-                    f"offset; not applied: check the clock offset"
+                    f"offset; not applied: check the clock offset (--clock-offset)"
                 )
     w = aligned.at(t)
     R = euler_to_rotmat(roll, pitch, yaw)
