@@ -40,7 +40,10 @@ dataclass: mass in (0, 1000) kg; eq. 34's five coefficients finite, its normalis
 standard deviations > 0; ``D1`` / ``D2`` three values (the diagonal) or a 3 x 3 matrix, finite,
 each diagonal coefficient >= 0 (positive opposes the air-relative velocity; a negative one
 turns the wind round) and, on body x and y, D1 + D2 > 0 (without drag the horizontal wind is
-not observable: the filters run away to hundreds of m/s); ``d0`` three finite values.
+not observable: the filters run away to hundreds of m/s); ``d0`` three finite values. A tilt
+map alone (no ``[thrust]``, no ``[drag]``: ``windcli calibrate --tilt-only``) needs
+``[tilt_map]`` and no mass. Each Config field's accepted form in words is
+:func:`schema` (``Setting.expected``), the text an ``estimate --list-settings`` would print.
 """
 
 from __future__ import annotations
