@@ -136,3 +136,41 @@ def test_the_airborne_part_of_a_log_that_ends_in_the_air_keeps_its_end():
     t = hover["gps"].t
     up = t[np.flatnonzero(h > 2.0)[[0, -1]]]  # leaves 2 m and comes back below it
     assert abs(a - 3.0 - up[0]) < 1.0 and abs(b + 3.0 - up[1]) < 1.0
+
+
+def test_unwritable_outputs_are_user_errors_found_before_the_work(tmp_path, monkeypatch):
+    """Issue 17 item 9: an unwritable output was an internal error, found after the fit."""
+    from click.testing import CliRunner
+
+    import windcli.calibrate
+    from windcli.cli import main
+
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+
+    def never(*a, **k):  # the work must not start
+        raise AssertionError("ran before the output was checked")
+
+    monkeypatch.setattr(windcli.calibrate, "calibrate", never)
+    r = CliRunner().invoke(main, ["calibrate", str(SAMPLES / "quad_calibration.bin"), "--truth",
+                                  str(SAMPLES / "quad_calibration_truth.parquet"), "--mass", "7.91",
+                                  "-o", str(blocker / "x.toml")])  # fmt: skip
+    assert r.exit_code == 2 and "is not a folder" in r.output, r.output
+    monkeypatch.setattr(windcli.estimate, "load", never, raising=False)
+    r = CliRunner().invoke(main, ["estimate", str(SAMPLES / "quad_hover.bin"), "--calibration",
+                                  str(SK8), "-o", str(blocker / "est")])  # fmt: skip
+    assert r.exit_code == 2 and "is not a folder" in r.output, r.output
+
+
+def test_a_permission_error_anywhere_is_exit_2(monkeypatch):
+    from click.testing import CliRunner
+
+    import windcli.estimate
+    from windcli.cli import main
+
+    def denied(*a, **k):
+        raise PermissionError(13, "Permission denied", "/data/x.bin")
+
+    monkeypatch.setattr(windcli.estimate, "estimate", denied)
+    r = CliRunner().invoke(main, ["estimate", str(SAMPLES / "quad_hover.bin")])
+    assert r.exit_code == 2 and "/data/x.bin: Permission denied" in r.output

@@ -6,6 +6,7 @@ and exit code 2; an unexpected failure is one line asking for a bug report and e
 
 from __future__ import annotations
 
+import errno
 import functools
 import math
 import sys
@@ -38,21 +39,39 @@ def guarded(func):
             raise
         except KeyboardInterrupt:
             fail("interrupted", 130)
+        except OSError as e:
+            if e.errno not in USER_ERRNOS:
+                raise_internal(e)
+            # the file system said no (permissions, read-only, full): the user's to fix
+            where = f"{e.filename}: " if e.filename else ""
+            fail(f"{where}{e.strerror or e}")
         except Exception as e:  # never a traceback for users; WINDCLI_DEBUG=1 shows it
-            import os
-
-            if os.environ.get("WINDCLI_DEBUG"):  # the traceback, and still exit code 3
-                import traceback
-
-                traceback.print_exc()
-                sys.exit(EXIT_INTERNAL)
-            fail(
-                f"internal error: {type(e).__name__}: {e} (rerun with WINDCLI_DEBUG=1 and "
-                "report it at the project's issue tracker)",
-                EXIT_INTERNAL,
-            )
+            raise_internal(e)
 
     return wrapper
+
+
+#: errno values of OSErrors that are the user's to fix (exit 2, not an internal error)
+USER_ERRNOS = {
+    errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOSPC, errno.EDQUOT, errno.ENOENT,
+    errno.ENOTDIR, errno.EISDIR, errno.EEXIST, errno.ENAMETOOLONG,
+}  # fmt: skip
+
+
+def raise_internal(e: BaseException):
+    """An unexpected exception: one line and exit 3 (the traceback with WINDCLI_DEBUG=1)."""
+    import os
+
+    if os.environ.get("WINDCLI_DEBUG"):  # the traceback, and still exit code 3
+        import traceback
+
+        traceback.print_exception(e)
+        sys.exit(EXIT_INTERNAL)
+    fail(
+        f"internal error: {type(e).__name__}: {e} (rerun with WINDCLI_DEBUG=1 and "
+        "report it at the project's issue tracker)",
+        EXIT_INTERNAL,
+    )
 
 
 class Progress:
@@ -393,6 +412,9 @@ def calibrate(
     target = out_path or Path("calibration") / f"{stem}.toml"
     if target.exists() and not force:
         raise WindcliError(f"{target} exists; use --force to replace it")
+    from windcli.atomic import check_writable
+
+    check_writable(target)  # before the fit, not after it
     common = dict(name=stem, clock_offset=clock_offset, start=start, end=end,
                   mount_deg=mount, lever_arm=lever_arm)  # fmt: skip
     if tilt_only:

@@ -328,8 +328,12 @@ def estimate(
         Window and thresholds of the health flags
         (:class:`windcli.filters.health.Settings`; its defaults when None).
     """
-    if out is not None and Path(out).exists() and not force:
-        raise WindcliError(f"{out} exists; use --force to replace it")  # before any work
+    if out is not None:  # before any work
+        from windcli.atomic import check_writable
+
+        if os.path.lexists(out) and not force:
+            raise WindcliError(f"{out} exists; use --force to replace it")
+        check_writable(out)
     if isinstance(log_or_flight, Flight):
         flight = log_or_flight
     else:
