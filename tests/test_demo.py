@@ -52,11 +52,11 @@ def test_demo_fixed_wing_part(demo_run):
     assert "mekf" in fw
     for name in fw:
         assert (out / "fixedwing_survey" / f"{name}.parquet").exists()
-    comp = compare(
-        out / "fixedwing_survey", ROOT / "sample_logs" / "fixedwing_survey_truth.parquet"
-    )
+    truth = ROOT / "sample_logs" / "fixedwing_survey_truth.parquet"
+    comp = compare(out / "fixedwing_survey", truth, skip_transient=10.0)  # as the demo does
     m = {row.filter: row.metrics for row in comp.rows}
-    # measured mekf: speed RMSE 0.041, north 0.030, east 0.064 m/s (constant 4 m/s wind)
+    # a constant 4 m/s wind (3.46, 2.00 N/E): the RMSE is the estimate's bias, 0.1 / 0.12
+    # m/s is 3 % of the wind; a calm prior (zero) is 4 m/s off, a wind 3 deg off 0.2 m/s
     assert m["mekf"]["speed_rmse"] < 0.1 and m["mekf"]["e_rmse"] < 0.12
     assert "Fixed-wing survey vs the 10 Hz tower" in (out / "report.txt").read_text()
 

@@ -13,6 +13,7 @@ from scipy.spatial.transform import Rotation
 
 from conftest import ROOT
 from windcli.filters import fw_ekf, fw_iekf, runner, se3wind
+from windcli.filters.health import Settings
 from windcli.flight import Flight, Stream
 
 MODS = {"fw-iekf": fw_iekf, "fw-ekf": fw_ekf}
@@ -408,13 +409,17 @@ LEFT_OUT = {
 }
 
 
+#: the runner stops a filter whose wind passes 60 m/s as diverged; these runs go there on
+#: purpose (a filter without one of its sensors) and measure how far
+NO_LIMIT = Settings(max_wind_speed=1e4, max_air_speed=1e4)
+
+
 @pytest.mark.parametrize("name,kind", LEFT_OUT)
 def test_each_measurement_left_out(helix_flight, name, kind):
     f, tr = helix_flight
     others = set(se3wind.MEASUREMENTS) - {kind}
-    est = runner.run(
-        name, f, None, se3wind.Config(model="paper", **_flags(others)), start=5.0, end=45.0
-    )
+    cfg = se3wind.Config(model="paper", **_flags(others))
+    est = runner.run(name, f, None, cfg, start=5.0, end=45.0, health=NO_LIMIT)
     rm = _wind_rmse(est, tr, 15.0)
     assert np.all(rm < 1.5 * np.asarray(LEFT_OUT[(name, kind)])), (name, kind, rm)
 
@@ -423,8 +428,11 @@ def test_iekf_copes_without_the_probe_and_the_ekf_does_not(helix_flight):
     f, tr = helix_flight
     cfg = se3wind.Config(model="paper", **_flags({"gps_pos", "attitude", "gyro"}))
     ri = _wind_rmse(runner.run("fw-iekf", f, None, cfg, start=5.0, end=45.0), tr, 15.0)
-    re_ = _wind_rmse(runner.run("fw-ekf", f, None, cfg, start=5.0, end=45.0), tr, 15.0)
+    est = runner.run("fw-ekf", f, None, cfg, start=5.0, end=45.0, health=NO_LIMIT)
+    re_ = _wind_rmse(est, tr, 15.0)
     assert np.linalg.norm(ri) < 0.5 * np.linalg.norm(re_), (ri, re_)
+    with pytest.raises(runner.FilterDiverged, match="beyond the physical limit"):
+        runner.run("fw-ekf", f, None, cfg, start=5.0, end=45.0)  # the default limits stop it
 
 
 # ----------------------------------------------------------------------------- CLI end to end

@@ -17,7 +17,7 @@ FW = ("mekf", "v-ukf", "va-ukf")
 # (log, what the flight lacks for the fixed-wing filters)
 LACKING = [
     ("paparazzi/2005_muret/test.data", "imu"),  # telemetry without IMU samples
-    ("paparazzi/tudelft_2020/20_06_02__14_19_30.data", "imu"),  # no IMU, no airspeed
+    ("paparazzi/tudelft_2020/20_06_02__14_19_30.data", "airspeed"),  # no IMU, no airspeed
     ("paparazzi/2009_longyearbyen/09_05_13__14_38_13.data", "gps"),  # HITL bench, no GPS
 ]
 

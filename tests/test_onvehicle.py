@@ -123,7 +123,7 @@ def test_round_trip_on_the_sample_hover_through_a_csv_and_compare(tmp_path):
     e0 = json.loads(ref.stdout)["estimators"][0]
     # the same wind as the simulator's truth, but at 10 Hz instead of its 200 Hz rows (2 %
     # less turbulence reaches the estimate's rows); a wrong rotation would be metres off
-    assert e["samples"] == e0["samples"]
+    assert abs(e["samples"] - e0["samples"]) <= 1  # one at the window's edge (stamps to 1 ms)
     assert e["speed_rmse"] == pytest.approx(e0["speed_rmse"], rel=0.05), (e, e0)
     assert e["speed_rmse"] > 0.3  # not a copy of the estimate
 

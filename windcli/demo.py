@@ -90,14 +90,24 @@ def _survey_report(S: Path, O: Path, est: dict) -> list[str]:
     f.write(O / "fixedwing_survey", force=True)
     lines = ["# Estimates (fixedwing_survey)", format_summary(est)]
     lines += [f"warning: {w}" for w in warnings_of(est)] + [""]  # once, not in each table
-    comp = compare(O / "fixedwing_survey", S / SURVEY_TRUTH, airborne=True)
+    # the first 10 s of each filter are its convergence from a calm prior, as for the quad
+    comp = compare(O / "fixedwing_survey", S / SURVEY_TRUTH, airborne=True, skip_transient=10.0)
     plots = plot_comparison(comp, O / "plots" / "fixedwing_survey", force=True)
-    lines += ["# Fixed-wing survey vs the simulated truth", format_table(comp, warnings=False)]
+    lines += [
+        "# Fixed-wing survey vs the simulated truth (first 10 s skipped)",
+        format_table(comp, warnings=False),
+    ]
     lines += [f"wrote {p}" for p in plots] + [""]
     if (S / SURVEY_TOWER).exists():
-        comp = compare(O / "fixedwing_survey", S / SURVEY_TOWER, airborne=True, window=30.0)
+        comp = compare(
+            O / "fixedwing_survey",
+            S / SURVEY_TOWER,
+            airborne=True,
+            window=30.0,
+            skip_transient=10.0,
+        )
         lines += [
-            "# Fixed-wing survey vs the 10 Hz tower (30 s means)",
+            "# Fixed-wing survey vs the 10 Hz tower (30 s means, first 10 s skipped)",
             format_table(comp, warnings=False),
             "",
         ]
