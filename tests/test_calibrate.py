@@ -303,7 +303,7 @@ def test_cross_validation_sees_what_in_sample_fit_hides():
 def test_hover_that_cannot_separate_drag_from_wind_is_refused(logs, tmp_path):
     """A steady wind seen at a fixed heading leaves one air-relative velocity: drag and the
     accelerometer offset are collinear. The truth replaced by its mean wind: refused, with what
-    to do; --allow-narrow fits anyway."""
+    to do; --allow-narrow fits anyway, and the fit is then refused as not physical."""
     from windcli.flight import Flight, Stream
 
     hover, truth = logs
@@ -323,8 +323,9 @@ def test_hover_that_cannot_separate_drag_from_wind_is_refused(logs, tmp_path):
     kw = dict(mass=quad.MASS, clock_offset=quad.TRISONICA_CLOCK_OFFSET)
     with pytest.raises(CalibrationError, match="cannot be told from the wind.*allow-narrow"):
         calibrate(fixed, steady, **kw)
-    c = calibrate(fixed, steady, allow_narrow=True, **kw)
-    assert min(c.validation["airspeed"]["span_xy"]) < 1.0
+    # fitted anyway, this one comes out with a drag that pushes with the air: never written
+    with pytest.raises(CalibrationError, match="not physical .*body x does not oppose"):
+        calibrate(fixed, steady, allow_narrow=True, **kw)
 
 
 def test_estimate_warns_when_the_flight_leaves_the_calibrated_airspeeds(cal):

@@ -60,8 +60,8 @@ BAD_CALIBRATIONS = [
     ("mass = 7.910", "mass = -7.9", ["[vehicle] mass = -7.9", "in (0, 1000) kg"]),
     ("mass = 7.910", 'mass = "7.9"', ['[vehicle] mass = "7.9"', "a finite number"]),
     (D2, "D2 = [0.0, 0.0, 0.0]", ["[drag] D2 = [0.0, 0.0, 0.0]", "no drag on body x"]),
-    (D2, "D2 = [-0.36, -0.28, -0.35]", ["[drag] D2 = [-0.36, -0.28, -0.35]", ">= 0"]),
-    (D2, "D2 = [0.36]", ["[drag] D2 = [0.36]", "3 finite numbers >= 0"]),
+    (D2, "D2 = [-0.36, -0.28, -0.35]", ["[drag] D2_xx = -0.36", "does not oppose", ">= 0"]),
+    (D2, "D2 = [0.36]", ["[drag] D2 = [0.36]", "3 finite numbers"]),
     (D2, "D2 = [0.36, nan, 0.35]", ["[drag] D2 = [0.36, nan, 0.35]", "finite"]),
     (D2, "D2 = [0.36, 0.0, 0.35]", ["no drag on body y"]),
     (
@@ -127,7 +127,7 @@ def test_drag_matrix_forms(tmp_path):
     ok = _calibration(tmp_path, D2, "D2 = [[0.36, -0.05, 0.0], [0.0, 0.28, 0.0], [0, 0, 0.35]]")
     assert read_toml(ok).drag.D2[0, 1] == pytest.approx(-0.05)
     bad = _calibration(tmp_path, D2, "D2 = [[0.36, 0, 0], [0, -0.28, 0], [0, 0, 0.35]]")
-    with pytest.raises(CalibrationError, match=r"\[drag\] D2 = \[\[0.36, 0, 0\], \[0, -0.28"):
+    with pytest.raises(CalibrationError, match=r"\[drag\] D2_yy = -0.28: the drag on body y"):
         read_toml(bad)
     two_rows = _calibration(tmp_path, D2, "D2 = [[0.36, 0, 0], [0, 0.28, 0]]")
     with pytest.raises(CalibrationError, match="3 x 3 matrix"):
@@ -268,3 +268,32 @@ def test_health_settings_are_checked():
         Settings(max_wind_speed=-1.0)
     with pytest.raises(ValueError, match="max_rejected = 1.0: expected a finite number in"):
         Settings(max_rejected=1.0)
+
+
+def test_a_slightly_negative_linear_term_beside_the_quadratic_is_physical(tmp_path):
+    """calibrate --drag both fits D1 a little below zero on the sample (-0.13 on y, -0.52 on
+    z beside D2 0.29 / 0.37): the drag still opposes v_r from 2 m/s (1.4 m/s on z); the
+    calibration windcli writes must read back."""
+    text = CAL.read_text().replace('form = "quadratic"', 'form = "both"')
+    text = text.replace(D2, D2 + "\nD1 = [-0.0013, -0.128, -0.520]")
+    p = tmp_path / "both.toml"
+    p.write_text(text)
+    assert read_toml(p).drag.D1[2, 2] == pytest.approx(-0.52)
+    p.write_text(text.replace("-0.520]", "-4.09]"))  # issue 18's fit on the wrong clock
+    with pytest.raises(CalibrationError, match="D1_zz = -4.09, D2_zz = .*body z does not oppose"):
+        read_toml(p)
+
+
+def test_calibrate_refuses_a_fit_that_is_not_physical(monkeypatch):
+    from windcli import calibrate as cm
+
+    real = cm.DragModel
+
+    def flipped(form, D1, D2, d0, diagonal=True):  # the fit of a truth on the wrong clock
+        return real(form, D1, None if D2 is None else -D2, d0, diagonal=diagonal)
+
+    monkeypatch.setattr(cm, "DragModel", flipped)
+    samples = ROOT / "sample_logs"
+    with pytest.raises(CalibrationError, match="not physical .*--clock-offset"):
+        cm.calibrate(samples / "quad_calibration.bin", samples / "quad_calibration_truth.parquet",
+                     7.91)  # fmt: skip

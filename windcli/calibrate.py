@@ -746,6 +746,7 @@ def calibrate(
         method=method,
         validation=validation,
     )
+    _physical(cal, hpath)
     if plot_dir is not None:
         plot_calibration(cal, plot_dir)
     return cal
@@ -925,6 +926,22 @@ def calibrate_tilt(
     if plot_dir is not None:
         plot_calibration(cal, plot_dir)
     return cal
+
+
+def _physical(cal: Calibration, path: str) -> None:
+    """Refuse a fit that ``read_toml`` would refuse (:func:`windcli.validate.calibration`:
+    drag that does not oppose the air, a thrust model without finite coefficients), with
+    the usual causes, instead of writing it."""
+    from windcli import validate
+
+    try:
+        validate.calibration(cal.to_dict(), "", CalibrationError)
+    except CalibrationError as e:
+        raise CalibrationError(
+            f"{path}: the fitted model is not physical ({e}); this is what a truth on the "
+            "wrong clock gives (check --clock-offset) or a segment that is not a steady hover "
+            "(--start/--end)"
+        ) from None
 
 
 #: the accelerometer bias change of :func:`_bias_sensitivity`, m/s^2: a MEMS accelerometer's

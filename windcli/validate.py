@@ -418,7 +418,7 @@ def _vector(t: Mapping, table: str, key: str, n: int, where: str, error) -> np.n
 
 def _drag_matrix(v, key: str, where: str, error) -> np.ndarray:
     """A ``D1`` / ``D2`` entry as a 3 x 3 matrix: 3 values (the diagonal), 9, or 3 rows of 3."""
-    form = "3 finite numbers >= 0 (the diagonal) or a 3 x 3 matrix with a diagonal >= 0"
+    form = "3 finite numbers (the diagonal) or a 3 x 3 matrix"
     try:
         if not isinstance(v, list | tuple):
             raise _Mismatch
@@ -433,10 +433,15 @@ def _drag_matrix(v, key: str, where: str, error) -> np.ndarray:
             raise _Mismatch
     except _Mismatch:
         _fail(f"{where}[drag] ", key, v, form, error)
-    if np.any(np.diag(m) < 0):
-        why = "; positive coefficients oppose v_r, a negative one turns the wind round"
-        _fail(f"{where}[drag] ", key, v, form + why, error)
     return m
+
+
+#: the drag must oppose the air-relative velocity from these speeds up (m/s, body x, y, z):
+#: a fitted ``D1 v + D2 |v| v`` may dip below zero at a walking pace (a slightly negative D1
+#: beside D2 > 0), not where the wind is measured. The vertical fit spans the few m/s of a
+#: hover's vertical air speed and is the least determined (paper 001's eq. 33 thrust leaves
+#: D1_zz = -2.2 beside D2_zz = 0.56 on the sample): 5 m/s there
+DRAG_OPPOSES_FROM = (2.0, 2.0, 5.0)
 
 
 def calibration(d: Mapping, where: str = "", error=SettingsError) -> None:
@@ -494,12 +499,26 @@ def calibration(d: Mapping, where: str = "", error=SettingsError) -> None:
     if "diagonal" in dr and not isinstance(dr["diagonal"], bool):
         _fail(f"{where}[drag] ", "diagonal", dr["diagonal"], "true or false", error)
     total = np.zeros(3)
+    diag = {"D1": np.zeros(3), "D2": np.zeros(3)}
     for key in ("D1", "D2"):
         if dr.get(key) is None:
             if key in DRAG_TERMS[form]:
                 raise error(f"{where}[drag] {key} is missing ({form} drag needs {key})")
             continue
-        total += np.diag(_drag_matrix(dr[key], key, where, error))
+        diag[key] = np.diag(_drag_matrix(dr[key], key, where, error))
+        total += diag[key]
+    # per axis: D2 >= 0 (else the drag turns round at speed) and D1 + D2 V >= 0 at V =
+    # DRAG_OPPOSES_FROM (else it pushes with the air); a sign flip turns the wind round
+    v = np.asarray(DRAG_OPPOSES_FROM)
+    bad = (diag["D2"] < 0) | (diag["D1"] + diag["D2"] * v < 0)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        terms = ", ".join(f"{k}_{'xyz'[i] * 2} = {diag[k][i]:.4g}" for k in DRAG_TERMS[form])
+        raise error(
+            f"{where}[drag] {terms}: the drag on body {'xyz'[i]} does not oppose the "
+            f"air-relative velocity (expected D2 >= 0 and D1 + D2 * {v[i]:g} m/s >= 0; "
+            "positive coefficients oppose v_r, a negative one turns the wind round)"
+        )
     if np.any(total[:2] <= 0):
         terms = " + ".join(DRAG_TERMS[form])
         raise error(
