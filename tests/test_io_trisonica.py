@@ -427,6 +427,87 @@ def test_progress_is_reported():
     assert seen and seen[-1] == 1.0 and all(0 <= x <= 1 for x in seen)
 
 
+# ---------------------------------------------------------------------------------- long files
+REAL_FORM = (  # the comma-separated firmware's line (trisonica/line_samples.txt), 118 bytes
+    "S  {s:05.2f},S2  {s2:05.2f},D  {d:03d},U {u: 06.2f},V {v: 06.2f},W {w: 06.2f},T  21.60,"
+    "H  40.22,P  1022.62,PI  000.7,RO  001.8,MD  115,TD  114.87"
+)
+
+
+def long_capture(path: Path, n: int, stamps: bool) -> tuple[Path, np.ndarray]:
+    rng = np.random.default_rng(5)
+    uvw = np.round(rng.normal(0, 3, (n, 3)), 2)
+    t0 = 1682942400.0
+    with open(path, "w") as f:
+        for i, (u, v, w) in enumerate(uvw):
+            line = REAL_FORM.format(s=math.hypot(u, v), s2=abs(v), d=i % 360, u=u, v=v, w=w)
+            f.write((f"{t0 + 0.1 * i:.1f} " if stamps else "") + line + "\n")
+    return path, uvw
+
+
+@pytest.mark.parametrize("stamps", [False, True])
+def test_memory_stays_under_three_times_the_file_size(tmp_path, stamps):
+    """Issue 17 item 12: the whole text as strings and every line's tokens were held at once,
+    some 23 x the file size. Read in chunks, the peak traced memory (the reader's own
+    allocations, numpy's included) stays under 3 x the file size, values unchanged."""
+    import tracemalloc
+
+    n = 80_000
+    path, uvw = long_capture(tmp_path / "long.txt", n, stamps)
+    size = path.stat().st_size
+    small, _ = long_capture(tmp_path / "small.txt", 300, stamps)
+    read(small, rate=10.0)  # imports (pandas ...) are not the reader's memory
+    tracemalloc.start()
+    try:
+        f = read(path, rate=None if stamps else 10.0)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    s = f["wind_truth"]
+    assert len(s) == n and f.meta.skipped_records == 0
+    np.testing.assert_array_equal(s["raw_u"], uvw[:, 0])
+    np.testing.assert_array_equal(s["raw_w"], uvw[:, 2])
+    np.testing.assert_allclose(s.t, 0.1 * np.arange(n), atol=1e-6)
+    if stamps:
+        assert f.meta.utc_epoch == 1682942400.0
+    assert peak <= 3 * size, f"peak {peak / 1e6:.1f} MB for a {size / 1e6:.1f} MB file"
+
+
+CHUNKY = (  # CRLF and lone CR breaks, comments, blank lines, garbage, an off-layout line,
+    # missing host stamps, a UTF-8 BOM and a non-ASCII byte; the last line cut
+    "\ufeff# capture\r\n"
+    + "".join(
+        (f"2023-05-01T12:00:{i // 10:02d}.{i % 10}Z " if i % 17 else "")
+        + ("garbage é\r" if i % 23 == 5 else "")
+        + (f"S  05.2 D  {i % 360:03d} U -01.9 V  04.7 W  0{i % 10}.1 T  22.6" if i % 31 else "S 1")
+        + ("\r\n" if i % 2 else "\n")
+        + ("\n# note\n" if i % 50 == 0 else "")
+        for i in range(400)
+    )
+    + "S  05.2 D  112 U -01.9 V  04"
+)
+
+
+def test_chunk_boundaries_change_nothing(tmp_path, monkeypatch):
+    """Lines cut by the chunking anywhere (a chunk of 7 bytes ends inside lines, inside
+    CRLF pairs and next to multibyte characters) read exactly as the whole file at once."""
+    p = tmp_path / "chunky.txt"
+    p.write_bytes(CHUNKY.encode("utf-8"))
+
+    monkeypatch.setattr(trisonica, "_CHUNK_BYTES", 1 << 30)
+    whole = read(p)
+    cols = whole["wind_truth"].columns
+    assert len(cols["t"]) > 300 and any("truncated" in w for w in whole.meta.warnings)
+    for size in (7, 64, 1000):
+        monkeypatch.setattr(trisonica, "_CHUNK_BYTES", size)
+        f = read(p)
+        assert f.meta.warnings == whole.meta.warnings and f.meta.info == whole.meta.info
+        got = f["wind_truth"].columns
+        assert list(got) == list(cols)
+        for k, v in cols.items():
+            np.testing.assert_array_equal(got[k], v, err_msg=f"{k}, chunks of {size} bytes")
+
+
 # ---------------------------------------------------------------------------------- corruption
 def corrupt(data: bytes, rng: np.random.Generator) -> bytes:
     """One random corruption of a text file's bytes."""

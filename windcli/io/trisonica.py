@@ -35,6 +35,10 @@ counted in ``meta.info["sentinels"]``; impossible values (``|W| > 100 m/s``, a t
 error code has no valid wind (the instrument writes placeholder zeros for ``U``/``V``): its
 wind columns are NaN, the row is kept.
 
+Long files are read in chunks of lines (:class:`_Chunks`), each turned into numbers before
+the next is read, so that the peak memory stays under about twice the file's size for the
+instrument's usual lines (a dense CSV of short numbers: about three times).
+
 Streams: ``wind_truth`` (t, wind_n, wind_e, wind_d, speed 3-D, direction_from, temperature,
 pressure, humidity, raw_<tag> in the instrument's units), or with ``on_vehicle`` the
 ``air_relative`` stream (air_x, air_y, air_z: the air velocity relative to the instrument,
@@ -44,10 +48,13 @@ airspeed; no NED wind claimed).
 
 from __future__ import annotations
 
+import itertools
 import math
+import os
 import re
 from collections import Counter
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -252,58 +259,79 @@ def read(
     mapping = tc.load_mapping(columns, {"order": (list,), "tags": (dict,)})
     order = _order(path, mapping, tag_order)
 
-    text = tc.read_text(path)
-    lines = tc.split_lines(text)
-    data = [ln for ln in lines if tc.is_data_line(ln)]
+    # the file is read a quarter MiB at a time: the whole text as Python strings (and the
+    # tokens of every line) would take some 25 times the file's size
+    chunks = _Chunks(path, progress)
+    first = _first_lines(chunks, mapping)
+    data = [ln for ln in first if tc.is_data_line(ln)]
     if not data:
         raise LogError(path, "has no data lines (it is empty or only comments)")
     flight = Flight()
     info = flight.meta.info
     info["instrument"] = "TriSonica Mini"
+    clock = _Clock(mapping)
+    later = itertools.chain([first], chunks)
 
     form = _form(data, mapping, order)
     if form == "tagged":
-        ended = text.rstrip(" \t").endswith(("\n", "\r"))
-        vals, units_of, stamps, row_index = _read_tagged(path, flight, data, ended, progress)
+        vals, units_of, secs, row_index = _read_tagged(path, flight, later, chunks, data, clock)
         info["delimiter"] = Counter(_delimiter_style(ln) for ln in data[:200]).most_common(1)[0][0]
     elif form == "untagged":
-        vals, units_of, stamps, row_index = _read_untagged(path, flight, data, order)
+        vals, units_of, secs, row_index = _read_untagged(path, flight, later, order, clock)
     elif form == "csv":
-        vals, units_of, stamps, row_index = _read_csv(path, flight, lines, mapping)
+        vals, units_of, secs, row_index = _read_csv(path, flight, first, chunks, mapping, clock)
     else:
         raise LogError(
             path,
             "does not look like TriSonica output (no tagged records such as 'S  05.2 D  112', "
             "no CSV header of tag names, no lines of values)",
         )
+    del first, data, later
     info["form"] = form
     info["records"] = int(len(row_index))
     if progress is not None:
         progress(0.7)
 
     n = len(row_index)
-    t = tc.time_base(
-        flight,
-        path,
-        n,
-        stamps=stamps,
-        mapping=mapping,
-        rate=rate,
-        time_offset=time_offset,
-        row_index=row_index,
-    )
+    if secs is None:
+        t = tc.time_base(
+            flight,
+            path,
+            n,
+            stamps=None,
+            mapping=mapping,
+            rate=rate,
+            time_offset=time_offset,
+            row_index=row_index,
+        )
+    else:
+        # the rows' times were parsed chunk by chunk against one reference stamp; time_base
+        # on that stamp alone sets the flight's clock (utc_epoch, time_source, warnings) as
+        # it would for the whole column, and raises when no stamp at all was readable
+        tc.time_base(
+            flight,
+            path,
+            1,
+            stamps=np.array([clock.ref if clock.ref is not None else ""], dtype=object),
+            mapping={**mapping, "time_format": clock.kind or mapping.get("time_format", "auto")},
+            rate=rate,
+            time_offset=time_offset,
+        )
+        t = secs
+    del row_index
 
+    fail = _speed_failed(vals)
     tally = tc.Tally(mapping.get("missing", []))
     clean: dict[str, np.ndarray] = {}
-    for tag, x in vals.items():
+    for tag in list(vals):
         unit, lo, hi, sent = TAGS.get(tag, ("", None, None, True))
-        x = tally.clean(tag, x, lo, hi, sentinel=sent)
+        x = tally.clean(tag, vals.pop(tag), lo, hi, sentinel=sent)  # raw column freed
         if not sent:
             x[~np.isfinite(x)] = np.nan
         clean[tag] = x
     tally.report(flight, what="tag")
 
-    cols, units = _wind(path, flight, clean, vals, orientuv, bearing, bool(on_vehicle))
+    cols, units = _wind(path, flight, clean, fail, orientuv, bearing, bool(on_vehicle))
     for tag, x in clean.items():
         key = "raw_" + re.sub(r"\W", "_", tag.lower())
         cols[key] = x
@@ -354,11 +382,143 @@ def _form(data: list[str], mapping: dict, order) -> str:
     return "unknown"
 
 
-Block = tuple[np.ndarray, np.ndarray, tuple[str, ...], np.ndarray]
+_CHUNK_BYTES = 1 << 18  # text read per step: its per-line temporaries take some 30 times that
 
 
-def _blocks(records: list[tuple[int, str, tuple[str, ...], list[str]]]) -> list[Block]:
-    """(row, stamp, tags, values) records -> one block per tag layout."""
+class _Chunks:
+    """The file's lines about ``_CHUNK_BYTES`` at a time (an iterator of lists), decoded as
+    :func:`tc.read_text` does (UTF-8, undecodable bytes replaced, NUL bytes removed, the BOM
+    dropped) and split as :func:`tc.split_lines`. A chunk ends at a line break, never inside
+    a line (nor inside a UTF-8 character); a ``\\r\\n`` cut between two chunks only adds an
+    empty line. Once exhausted, ``ended`` says whether the file ends with a line break
+    (blanks after it aside): if not, its last line may be cut.
+    """
+
+    def __init__(self, path: Path, progress):
+        self.path = path
+        self.progress = progress
+        self.ended = False
+        self._it = self._lines()
+
+    def __iter__(self):
+        return self
+
+    def __next__(self) -> list[str]:
+        return next(self._it)
+
+    def _lines(self) -> Iterator[list[str]]:
+        path = self.path
+        try:
+            f = open(path, "rb")
+        except OSError as e:
+            raise LogError(path, f"cannot be opened: {e.strerror or e}") from None
+        with f:
+            size = max(os.fstat(f.fileno()).st_size, 1)
+            rest, start, broken = b"", True, False
+            while True:
+                try:
+                    block = f.read(_CHUNK_BYTES)
+                except OSError as e:
+                    raise LogError(path, f"cannot be read: {e.strerror or e}") from None
+                if not block:
+                    break
+                buf = rest + block
+                cut = max(buf.rfind(b"\n"), buf.rfind(b"\r")) + 1
+                buf, rest = buf[:cut], buf[cut:]
+                if buf:
+                    broken = True
+                    yield _decode(buf, start)
+                    start = False
+                if self.progress is not None:
+                    self.progress(0.65 * min(f.tell() / size, 1.0))
+        self.ended = broken and not rest.replace(b"\x00", b"").strip(b" \t")
+        if rest:
+            yield _decode(rest, start)
+
+
+def _decode(buf: bytes, start: bool) -> list[str]:
+    text = buf.decode("utf-8", errors="replace").replace("\x00", "")
+    if start and text.startswith("\ufeff"):
+        text = text[1:]
+    lines = tc.split_lines(text)
+    return lines[:-1] if buf.endswith((b"\n", b"\r")) else lines  # no line after the break
+
+
+def _first_lines(chunks: Iterator[list[str]], mapping: dict) -> list[str]:
+    """The first chunks, enough of them to hold 200 data lines (the sample that tells the
+    form and the layout) and the lines a mapping's ``header_line`` / ``data_line`` name."""
+    need = max(int(mapping.get("header_line") or 0), int(mapping.get("data_line") or 0))
+    first: list[str] = []
+    n_data = 0
+    for lines in chunks:
+        first += lines
+        n_data += sum(map(tc.is_data_line, lines))
+        if len(first) > need and n_data >= 200:
+            break
+    return first
+
+
+class _Clock:
+    """Host time stamps -> seconds, chunk by chunk, all against one reference stamp.
+
+    The reference is the first readable stamp in file order; each chunk's stamps are parsed
+    with it in front (:func:`tc.parse_times` gives times relative to the first readable
+    stamp), so every chunk is on the clock the whole column would have had.
+    """
+
+    def __init__(self, mapping: dict):
+        self.fmt = mapping.get("time_format", "auto")
+        self.utc_offset = mapping.get("utc_offset", 0.0)
+        self.ref: str | None = None
+        self.kind: str | None = None  # the format the reference resolved "auto" to
+
+    def convert(self, pieces: list[_Piece]) -> None:
+        """Replace the stamps of one chunk's pieces by their seconds (NaN: unreadable)."""
+        if self.ref is None:
+            best = None
+            for p in pieces:
+                if p.stamps is None or not len(p.stamps):
+                    continue
+                rel, _, kind = tc.parse_times(p.stamps, self.fmt, self.utc_offset)
+                ok = np.flatnonzero(np.isfinite(rel))
+                if len(ok) and (best is None or p.rows[ok[0]] < best[0]):
+                    best = (p.rows[ok[0]], str(p.stamps[ok[0]]), kind)
+            if best is not None:
+                _, self.ref, self.kind = best
+        for p in pieces:
+            if p.stamps is None:
+                continue
+            p.stamped = p.stamps != ""
+            if self.ref is None:
+                p.secs = np.full(len(p.rows), np.nan)
+            else:
+                both = np.concatenate([np.array([self.ref], dtype=object), p.stamps])
+                p.secs = tc.parse_times(both, self.kind, self.utc_offset)[0][1:]
+            p.stamps = None
+
+
+@dataclass
+class _Piece:
+    """Records of one tag layout from one chunk: file row ordinals, host time stamps (None
+    without), the tags and their values (one array per tag); the stamps become ``secs`` (and
+    ``stamped``) through :meth:`_Clock.convert`."""
+
+    rows: np.ndarray
+    stamps: np.ndarray | None
+    sig: tuple[str, ...]
+    vals: list[np.ndarray | None]
+    secs: np.ndarray | None = None
+    stamped: np.ndarray | None = None
+
+
+def _columns_of(vals: np.ndarray) -> list[np.ndarray]:
+    """The columns of a (rows x tags) array as separate arrays (copies, not views of it), so
+    that :func:`_collect` can free them one by one."""
+    return [vals[:, j].copy() for j in range(vals.shape[1])]
+
+
+def _pieces(records: list[tuple[int, str, tuple[str, ...], list[str]]]) -> list[_Piece]:
+    """(row, stamp, tags, values) records -> one piece per tag layout."""
     groups: dict[tuple[str, ...], list[int]] = {}
     for i, r in enumerate(records):
         groups.setdefault(r[2], []).append(i)
@@ -367,35 +527,48 @@ def _blocks(records: list[tuple[int, str, tuple[str, ...], list[str]]]) -> list[
         rows = np.array([records[i][0] for i in idx], dtype=np.int64)
         stamps = np.array([records[i][1] for i in idx], dtype=object)
         vals = np.array([records[i][3] for i in idx], dtype=np.float64).reshape(len(idx), len(sig))
-        out.append((rows, stamps, sig, vals))
+        out.append(_Piece(rows, stamps, sig, _columns_of(vals)))
     return out
 
 
 def _collect(
-    flight: Flight, blocks: list[Block]
+    flight: Flight, pieces: list[_Piece]
 ) -> tuple[dict[str, np.ndarray], np.ndarray | None, np.ndarray]:
-    """Columns in file order from blocks (rows, stamps, tags, values): NaN where a record
-    lacks a tag. Returns the tag columns, the stamps (None without) and the row ordinals."""
-    blocks = [b for b in blocks if len(b[0])]
-    rows = np.concatenate([b[0] for b in blocks])
+    """Columns in file order from pieces: NaN where a record lacks a tag. Returns the tag
+    columns, the seconds of the host time stamps (None without) and the row ordinals. The
+    pieces are emptied as they are copied, so that the values are never held twice."""
+    pieces[:] = [p for p in pieces if len(p.rows)]
+    rows = np.concatenate([p.rows for p in pieces])
     order = np.argsort(rows, kind="stable")
     pos = np.empty(len(rows), dtype=np.int64)
-    pos[order] = np.arange(len(rows))  # where each block row lands in file order
-    n = len(rows)
-    tags: list[str] = []
-    for b in sorted(blocks, key=lambda b: -len(b[0])):
-        tags += [x for x in b[2] if x not in tags]
-    vals = {tag: np.full(n, np.nan) for tag in tags}
-    stamps = np.empty(n, dtype=object)
-    start = 0
-    for b_rows, b_stamps, sig, b_vals in blocks:
-        p = pos[start : start + len(b_rows)]
-        start += len(b_rows)
-        stamps[p] = b_stamps
-        for j, tag in enumerate(sig):
-            vals[tag][p] = b_vals[:, j]
+    pos[order] = np.arange(len(rows))  # where each piece row lands in file order
     row_index = rows[order]
-    n_stamped = int(np.count_nonzero(stamps.astype(bool)))
+    del rows, order
+    n = len(row_index)
+    total: Counter = Counter()
+    for p in pieces:
+        total[p.sig] += len(p.rows)
+    tags: list[str] = []
+    for sig, _ in total.most_common():
+        tags += [x for x in sig if x not in tags]
+    starts = np.cumsum([0] + [len(p.rows) for p in pieces])
+    at = [pos[starts[i] : starts[i + 1]] for i in range(len(pieces))]
+    secs = np.full(n, np.nan)
+    stamped = np.zeros(n, dtype=bool)
+    for p, where in zip(pieces, at, strict=True):
+        if p.secs is not None:
+            secs[where] = p.secs
+            stamped[where] = p.stamped
+        p.secs = p.stamped = None
+    vals = {}
+    for tag in tags:
+        col = vals[tag] = np.full(n, np.nan)
+        for p, where in zip(pieces, at, strict=True):
+            if tag in p.sig:
+                j = p.sig.index(tag)
+                col[where] = p.vals[j]
+                p.vals[j] = None  # its memory goes back as the columns fill
+    n_stamped = int(np.count_nonzero(stamped))
     if n_stamped == 0:
         return vals, None, row_index
     if n_stamped * 2 < n:
@@ -403,7 +576,8 @@ def _collect(
         return vals, None, row_index
     if n_stamped < n:
         flight.warn(f"{n - n_stamped} records have no host time stamp and are dropped")
-    return vals, stamps, row_index
+        secs[~stamped] = np.nan
+    return vals, secs, row_index
 
 
 _CHAR_DIGIT = np.zeros(256, dtype=bool)
@@ -482,56 +656,77 @@ def _fast_tagged(data: list[str], ns: int, tag_toks: list[str]) -> tuple[np.ndar
     return idx[good], stamps[good], vals[good], ok
 
 
-def _read_tagged(path, flight, data, ended, progress):
-    tick = tc.progress_every(progress, len(data))
-    sample = [p for p in (parse_tagged(ln) for ln in data[:200]) if p is not None]
-    blocks: list[Block] = []
-    fast_ok = np.zeros(len(data), dtype=bool)
+def _read_tagged(path, flight, lines_of, chunks, sample_lines, clock):
+    """``lines_of``: the chunks to read (``chunks`` with the first lines in front)."""
+    sample = [p for p in (parse_tagged(ln) for ln in sample_lines[:200]) if p is not None]
+    lay = dom0 = None
     if sample:
         dom0 = Counter(tuple(t for t, _ in p[1]) for p in sample).most_common(1)[0][0]
-        lay = next((x for x in (_layout(ln, dom0) for ln in data[:200]) if x is not None), None)
+        lay = next((x for x in (_layout(ln, dom0) for ln in sample_lines[:200]) if x), None)
+    fast: list[_Piece] = []  # the usual layout, read column-wise
+    other: list[_Piece] = []  # the lines the per-line parser read
+    lengths: dict[tuple[str, ...], list[int]] = {}  # a sample of line lengths per layout
+    bad = offset = 0
+    last = ""
+    for lines in lines_of:
+        data = [ln for ln in lines if tc.is_data_line(ln)]
+        if not data:
+            continue
+        last = data[-1]
+        fast_ok = np.zeros(len(data), dtype=bool)
+        new: list[_Piece] = []
         if lay is not None:
             rows, stamps, vals, fast_ok = _fast_tagged(data, *lay)
-            blocks.append((rows, stamps, dom0, vals))
-    if progress is not None:
-        progress(0.3)
-    parsed: list[tuple[int, str, tuple[str, ...], list[str]]] = []
-    bad = 0
-    for k in np.flatnonzero(~fast_ok):
-        tick(k)
-        p = parse_tagged(data[k])
-        if p is None:
-            bad += 1
-            continue
-        stamp, pairs = p
-        parsed.append((int(k), stamp, tuple(t for t, _ in pairs), [v for _, v in pairs]))
-    if not parsed and not fast_ok.any():
+            if len(rows):
+                cols = _columns_of(vals)
+                new.append(_Piece(rows + offset, stamps if lay[0] else None, dom0, cols))
+                seen = lengths.setdefault(dom0, [])
+                seen += [len(data[i]) for i in rows[: max(0, 1000 - len(seen))]]
+        parsed = []
+        for k in np.flatnonzero(~fast_ok):
+            p = parse_tagged(data[k])
+            if p is None:
+                bad += 1
+                continue
+            stamp, pairs = p
+            sig = tuple(t for t, _ in pairs)
+            parsed.append((int(k) + offset, stamp, sig, [v for _, v in pairs]))
+            seen = lengths.setdefault(sig, [])
+            if len(seen) < 1000:
+                seen.append(len(data[k]))
+        slow = _pieces(parsed)
+        clock.convert(new + slow)
+        fast += new
+        other += slow
+        offset += len(data)
+    if not fast and not other:
         raise LogError(path, "has no readable TriSonica records")
-    sigs = Counter(r[2] for r in parsed)
-    if blocks:
-        sigs[blocks[0][2]] += len(blocks[0][0])
+    sigs: Counter = Counter()
+    for p in fast + other:
+        sigs[p.sig] += len(p.rows)
     dom = sigs.most_common(1)[0][0]
-    dom_rows = blocks[0][0] if blocks and blocks[0][2] == dom else [r[0] for r in parsed]
-    dom_len = float(np.median([len(data[i]) for i in dom_rows[:1000]])) if len(dom_rows) else 0
-    keep = []
+    dom_len = float(np.median(lengths[dom])) if lengths.get(dom) else 0.0
+    keep = fast
     truncated = merged = 0
-    for r in parsed:
-        sig = r[2]
+    for p in other:
+        sig = p.sig
         if sig != dom:
             if len(sig) < len(dom) and sig == dom[: len(sig)]:
-                truncated += 1
+                truncated += len(p.rows)
                 continue
             if len(set(sig)) != len(sig) or any(x not in TAGS and x not in dom for x in sig):
-                merged += 1
+                merged += len(p.rows)
                 continue
-        keep.append(r)
-    blocks += _blocks(keep)
-    last = len(data) - 1
-    if not ended and len(data[last]) < dom_len:
+        keep.append(p)
+    if not chunks.ended and len(last) < dom_len:
         # the file ends inside its last line: its last value may be cut
-        n_before = sum(len(b[0]) for b in blocks)
-        blocks = [(b[0][m], b[1][m], b[2], b[3][m]) for b in blocks for m in [b[0] != last]]
-        truncated += n_before - sum(len(b[0]) for b in blocks)
+        for p in keep:
+            m = p.rows != offset - 1
+            if not m.all():
+                truncated += int(np.count_nonzero(~m))
+                p.rows, p.vals = p.rows[m], [x[m] for x in p.vals]
+                if p.secs is not None:
+                    p.secs, p.stamped = p.secs[m], p.stamped[m]
     skipped = bad + truncated + merged
     if skipped:
         flight.meta.skipped_records += skipped
@@ -543,14 +738,14 @@ def _read_tagged(path, flight, data, ended, progress):
         if merged:
             parts.append(f"{merged} with repeated or unknown tags")
         flight.warn(f"{skipped} lines skipped ({', '.join(parts)})")
-    if not any(len(b[0]) for b in blocks):
+    if not any(len(p.rows) for p in keep):
         raise LogError(path, "has no complete TriSonica records")
-    vals, stamps, row_index = _collect(flight, blocks)
+    vals, secs, row_index = _collect(flight, keep)
     flight.meta.info["tags"] = list(vals)
-    return vals, {}, stamps, row_index
+    return vals, {}, secs, row_index
 
 
-def _read_untagged(path, flight, data, order):
+def _read_untagged(path, flight, chunks, order, clock):
     if order is None:
         raise LogError(
             path,
@@ -558,54 +753,74 @@ def _read_untagged(path, flight, data, order):
             'give it as order = ["S", "D", "U", "V", "W", "T"] (your unit\'s order) in a '
             "--columns TOML file",
         )
-    recs = []
-    bad = 0
-    for k, ln in enumerate(data):
-        stamp, body = _split_stamp(ln, tagged=False)
-        body = body.strip()
-        if not VALUES_RE.fullmatch(body):
-            bad += 1
-            continue
-        vals = re.findall(_NUM, body)
-        if not stamp and len(vals) == len(order) + 1:
-            stamp, vals = vals[0], vals[1:]  # an epoch-seconds host stamp
-        if len(vals) != len(order):
-            bad += 1
-            continue
-        recs.append((k, stamp, tuple(order), vals))
+    pieces: list[_Piece] = []
+    bad = offset = 0
+    for lines in chunks:
+        data = [ln for ln in lines if tc.is_data_line(ln)]
+        recs = []
+        for k, ln in enumerate(data):
+            stamp, body = _split_stamp(ln, tagged=False)
+            body = body.strip()
+            if not VALUES_RE.fullmatch(body):
+                bad += 1
+                continue
+            vals = re.findall(_NUM, body)
+            if not stamp and len(vals) == len(order) + 1:
+                stamp, vals = vals[0], vals[1:]  # an epoch-seconds host stamp
+            if len(vals) != len(order):
+                bad += 1
+                continue
+            recs.append((k + offset, stamp, tuple(order), vals))
+        new = _pieces(recs)
+        clock.convert(new)
+        pieces += new
+        offset += len(data)
     if bad:
         flight.meta.skipped_records += bad
         flight.warn(f"{bad} lines skipped (unreadable, or not {len(order)} values)")
-    if not recs:
+    if not any(len(p.rows) for p in pieces):
         raise LogError(path, f"has no line of {len(order)} values as the tag order says")
-    vals, stamps, row_index = _collect(flight, _blocks(recs))
+    vals, secs, row_index = _collect(flight, pieces)
     flight.meta.info["tags"] = list(order)
-    return vals, {}, stamps, row_index
+    return vals, {}, secs, row_index
 
 
-def _read_csv(path, flight, lines, mapping):
-    table = tc.read_table(
-        path,
-        lines,
-        header_line=mapping.get("header_line"),
-        data_line=mapping.get("data_line"),
-        delimiter=mapping.get("delimiter"),
-        text_columns=lambda names: tc.time_indices(path, names, mapping),
-    )
-    if table.skipped:
-        flight.meta.skipped_records += table.skipped
-        flight.warn(f"{table.skipped} lines skipped (not {len(table.names)} fields as the header)")
+def _read_csv(path, flight, first, chunks, mapping, clock):
+    """A CSV log, chunk by chunk: the first lines give the header (and a TOA5 units line);
+    each later chunk is read as a table under the same header."""
+
+    def table_of(lines, head: bool):
+        keys = (
+            {"header_line": 1, "data_line": 2, "delimiter": delim}
+            if not head
+            else {
+                "header_line": mapping.get("header_line"),
+                "data_line": mapping.get("data_line"),
+                "delimiter": mapping.get("delimiter"),
+            }
+        )
+        return tc.read_table(
+            path,
+            lines,
+            **keys,
+            text_columns=lambda names: tc.time_indices(path, names, mapping),
+        )
+
+    delim = None
+    table = table_of(first, True)
+    names, delim, units_line = table.names, table.delimiter, table.units
+    header = (" " if delim == "whitespace" else delim).join(names)
     if not mapping.get("tags"):
-        _refuse_vehicle_record(path, table.names)
-    stamps, tidx = tc.time_column_cells(path, table, mapping)
+        _refuse_vehicle_record(path, names)
+    tidx = tc.time_indices(path, names, mapping)
     chosen: dict[str, int] = {}
     if mapping.get("tags"):
         for tag, col in mapping["tags"].items():
             if not isinstance(col, str):
                 raise LogError(mapping["_path"], f"[tags] {tag} must be a column name")
-            chosen[tag.upper()] = tc.find_column(path, table.names, col, mapping)
+            chosen[tag.upper()] = tc.find_column(path, names, col, mapping)
     else:
-        for i, name in enumerate(table.names):
+        for i, name in enumerate(names):
             tag = _tag_of_header(name)
             if i in tidx or tag is None:
                 continue
@@ -619,24 +834,40 @@ def _read_csv(path, flight, lines, mapping):
             "has no TriSonica tag columns (S, D, U, V, W, T...); name them under [tags] in a "
             "--columns TOML file",
         )
-    vals: dict[str, np.ndarray] = {}
-    units: dict[str, str] = {}
-    tally_unreadable = 0
-    for tag, i in chosen.items():
-        x, nbad = tc.to_float(table.cells[i])
-        tally_unreadable += nbad
-        vals[tag] = x
-        if table.units:
-            units[tag] = table.units[i]
-    if tally_unreadable:
-        flight.warn(f"{tally_unreadable} empty or unreadable cells read as NaN")
-    flight.meta.info["tags"] = list(vals)
-    flight.meta.info["columns"] = {tag: table.names[i] for tag, i in chosen.items()}
+    pieces: list[_Piece] = []
+    skipped = unreadable = offset = 0
+    while table is not None:
+        skipped += table.skipped
+        cols = []
+        for i in chosen.values():
+            x, nbad = tc.to_float(table.cells[i])
+            unreadable += nbad
+            cols.append(x)
+        stamps = tc.time_column_cells(path, table, mapping)[0]
+        piece = _Piece(table.row_index + offset, stamps, tuple(chosen), cols)
+        clock.convert([piece])
+        if piece.stamped is not None:
+            # the time column times every row: an empty cell is an unreadable time (its row
+            # dropped with the others), not a record without a host stamp
+            piece.stamped[:] = True
+        pieces.append(piece)
+        offset += len(table) + table.skipped
+        lines = next(chunks, None)
+        table = None if lines is None else table_of([header, *lines], False)
+    if skipped:
+        flight.meta.skipped_records += skipped
+        flight.warn(f"{skipped} lines skipped (not {len(names)} fields as the header)")
+    if unreadable:
+        flight.warn(f"{unreadable} empty or unreadable cells read as NaN")
+    flight.meta.info["tags"] = list(chosen)
+    flight.meta.info["columns"] = {tag: names[i] for tag, i in chosen.items()}
     if tidx:
-        flight.meta.info["time_column"] = " + ".join(table.names[i] for i in tidx)
-    if len(table) == 0:
+        flight.meta.info["time_column"] = " + ".join(names[i] for i in tidx)
+    if not any(len(p.rows) for p in pieces):
         raise LogError(path, "has a header but no complete data line")
-    return vals, units, stamps, table.row_index
+    vals, secs, row_index = _collect(flight, pieces)
+    units = {tag: units_line[i] for tag, i in chosen.items()} if units_line else {}
+    return vals, units, secs, row_index
 
 
 # the vehicle's own columns in a CSV (names lower case, units and separators removed): a
@@ -716,18 +947,24 @@ def fit_orientuv(u, v, d, hspeed, min_speed: float = 0.05) -> dict[str, Any] | N
     return {"errors": errs, "records": nrec, "best": best if clear else None}
 
 
-def _wind(path, flight, clean, vals, orientuv, bearing, on_vehicle):
-    """Wind (or relative air) columns and their units from the cleaned tag columns."""
-    info = flight.meta.info
-    n_rows = len(next(iter(clean.values())))
-    cols: dict[str, np.ndarray] = {}
-    units: dict[str, str] = {}
-    # a speed error code means the sonic measurement failed: U/V/W are placeholders then
+def _speed_failed(vals: dict[str, np.ndarray]) -> np.ndarray:
+    """Records whose S or S2 is an error code: the sonic measurement failed, and U/V/W are
+    placeholders then."""
+    n_rows = len(next(iter(vals.values())))
     fail = np.zeros(n_rows, dtype=bool)
     for tag in ("S", "S2"):
         if tag in vals:
             x = vals[tag]
             fail |= ((x > -100.0) & (x <= -99.0)) | (x <= -999.0)
+    return fail
+
+
+def _wind(path, flight, clean, fail, orientuv, bearing, on_vehicle):
+    """Wind (or relative air) columns and their units from the cleaned tag columns;
+    ``fail``: the records with a speed error code (:func:`_speed_failed`)."""
+    info = flight.meta.info
+    cols: dict[str, np.ndarray] = {}
+    units: dict[str, str] = {}
     nfail = int(fail.sum())
 
     def wind_tag(tag):
@@ -769,6 +1006,7 @@ def _wind(path, flight, clean, vals, orientuv, bearing, on_vehicle):
                 )
         info["orientuv"] = orientuv
         n, e = instrument_components(u, v, orientuv)
+        del u, v, hs  # long files: hold no more columns than the result needs
         info["wind_source"] = "U, V" + (", W" if "W" in clean else "")
     elif ("S2" in clean or "S" in clean) and "D" in clean:
         if "S2" in clean:
@@ -781,6 +1019,7 @@ def _wind(path, flight, clean, vals, orientuv, bearing, on_vehicle):
             flight.warn("no S2 or W tag: the 3-D speed S is taken as the horizontal speed")
         d = np.radians(wind_tag("D"))
         n, e = -hs * np.cos(d), -hs * np.sin(d)  # D is FROM, relative to the N mark
+        del hs, d
         info["wind_source"] = ("S2" if "S2" in clean else "S") + ", D"
         if orientuv is not None:
             flight.warn("orientuv does not apply: the file has no U/V tags (wind from S, D)")
@@ -814,7 +1053,8 @@ def _wind(path, flight, clean, vals, orientuv, bearing, on_vehicle):
         info["bearing"] = psi
         info["bearing_source"] = "given" if bearing is not None else "default 0 (N mark true north)"
         wn, we = tc.rotate(n, e, psi)
-        cols.update(tc.wind_columns(wn, we, -w if w is not None else None))
+        del n, e
+        cols.update(tc.wind_columns(wn, we, None if w is None else np.negative(w, out=w)))
     if "T" in clean:
         cols["temperature"] = clean["T"]
     if "P" in clean:
