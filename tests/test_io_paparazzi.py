@@ -842,3 +842,21 @@ def test_hostile_log_over_the_repair_limit_is_refused(tmp_path):
     assert f.meta.info["definitions"] == paparazzi.BUNDLED_LABEL
     assert any("big.log is not valid XML" in w and "too large" in w for w in f.meta.warnings)
     assert list(f["attitude"]["roll"]) == [0.1] * 5
+
+
+def test_a_corrupted_time_of_day_falls_back_to_the_gps_time(tmp_path):
+    """Issue 17 item 2: time_of_day="1e12" left the flight without any UTC time, although its
+    GPS messages give week and time of week."""
+    import re
+
+    samples = ROOT / "sample_logs"
+    shutil.copy(samples / "fixedwing_survey.data", tmp_path)
+    text = (samples / "fixedwing_survey.log").read_text()
+    (tmp_path / "fixedwing_survey.log").write_text(
+        re.sub(r'time_of_day="[^"]*"', 'time_of_day="1e12"', text)
+    )
+    good = io.read(samples / "fixedwing_survey.data").meta.utc_epoch
+    f = io.read(tmp_path / "fixedwing_survey.data")
+    assert f.meta.utc_epoch == pytest.approx(good, abs=1.0)
+    assert f.meta.info["utc_epoch_source"] == "GPS week and time of week"
+    assert any("time_of_day" in w and "not between 1980 and 2100" in w for w in f.meta.warnings)

@@ -47,7 +47,7 @@ import numpy as np
 
 from windcli import geometry
 from windcli.errors import LogError
-from windcli.flight import Flight, Stream, clean_time
+from windcli.flight import Flight, Stream, check_utc_epoch, clean_time
 
 NAME = "paparazzi"
 DESCRIPTION = (
@@ -1847,6 +1847,10 @@ def _read(path: Path, progress, aircraft, definitions) -> Flight:
     if log is not None:
         tod = _value(log.attrs.get("time_of_day") or log.attrs.get("TIME_OF_DAY"))
     tod = tod if isinstance(tod, float) and tod > 0 else None
+    if tod is not None:
+        tod, why = check_utc_epoch(tod)
+        if why:  # a corrupted time_of_day: the GPS time, where there is one, is the UTC
+            flight.warn(f"{log.path.name}: time_of_day: {why}")
     gps_epoch = gps_utc_epoch(msgs, near=tod)
     if tod is not None:
         flight.meta.utc_epoch = tod
