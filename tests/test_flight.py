@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -185,3 +186,21 @@ def test_written_folder_and_files_are_not_private(tmp_path):
         os.umask(old)
     assert stat.S_IMODE(out.stat().st_mode) == 0o755
     assert stat.S_IMODE((out / "imu.parquet").stat().st_mode) == 0o644
+
+
+def test_info_reads_a_truth_parquet_and_refuses_a_folder_of_logs(tmp_path):
+    """Issue 18: info on a truth Parquet said 'unknown format; name it with --format' (no
+    such choice), and info sample_logs merged its four truth files into one flight."""
+    from click.testing import CliRunner
+
+    from windcli.cli import main
+
+    samples = Path(__file__).resolve().parents[1] / "sample_logs"
+    r = CliRunner().invoke(main, ["info", str(samples / "quad_hover_truth.parquet")])
+    assert r.exit_code == 0 and "simulated-truth" in r.output, r.output
+    assert "1200" in r.output  # its rows
+    r = CliRunner().invoke(main, ["info", str(samples)])
+    assert r.exit_code == 2 and "not one flight" in r.output
+    r = CliRunner().invoke(main, ["ingest", str(samples / "quad_hover_truth.parquet"), "-o",
+                                  str(tmp_path)])  # fmt: skip
+    assert r.exit_code == 2 and "nothing to ingest" in r.output

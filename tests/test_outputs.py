@@ -117,8 +117,9 @@ def test_extreme_time_of_day_is_a_warning_and_every_file_is_ingested(tmp_path):
     assert error_lines(r) == []
     assert r.output.count("is not between 1980 and 2100") == 2
     for stem in ("far", "overflow"):
-        f = Flight.read(tmp_path / "out" / stem)
-        assert f.meta.utc_epoch is None
+        f = Flight.read(tmp_path / "out" / stem)  # the GPS time gives the UTC instead
+        assert f.meta.utc_epoch == 1496741760.0
+        assert f.meta.info["utc_epoch_source"] == "GPS week and time of week"
         assert any("not between 1980 and 2100" in w for w in f.meta.warnings)
         assert len(f["imu"]) > 800  # the data are read all the same
     assert Flight.read(tmp_path / "out" / "fine").meta.utc_epoch == 1496741760.0

@@ -598,18 +598,33 @@ class Flight:
         (:meth:`add_columns`: rows with a missing, repeated or backward ``t`` dropped and
         counted). A folder that cannot be read is a LogError naming the file at fault.
         """
+        folder = Path(folder)
+        return cls._from_files({n: folder / f"{n}.parquet" for n in _stream_names(folder)})
+
+    @classmethod
+    def read_file(cls, path: str | os.PathLike) -> Flight:
+        """One stream file (a flight folder's ``NAME.parquet``, a ``*_truth.parquet`` of
+        ``windcli simulate``, an estimates file) as a one-stream Flight, with the checks of
+        :meth:`read`; the stream keeps the name it was written with (else the file stem)."""
+        return cls._from_files({None: Path(path)})
+
+    @classmethod
+    def _from_files(cls, files: dict[str | None, Path]) -> Flight:
+        """The Flight of stream files ``name -> path`` (name None: the one in the file)."""
         import pyarrow as pa
         import pyarrow.parquet as pq
 
-        folder = Path(folder)
         tables = {}
-        for name in _stream_names(folder):
-            path = folder / f"{name}.parquet"
+        paths = {}
+        for name, path in files.items():
             try:
-                tables[name] = pq.read_table(path)
+                table = pq.read_table(path)
             except (OSError, pa.ArrowException, ValueError) as e:
                 problem = f"is not a readable stream file ({shorten(str(e), 200)})"
                 raise LogError(path, problem) from None
+            if name is None:
+                name = _written_name(table.schema.metadata or {}) or path.stem
+            tables[name], paths[name] = table, path
         flight = cls()
         for table in tables.values():  # the flight metadata of the first file that has it
             md = table.schema.metadata or {}
@@ -617,7 +632,7 @@ class Flight:
                 flight.meta = FlightMeta.from_json(md[b"windcli.flight"].decode(errors="replace"))
                 break
         for name, table in tables.items():
-            path = folder / f"{name}.parquet"
+            path = paths[name]
             md = table.schema.metadata or {}
             notes: list[str] = []
             attrs = _stream_attrs(md.get(b"windcli.stream"), name, notes)
@@ -675,6 +690,15 @@ def _stream_names(folder: Path) -> list[str]:
     return list(dict.fromkeys(names))
 
 
+def _written_name(md: dict) -> str | None:
+    """The stream name a file's ``windcli.stream`` metadata gives, if a plain one."""
+    try:
+        name = json.loads(md.get(b"windcli.stream", b"{}").decode(errors="replace")).get("name")
+    except (ValueError, RecursionError, AttributeError):
+        return None
+    return name if isinstance(name, str) and _bad_stream_name(name) is None else None
+
+
 def _stream_attrs(raw: bytes | None, name: str, notes: list[str]) -> dict[str, Any]:
     """The ``attrs`` of a stream file's ``windcli.stream`` metadata, checked and bounded."""
     if raw is None:
@@ -691,9 +715,16 @@ def _stream_attrs(raw: bytes | None, name: str, notes: list[str]) -> dict[str, A
 
 
 def is_flight_folder(path: str | os.PathLike) -> bool:
-    """True if ``path`` is a folder written by :meth:`Flight.write`."""
+    """True if ``path`` is a folder written by :meth:`Flight.write` (its ``streams.json``),
+    or a folder of Parquet stream files alone; a folder of logs that holds Parquet files
+    among them (``sample_logs/`` with its truth files) is not one flight."""
     p = Path(path)
-    return p.is_dir() and ((p / "streams.json").exists() or any(p.glob("*.parquet")))
+    if not p.is_dir():
+        return False
+    if (p / "streams.json").exists():
+        return True
+    files = [f for f in p.iterdir() if not f.name.startswith(".") and f.is_file()]
+    return bool(files) and all(f.suffix == ".parquet" for f in files)
 
 
 def _bad_stream_name(name: Any) -> str | None:

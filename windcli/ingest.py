@@ -23,13 +23,26 @@ def load(
     progress: Callable[[float], None] | None = None,
     **options,
 ) -> Flight:
-    """A flight from a log file or from an already ingested flight folder."""
+    """A flight from a log file, an already ingested flight folder, or one Parquet stream
+    file (a ``*_truth.parquet`` of ``windcli simulate``, a filter's estimates)."""
     path = Path(path)
     if is_flight_folder(path):
         try:
             return Flight.read(path)
+        except LogError:
+            raise
         except Exception as e:  # a damaged folder: pyarrow raises many kinds
             raise LogError(path, f"is not a readable flight folder ({e})") from None
+    if path.is_dir():
+        logs = sorted(f.name for f in path.iterdir() if f.is_file() and not f.name.startswith("."))
+        more = f" ({', '.join(logs[:4])}{' ...' if len(logs) > 4 else ''})" if logs else ""
+        raise LogError(
+            path, f"is a folder of files{more}, not one flight: give a log file or a flight folder"
+        )
+    if format is None and path.is_file():
+        with open(path, "rb") as f:
+            if f.read(4) == b"PAR1":  # Parquet: windcli's own stream files
+                return Flight.read_file(path)
     return io.read(path, format=format, progress=progress, **options)
 
 
@@ -54,6 +67,14 @@ def ingest(
     if os.path.lexists(target) and not force:
         raise LogError(path, f"output {target} exists; use --force to replace it")
     check_writable(target)
+    if format is None and path.is_file():
+        with open(path, "rb") as f:
+            if f.read(4) == b"PAR1":
+                raise LogError(
+                    path,
+                    "is a Parquet stream file of windcli already (a truth or estimates file): "
+                    "nothing to ingest; give it to compare --truth, or windcli info it",
+                )
     flight = io.read(path, format=format, progress=progress, **options)
     flight.write(target, force=force)
     return flight, target

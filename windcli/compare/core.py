@@ -37,7 +37,6 @@ the truth at ``t``.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from collections.abc import Sequence
@@ -50,7 +49,7 @@ import numpy as np
 from windcli.compare.align import ClockError, LagEstimate, estimate_lag, interpolate, truth_shift
 from windcli.compare.metrics import DIRECTION_MIN_SPEED, wind_metrics, windowed_metrics
 from windcli.errors import LogError, WindcliError
-from windcli.flight import Flight, FlightMeta, Stream, clean_time, is_flight_folder
+from windcli.flight import Flight, FlightMeta, Stream, is_flight_folder
 
 TRUTH_FORMATS = ("auto", "tower", "trisonica", "truth")
 
@@ -85,26 +84,9 @@ class Estimates:
 
 
 def _read_stream_file(path: Path) -> tuple[Stream, FlightMeta]:
-    """One Parquet stream file written by :meth:`Flight.write` (or any table with ``t``)."""
-    import pyarrow.parquet as pq
-
-    table = pq.read_table(path)
-    md = table.schema.metadata or {}
-    meta = FlightMeta()
-    if b"windcli.flight" in md:
-        meta = FlightMeta.from_json(md[b"windcli.flight"].decode())
-    sinfo = json.loads(md.get(b"windcli.stream", b"{}").decode())
-    units = {f.name: (f.metadata or {}).get(b"unit", b"").decode() for f in table.schema}
-    cols = {c: np.array(table.column(c).to_numpy()) for c in table.column_names}
-    if "t" not in cols:
-        raise LogError(path, "has no time column 't'")
-    try:
-        t = np.asarray(cols["t"], dtype=np.float64)
-    except (TypeError, ValueError):
-        raise LogError(path, "its time column 't' is not numeric (seconds)") from None
-    cols["t"] = t
-    cols, _ = clean_time(cols)
-    return Stream(sinfo.get("name", path.stem), cols, units, sinfo.get("attrs", {})), meta
+    """One Parquet stream file (:meth:`Flight.read_file`): the stream and its flight's meta."""
+    f = Flight.read_file(path)
+    return next(iter(f.streams.values())), f.meta
 
 
 def _is_wind(s: Stream) -> bool:
