@@ -174,3 +174,28 @@ def test_a_permission_error_anywhere_is_exit_2(monkeypatch):
     monkeypatch.setattr(windcli.estimate, "estimate", denied)
     r = CliRunner().invoke(main, ["estimate", str(SAMPLES / "quad_hover.bin")])
     assert r.exit_code == 2 and "/data/x.bin: Permission denied" in r.output
+
+
+@pytest.mark.parametrize("name", ["iekf", "mekf", "v-ukf", "fw-iekf", "static", "triangle"])
+def test_list_settings_describes_every_setting(name):
+    """Issue 18: ``estimate --list-settings FILTER``: each setting with its default, the form
+    the validation layer expects, and its meaning from the Config docstrings (a base
+    Config's included)."""
+    import dataclasses
+    import importlib
+
+    from click.testing import CliRunner
+
+    from windcli.cli import main
+    from windcli.filters import FILTERS
+
+    r = CliRunner().invoke(main, ["estimate", "--list-settings", name])
+    assert r.exit_code == 0, r.output
+    cfg = importlib.import_module(FILTERS[name]).Config
+    blocks = r.output.split("\n\n", 1)[1].split("\n")
+    heads = [i for i, ln in enumerate(blocks) if ln and not ln.startswith(" ")]
+    assert [blocks[i].split(" = ")[0] for i in heads] == [f.name for f in dataclasses.fields(cfg)]
+    for i, j in zip(heads, heads[1:] + [len(blocks)], strict=True):
+        body = [ln for ln in blocks[i + 1 : j] if ln.strip()]
+        assert body[0].startswith("    expected: ")
+        assert len(body) >= 2, f"{blocks[i]}: no description"  # every field is documented

@@ -291,6 +291,18 @@ def info(path, fmt, **kw):
     click.echo(format_summary(flight, str(path)))
 
 
+def _list_settings(ctx, value):
+    if value is None or ctx.resilient_parsing:
+        return
+    from windcli.estimate import list_settings
+
+    try:
+        click.echo(list_settings(value))
+    except WindcliError as e:
+        fail(str(e))
+    ctx.exit(0)
+
+
 def _triple(what: str, unit: str):
     def parse(ctx, param, value):
         if value is None:
@@ -476,6 +488,15 @@ def calibrate(
     help="Exit with code 1 when a filter is unhealthy (health != 0) on more than 10 % of its "
     "rows (the estimates are still written).",
 )
+@click.option(
+    "--list-settings",
+    metavar="FILTER",
+    is_eager=True,
+    expose_value=False,
+    callback=lambda ctx, param, value: _list_settings(ctx, value),
+    help="Print FILTER's settings (for a --config table): default, expected form, meaning "
+    "and units; then exit.",
+)
 @guarded
 def estimate(log, calibration_path, filters, start, end, out_dir, config_path, force, strict):
     """Run wind estimators offline on a log and write their estimates.
@@ -491,6 +512,7 @@ def estimate(log, calibration_path, filters, start, end, out_dir, config_path, f
       windcli estimate flights/hover --calibration calibration/sk8.toml --filter iekf,tekf -o est/
       windcli estimate sample_logs/fixedwing_survey.data --filter mekf --config my_noise.toml
       windcli estimate sample_logs/fixedwing_survey.data --filter mekf --strict
+      windcli estimate --list-settings iekf
     """
     from windcli.estimate import estimate as do_estimate
     from windcli.estimate import format_summary, unhealthy, warnings_of

@@ -100,6 +100,63 @@ def read_configs(path: str | os.PathLike) -> dict:
     return out
 
 
+def _attribute_docs(doc: str) -> dict[str, str]:
+    """Field name -> description, from a numpy-style docstring's ``Attributes`` section
+    (``name : type`` lines, ``a, b : type`` for several, the description indented below)."""
+    import inspect
+    import re
+
+    lines = inspect.cleandoc(doc or "").splitlines()
+    out: dict[str, str] = {}
+    try:
+        i = next(k for k, ln in enumerate(lines) if ln.strip() == "Attributes") + 2
+    except StopIteration:
+        return out
+    names: list[str] = []
+    for ln in lines[i:]:
+        if ln and not ln.startswith(" "):
+            m = re.match(r"([\w, ]+?)\s*:\s*(.*)$", ln)
+            if m is None:  # the next section
+                break
+            names = [n.strip() for n in m.group(1).split(",")]
+            for n in names:
+                out[n] = ""
+        elif ln.strip():
+            for n in names:
+                out[n] = (out[n] + " " + ln.strip()).strip()
+    return out
+
+
+def list_settings(filter_name: str) -> str:
+    """Every setting of a filter: name, default, the form a value must have
+    (:func:`windcli.validate.schema`) and its meaning with units (the Config docstring)."""
+    import textwrap
+
+    from windcli import validate
+
+    if filter_name not in FILTERS:
+        raise WindcliError(f"unknown filter {filter_name!r}; choose one of {', '.join(FILTERS)}")
+    mod = importlib.import_module(FILTERS[filter_name])
+    docs: dict[str, str] = {}
+    for cls in reversed(mod.Config.__mro__):  # a base Config describes the shared fields
+        docs.update({k: v for k, v in _attribute_docs(cls.__doc__).items() if v})
+    out = [
+        f"[{filter_name}] settings (a TOML table in --config; {mod.DESCRIPTION})",
+        "",
+    ]
+    for st in validate.schema(mod.Config):
+        default = "None" if st.default is None else repr(st.default)
+        out.append(f"{st.name} = {default}")
+        out.append(f"    expected: {st.expected}")
+        text = docs.get(st.name, "")
+        if text:
+            pad = "    "
+            out += textwrap.wrap(
+                text, 92, initial_indent=pad, subsequent_indent=pad, break_on_hyphens=False
+            )
+    return "\n".join(out)
+
+
 def summarise(est: Stream) -> str:
     """The one-screen summary of one filter's estimates."""
     t = est["t"]

@@ -374,7 +374,9 @@ class Config(FixedWingConfig):
     alpha_offset, beta_offset : bool
         Estimate a constant offset of the alpha / beta vane (vane = angle + offset).
     vane_offset_std : float
-        Prior std of the offsets, rad. sigma_vane_offset : random-walk density, rad/sqrt(s).
+        Prior std of the offsets, rad.
+    sigma_vane_offset : float
+        Their random-walk density, rad/sqrt(s).
     turbulence_sigma, turbulence_tau : float
         The wind is a slowly varying mean (the random walk of ``sigma_wind``) plus a
         first-order Gauss-Markov turbulence of this stationary std (m/s per axis; 0: none)
