@@ -199,3 +199,27 @@ def test_list_settings_describes_every_setting(name):
         body = [ln for ln in blocks[i + 1 : j] if ln.strip()]
         assert body[0].startswith("    expected: ")
         assert len(body) >= 2, f"{blocks[i]}: no description"  # every field is documented
+
+
+def test_stage_lines_on_a_terminal_or_asked_for_and_silent_in_scripts(tmp_path):
+    """Issue 18: estimate, simulate, compare and calibrate printed nothing for 4-32 s."""
+    from click.testing import CliRunner
+
+    from windcli.cli import main
+
+    args = ["estimate", str(SAMPLES / "quad_hover.bin"), "--calibration", str(SK8), "--filter",
+            "tekf", "--start", "20", "--end", "40"]  # fmt: skip
+    r = CliRunner(env={"WINDCLI_PROGRESS": "1"}).invoke(main, args + ["-o", str(tmp_path / "a")])
+    assert r.exit_code == 0, r.output
+    stages = [ln for ln in r.stderr.splitlines() if ln.startswith("windcli: estimate: ")]
+    assert [s.split(" ... ")[0] for s in stages] == [
+        "windcli: estimate: reading quad_hover.bin",
+        "windcli: estimate: running tekf (1 of 1)",
+        f"windcli: estimate: writing {tmp_path / 'a'}",
+    ]
+    r = CliRunner().invoke(main, args + ["-o", str(tmp_path / "b")])  # not a terminal
+    assert r.exit_code == 0 and "windcli: estimate: " not in r.stderr
+    r = CliRunner(env={"WINDCLI_PROGRESS": "1"}).invoke(
+        main, ["compare", str(tmp_path / "a"), "--truth", str(SAMPLES / "quad_hover_truth.parquet")]
+    )
+    assert "windcli: compare: comparing tekf (1 of 1)" in r.stderr

@@ -407,6 +407,7 @@ def calibrate(
     allow_narrow: bool = False,
     mount_deg=(0.0, 0.0, 0.0),
     lever_arm=(0.0, 0.0, 0.0),
+    progress=None,
 ) -> Calibration:
     """Fit the thrust and drag models on a calibration hover with anemometer truth.
 
@@ -458,17 +459,21 @@ def calibrate(
         An on-vehicle anemometer's mounting (roll, pitch, yaw in deg relative to the body)
         and position (m, body FRD from the centre of mass), for
         :func:`windcli.compare.onvehicle.vehicle_anemometer_truth`.
+    progress
+        Called with a line per stage (reading, aligning, fitting), e.g. the CLI's stage lines.
 
     Returns
     -------
     Calibration
     """
+    say = progress or (lambda what: None)
     if thrust not in ("polynomial", "projection"):
         raise ValueError(f"thrust must be 'polynomial' or 'projection', got {thrust!r}")
     if drag not in DRAG_FORMS:
         raise ValueError(f"drag must be one of {', '.join(DRAG_FORMS)}, got {drag!r}")
     if thrust_target not in ("accel", "projection"):
         raise ValueError(f"thrust_target must be 'accel' or 'projection', got {thrust_target!r}")
+    say("reading the hover log and the truth")
     fl, tf = _inputs(hover_log, truth_log, mount_deg, lever_arm)
     hpath = fl.meta.source_path or str(hover_log)
     need = ["imu", "attitude", "gps"] + (["motors", "battery"] if thrust == "polynomial" else [])
@@ -570,6 +575,7 @@ def calibrate(
             "clock_offset)"
         )
 
+    say(f"fitting the drag and thrust on {int(use.sum())} hover samples")
     # ---- drag x, y from the accelerometer (eq. 5): f_d,xy = m a_xy
     f_d = mass * acc
     fits: dict[str, FitResult] = {}
@@ -818,6 +824,7 @@ def calibrate_tilt(
     plot_dir=None,
     mount_deg=(0.0, 0.0, 0.0),
     lever_arm=(0.0, 0.0, 0.0),
+    progress=None,
 ) -> Calibration:
     """The static tilt map alone (paper 001's baseline) from attitude and a wind truth.
 
@@ -833,6 +840,7 @@ def calibrate_tilt(
     on-vehicle anemometer. The result has no thrust, drag or mass (:attr:`Calibration.tilt_only`):
     ``estimate`` runs only the ``static`` filter with it.
     """
+    (progress or (lambda what: None))("reading the record and the truth")
     fl, tf = _inputs(flight_log, truth_log, mount_deg, lever_arm)
     path = fl.meta.source_path or str(flight_log)
     att = fl["attitude"] if "attitude" in fl else None

@@ -97,6 +97,26 @@ class Progress:
             self.bar = None
 
 
+class Stages:
+    """Stage lines on stderr for the commands that take seconds (``windcli: estimate:
+    running iekf (2 of 3) ...``, with the time since the command started): on a terminal,
+    or with WINDCLI_PROGRESS=1; silent off a terminal (scripts, pipes) or with
+    WINDCLI_PROGRESS=0. Given to the library functions as their ``progress`` callback."""
+
+    def __init__(self, command: str):
+        import os
+        import time
+
+        flag = os.environ.get("WINDCLI_PROGRESS")
+        self.on = flag == "1" or (flag != "0" and sys.stderr.isatty())
+        self.command, self.t0, self.clock = command, time.monotonic(), time.monotonic
+
+    def __call__(self, what: str) -> None:
+        if self.on:
+            dt = self.clock() - self.t0
+            click.echo(f"windcli: {self.command}: {what} ... [{dt:.0f} s]", err=True)
+
+
 # reader options shared by ingest and info
 def reader_options(f):
     from windcli.io import READERS
@@ -428,7 +448,7 @@ def calibrate(
 
     check_writable(target)  # before the fit, not after it
     common = dict(name=stem, clock_offset=clock_offset, start=start, end=end,
-                  mount_deg=mount, lever_arm=lever_arm)  # fmt: skip
+                  mount_deg=mount, lever_arm=lever_arm, progress=Stages("calibrate"))  # fmt: skip
     if tilt_only:
         cal = calibrate_tilt(hover_log, truth_log, **common)
     else:
@@ -532,7 +552,7 @@ def estimate(log, calibration_path, filters, start, end, out_dir, config_path, f
         configs = read_configs(config_path)
     results = do_estimate(
         log, calibration_path, filters=names, start=start, end=end, out=out, force=force,
-        configs=configs,
+        configs=configs, progress=Stages("estimate"),
     )  # fmt: skip
     click.echo(format_summary(results))
     for line in warnings_of(results):
@@ -719,6 +739,7 @@ def compare(
         healthy_only=healthy_only,
         mount_deg=mount,
         lever_arm=lever_arm,
+        progress=Stages("compare"),
     )
     scripted = as_json or as_csv
     if as_json:
@@ -850,6 +871,8 @@ def simulate(
         if mean is not None:
             raise click.BadParameter("give --wind-mean or --wind-from, not both")
         mean = scenarios._from(*wind_from)
+    say = Stages("simulate")
+    say(f"simulating {scenario} (seed {seed})")
     result = scenarios.run(
         scenario,
         seed=seed,
@@ -861,10 +884,12 @@ def simulate(
     )
     for p in old:  # an earlier seed's plot or tower file must not stay beside the new one
         p.unlink()
+    say(f"writing {out_dir}")
     files = scenarios.write(result, out_dir, name, anemometer=anemometer)
     if plot:
         from windcli.sim.plot import plot_truth
 
+        say("plotting the truth")
         files.append(plot_truth(result, Path(out_dir) / f"{stem}_truth.png"))
     click.echo(scenarios.describe(result, files))
 

@@ -359,6 +359,7 @@ def estimate(
     configs: dict | None = None,
     force: bool = False,
     health: runner.HealthSettings | None = None,
+    progress=None,
 ) -> dict[str, Stream]:
     """Run ``filters`` on a log; dict filter name -> estimates :class:`Stream`.
 
@@ -384,7 +385,11 @@ def estimate(
     health
         Window and thresholds of the health flags
         (:class:`windcli.filters.health.Settings`; its defaults when None).
+    progress
+        Called with a line per stage (``"running iekf (1 of 3)"``), e.g. the CLI's stage
+        lines on stderr.
     """
+    say = progress or (lambda what: None)
     if out is not None:  # before any work
         from windcli.atomic import check_writable
 
@@ -396,6 +401,7 @@ def estimate(
     else:
         from windcli.ingest import load
 
+        say(f"reading {Path(log_or_flight).name}")
         flight = load(log_or_flight)
     cal = _calibration(calibration_path)
 
@@ -473,7 +479,8 @@ def estimate(
             segment = "whole log (no GPS height to find the airborne part)"
     results = Results(skipped=not_run)
     common = [w for w in (_at_rest(flight),) if w]
-    for name in filters:
+    for k, name in enumerate(filters):
+        say(f"running {name} ({k + 1} of {len(filters)})")
         try:
             est = runner.run(name, flight, cal, configs.get(name), start, end, health)
         except (runner.FilterError, runner.FilterDiverged) as e:
@@ -507,6 +514,7 @@ def estimate(
             "no filter of the default set could run on this flight: " + "; ".join(results.skipped)
         )
     if out is not None:
+        say(f"writing {out}")
         f = Flight(meta=flight.meta)
         for est in results.values():
             f.add(est)

@@ -804,6 +804,7 @@ def compare(
     healthy_only: bool = False,
     mount_deg=(0.0, 0.0, 0.0),
     lever_arm=(0.0, 0.0, 0.0),
+    progress=None,
 ) -> Comparison:
     """Compare wind estimates with a ground truth; one :class:`Row` per estimator.
 
@@ -846,6 +847,8 @@ def compare(
         A truth that is a flight with an on-vehicle anemometer: the sensor's mounting (roll,
         pitch, yaw, deg, relative to the body) and position (m, body FRD from the centre of
         mass), see :func:`windcli.compare.onvehicle.vehicle_anemometer_truth`.
+    progress
+        Called with a line per stage (reading the truth, each estimator), e.g. the CLI's.
 
     Height difference: with positions on both sides (the simulator's truth file), the mean
     aircraft height minus sensor height on the common frame; with a tower level's height
@@ -875,6 +878,8 @@ def compare(
             raise WindcliError(f"--lag must be 'auto' or seconds, not {lag!r}") from None
     if isinstance(lag, float) and not math.isfinite(lag):
         raise WindcliError(f"--lag must be finite, not {lag}")
+    say = progress or (lambda what: None)
+    say("reading the estimates and the truth")
     ests = read_estimates(list(estimates))
     tr = read_truth(truth, truth_format, height, mount_deg, lever_arm)
     tname = str(truth)
@@ -889,25 +894,27 @@ def compare(
         if np.isfinite(s["wind_n"]).sum() < 2 or np.isfinite(s["wind_e"]).sum() < 2:
             raise LogError(tname, f"{s.name} has no finite wind values (all NaN)")
     warnings = [w for w in tr.meta.warnings if not w.startswith(_TOWER_LEVEL_WARNING)]
-    rows = [
-        compare_one(
-            e,
-            tr,
-            tname,
-            height=height,
-            offset=offset,
-            lag=lag,
-            start=start,
-            end=end,
-            airborne=airborne,
-            skip_transient=skip_transient,
-            window=window,
-            min_speed=min_speed,
-            max_lag=max_lag,
-            healthy_only=healthy_only,
+    rows = []
+    for k, e in enumerate(ests):
+        say(f"comparing {e.label} ({k + 1} of {len(ests)})")
+        rows.append(
+            compare_one(
+                e,
+                tr,
+                tname,
+                height=height,
+                offset=offset,
+                lag=lag,
+                start=start,
+                end=end,
+                airborne=airborne,
+                skip_transient=skip_transient,
+                window=window,
+                min_speed=min_speed,
+                max_lag=max_lag,
+                healthy_only=healthy_only,
+            )
         )
-        for e in ests
-    ]
     options = {
         "truth_format": truth_format,
         "height": height,
