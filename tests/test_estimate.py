@@ -223,3 +223,15 @@ def test_stage_lines_on_a_terminal_or_asked_for_and_silent_in_scripts(tmp_path):
         main, ["compare", str(tmp_path / "a"), "--truth", str(SAMPLES / "quad_hover_truth.parquet")]
     )
     assert "windcli: compare: comparing tekf (1 of 1)" in r.stderr
+
+
+def test_non_finite_imu_rows_are_counted_in_the_summary():
+    """Issue 17 item 13: NaN gyro rows were dropped without being counted."""
+    f = load(SAMPLES / "quad_hover.bin")
+    imu = f["imu"]
+    i = np.flatnonzero((imu.t > 30) & (imu.t < 40))
+    imu.columns["gyro_x"][i[:10]] = np.nan
+    imu.columns["gyro_y"][i[20:23]] = np.inf
+    r = estimate(f, SK8, filters=["iekf"], start=20.0, end=60.0)
+    assert r["iekf"].attrs["inputs_dropped_nonfinite"] == 13
+    assert "inputs (IMU rows): 13 with a non-finite value dropped" in r["iekf"].attrs["summary"]

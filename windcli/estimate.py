@@ -180,6 +180,9 @@ def summarise(est: Stream) -> str:
         lines.append("  measurements: none (no filter loop)")
     elif not any(m["used"] for m in meas.values()):
         lines.append("  no measurement was used: the wind is the filter's prior, not an estimate")
+    n_in = est.attrs.get("inputs_dropped_nonfinite", 0)
+    if n_in:
+        lines.append(f"  inputs (IMU rows): {n_in} with a non-finite value dropped")
     for k, m in meas.items():
         if m["used"] or m["rejected"] or m["dropped_nonfinite"]:
             lines.append(

@@ -408,6 +408,8 @@ def run(
     for k, v in prep.info.get("derived", {}).items():
         cols[k] = np.asarray(v)[rows]
     attrs["measurements"] = counts
+    # the input rows (IMU, gyro) a non-finite value took out, beside the measurements'
+    attrs["inputs_dropped_nonfinite"] = int(prep.info.get("dropped", {}).get("input", 0))
     attrs.update(_jsonable(prep.info.get("attrs", {})))  # what prepare decided (e.g. a model)
     h = _health.assess_kernel(mod, prep, out, cols["t"], health)
     cols["health"] = h.column
