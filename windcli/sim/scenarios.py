@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
-import json
 import os
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
@@ -438,6 +437,27 @@ def _onboard_anemometer(result: SimResult, mast: dict) -> dict:
     return out
 
 
+def _plain(v) -> str:
+    """A metadata value as a person reads it: numbers to 6 significant digits (no
+    ``np.float64(...)`` reprs, no ``1.65e-15`` float noise for a zero), lists and dicts alike."""
+    if isinstance(v, bool) or v is None or isinstance(v, str):
+        return str(v)
+    if isinstance(v, int | np.integer):
+        return str(int(v))
+    if isinstance(v, float | np.floating):
+        x = float(v)
+        if abs(x) >= 1e5:  # an epoch, a count: every digit down to the millisecond
+            return f"{x:.3f}".rstrip("0").rstrip(".")
+        return "0" if abs(x) < 1e-12 else f"{x:.6g}"
+    if isinstance(v, np.ndarray):
+        v = v.tolist()
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_plain(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{k}: {_plain(x)}" for k, x in v.items()) + "}"
+    return str(v)
+
+
 def describe(result: SimResult, files: list[Path] | None = None) -> str:
     """A short human description of what was simulated."""
     sc = scenario(result.scenario)
@@ -445,7 +465,7 @@ def describe(result: SimResult, files: list[Path] | None = None) -> str:
     lines = [
         f"scenario: {result.scenario} - {sc.description}",
         f"seed: {result.meta.get('seed')}, duration {t[-1] - t[0]:.1f} s, {len(t)} truth samples",
-        f"wind: {json.dumps(result.meta.get('wind'))}",
+        f"wind: {_plain(result.meta.get('wind'))}",
     ]
     if "wind_n" in result.truth:
         w = np.stack([result.truth[f"wind_{a}"] for a in "ned"])
@@ -455,7 +475,7 @@ def describe(result: SimResult, files: list[Path] | None = None) -> str:
         )
     for k, v in sorted(result.meta.items()):
         if k not in ("wind", "seed"):
-            lines.append(f"{k}: {v}")
+            lines.append(f"{k}: {_plain(v)}")
     lines.append("streams: " + ", ".join(f"{k} ({len(v['t'])})" for k, v in result.streams.items()))
     if files:
         lines.append("files: " + ", ".join(p.name for p in files))
