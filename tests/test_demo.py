@@ -7,6 +7,7 @@ from click.testing import CliRunner
 
 from conftest import ROOT
 from windcli.cli import main
+from windcli.errors import WindcliError
 
 
 @pytest.fixture(scope="module")
@@ -68,3 +69,29 @@ def test_demo_refuses_to_overwrite_and_bad_samples(demo_run, tmp_path):
     r = CliRunner().invoke(main, ["demo", "--samples", str(tmp_path), "-o", str(tmp_path / "o")])
     assert r.exit_code == 2 and "not the sample_logs folder" in r.output
     assert "Traceback" not in r.output
+
+
+def test_demo_outside_a_checkout_makes_the_samples_once_in_the_user_cache(tmp_path, monkeypatch):
+    """Issue 18: an installed windcli has no sample_logs/ beside it; the demo said 'not the
+    sample_logs folder' without a word on how to make them."""
+    import shutil
+
+    import windcli.sim.samples
+    from windcli.demo import NEEDED, sample_folder
+
+    made = []
+
+    def fake_make(out):  # the real one simulates for seconds: copy the committed samples
+        made.append(out)
+        shutil.copytree(ROOT / "sample_logs", out)
+
+    monkeypatch.setattr(windcli.sim.samples, "make_samples", fake_make)
+    monkeypatch.setenv("WINDCLI_CACHE", str(tmp_path / "cache"))
+    monkeypatch.chdir(tmp_path)  # no sample_logs/ here
+    lines = []
+    S = sample_folder(None, lines.append)
+    assert S.parent == tmp_path / "cache" and all((S / n).exists() for n in NEEDED)
+    assert len(made) == 1 and lines[0].startswith(f"making the sample logs in {S}")
+    assert sample_folder(None, lines.append) == S and len(made) == 1  # once
+    with pytest.raises(WindcliError, match="python -m windcli.sim.samples"):
+        sample_folder(tmp_path / "nothing", lines.append)

@@ -902,9 +902,8 @@ if __name__ == "__main__":  # pragma: no cover
 @click.option(
     "--samples",
     type=click.Path(file_okay=False, path_type=Path),
-    default=Path("sample_logs"),
-    show_default=True,
-    help="Folder holding the bundled sample logs.",
+    help="Folder holding the sample logs. Default: ./sample_logs in a checkout, else a copy "
+    "in the user cache (~/.cache/windcli, or $WINDCLI_CACHE), simulated the first time.",
 )
 @click.option(
     "-o",

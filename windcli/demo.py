@@ -26,6 +26,8 @@ QUAD_HOVER_TRUTH = "quad_hover_trisonica.txt"
 SURVEY = "fixedwing_survey.data"
 SURVEY_TRUTH = "fixedwing_survey_truth.parquet"
 SURVEY_TOWER = "fixedwing_survey_tower.csv"
+#: what a samples folder must hold (the fixed-wing part runs where its files are)
+NEEDED = (QUAD_CALIBRATION, QUAD_CALIBRATION_TRUTH, QUAD_HOVER, QUAD_HOVER_TRUTH)
 TRISONICA_CLOCK_AHEAD = 0.8  # s, the sample captures' logger clock (sample_logs/README.md)
 MASS = 7.91  # kg, the simulated SK8
 
@@ -114,8 +116,46 @@ def _survey_report(S: Path, O: Path, est: dict) -> list[str]:
     return lines
 
 
+def sample_folder(samples: str | os.PathLike | None, say) -> Path:
+    """The sample logs to run on: ``samples`` when given; else ``./sample_logs`` (a checkout);
+    else the user cache's copy (:func:`windcli.cache.cache_dir`), made by
+    :func:`windcli.sim.samples.make_samples` the first time (an installed windcli has no
+    sample_logs folder beside it)."""
+    if samples is not None:
+        S = Path(samples)
+        missing = [n for n in NEEDED if not (S / n).exists()]
+        if missing:
+            raise WindcliError(
+                f"{S}: not the sample_logs folder (missing {', '.join(missing)}); omit --samples "
+                "to use (and make, once) the samples in the user cache, or make them there with "
+                f"python -m windcli.sim.samples {S}"
+            )
+        return S
+    if all((Path("sample_logs") / n).exists() for n in NEEDED):
+        return Path("sample_logs")
+    from windcli import __version__
+    from windcli.cache import cache_dir
+
+    S = cache_dir(f"sample_logs-{__version__}")
+    if not all((S / n).exists() for n in NEEDED):
+        from windcli.atomic import check_writable
+        from windcli.sim.samples import make_samples
+
+        check_writable(S)
+        say(f"making the sample logs in {S} (once; no sample_logs/ here)")
+        tmp = S.with_name(S.name + f".{os.getpid()}.tmp")
+        make_samples(tmp)
+        try:
+            os.replace(tmp, S)
+        except OSError:  # another run made them meanwhile: theirs are as good
+            import shutil
+
+            shutil.rmtree(tmp, ignore_errors=True)
+    return S
+
+
 def demo(
-    samples: str | os.PathLike = "sample_logs",
+    samples: str | os.PathLike | None = None,
     out: str | os.PathLike = "demo",
     force: bool = False,
     progress: Callable[[str], None] | None = None,
@@ -125,7 +165,8 @@ def demo(
     Parameters
     ----------
     samples
-        Folder holding the bundled sample logs.
+        Folder holding the sample logs; None: ``./sample_logs``, else the user cache's copy
+        (made the first time, :func:`sample_folder`).
     out
         Output folder: ``sk8_sim.toml``, ``quad_hover/`` and ``fixedwing_survey/`` (estimates),
         ``plots/...`` and ``report.txt``. Existing outputs are replaced only with ``force``.
@@ -140,18 +181,10 @@ def demo(
     from windcli.estimate import estimate, format_summary, warnings_of
 
     say = progress or (lambda s: None)
-    S, O = Path(samples), Path(out)
-    missing = [
-        n
-        for n in (QUAD_CALIBRATION, QUAD_CALIBRATION_TRUTH, QUAD_HOVER, QUAD_HOVER_TRUTH)
-        if not (S / n).exists()
-    ]
-    if missing:
-        raise WindcliError(
-            f"{S}: not the sample_logs folder (missing {', '.join(missing)}); give --samples"
-        )
+    O = Path(out)
     if O.exists() and any(O.iterdir()) and not force:
         raise WindcliError(f"{O} exists and is not empty; use --force to replace its outputs")
+    S = sample_folder(samples, say)
     O.mkdir(parents=True, exist_ok=True)
     t_all = time.perf_counter()
     report: list[str] = []
