@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -149,7 +150,7 @@ def read(path, *, progress=None) -> Flight:
     """
     path = Path(path)
     try:
-        from pyulog import ULog
+        from pyulog import ULog, ULogException
     except ImportError:  # pragma: no cover - pyulog is a dependency
         raise LogError(path, "reading ULog files needs the pyulog package") from None
     captured = io.StringIO()
@@ -172,15 +173,15 @@ def read(path, *, progress=None) -> Flight:
         raise LogError(path, "too large, or so damaged that it claims impossible sizes") from None
     except _Looping:
         raise LogError(path, "is too damaged to read (pyulog kept re-reading it)") from None
-    except Exception as e:  # pyulog's ULogException, struct errors, ... on damaged files
+    except (ULogException, struct.error, UnicodeDecodeError, ValueError, OverflowError) as e:
+        # what pyulog raises on damaged bytes: its ULogException (bad header, unknown
+        # incompatible flags) and what its own parsing loops count as corruption (a short
+        # field, a bad size or number, an undecodable name) where it escapes those loops
         raise LogError(path, f"is not a readable ULog file ({type(e).__name__}: {e})") from None
-    try:
-        with np.errstate(all="ignore"):  # damaged bytes decode as NaN, inf, signalling NaN
-            flight = _build(path, ulog, reader.truncated, captured.getvalue())
-    except LogError:
-        raise
-    except Exception as e:  # damaged content pyulog let through, in an unforeseen shape
-        raise LogError(path, f"could not be converted ({type(e).__name__}: {e})") from None
+    # no catch-all here or above: anything else (a TypeError in _build, an AttributeError
+    # in _Reader, ...) is a bug, which the dispatcher reports as a ReaderBug
+    with np.errstate(all="ignore"):  # damaged bytes decode as NaN, inf, signalling NaN
+        flight = _build(path, ulog, reader.truncated, captured.getvalue())
     if progress is not None:
         progress(1.0)
     return flight
@@ -258,7 +259,7 @@ def _info(meta: FlightMeta, ulog) -> None:
             meta.info[dst] = v
     try:
         release = ulog.get_version_info_str()
-    except Exception:
+    except TypeError:  # a damaged ver_sw_release of another type than uint32
         release = None
     if release:
         meta.info["firmware_version"] = release
