@@ -646,3 +646,21 @@ def test_a_log_that_starts_in_the_air_does_not_pick_a_tower_level_by_its_height(
     from windcli.estimate import height_origin
 
     assert height_origin(hover) == "ground"
+
+
+def test_plots_leave_out_the_scatter_of_a_constant_truth_and_carry_the_std(tmp_path):
+    """Issue 18: the scatter is a smear for a constant truth; the time series had no band."""
+    from windcli.compare.plot import plot_comparison
+
+    t = np.arange(0.0, 120.0, 0.1)
+    rng = np.random.default_rng(4)
+    wind = np.tile([3.0, 2.0, 0.0], (len(t), 1))
+    sd = {f"wind_{c}_std": 0.2 + 0 * t for c in "ned"}
+    est = _estimates_flight(t, wind + rng.normal(0, 0.2, wind.shape), extra=sd)
+    c = compare(est, _truth_flight(t, wind))
+    assert np.allclose(c.rows[0].aligned["std_n"], 0.2)
+    names = [p.name for p in plot_comparison(c, tmp_path / "p")]
+    assert names == ["compare_timeseries.png", "compare_error_hist.png"]
+    gust = wind + np.column_stack([_turbulence(rng, t), _turbulence(rng, t), 0 * t])
+    c = compare(_estimates_flight(t, gust, extra=sd), _truth_flight(t, gust))
+    assert len(plot_comparison(c, tmp_path / "q")) == 3  # a varying truth: the scatter too

@@ -675,6 +675,11 @@ def compare_one(
         "truth_e": w_at[:, 1],
         "truth_d": np.asarray(ts["wind_d"], float)[idx] if "wind_d" in ts else nan,
     }
+    for c in "ned":  # the filter's own std at the same times, for the plots' bands
+        col = f"wind_{c}_std"
+        aligned[f"std_{c}"] = (
+            interpolate(s.t, np.asarray(s[col], float), t_est) if col in s else nan
+        )
     return Row(
         label=est.label,
         source=est.source,

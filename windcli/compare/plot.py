@@ -1,9 +1,12 @@
 """PNG figures of a :class:`~windcli.compare.core.Comparison` (matplotlib, Agg backend).
 
-Three files into a folder: ``compare_timeseries.png`` (north, east, down wind of the truth
-and of every estimator against time), ``compare_error_hist.png`` (histogram of the
-horizontal speed error per estimator) and ``compare_scatter.png`` (estimated against true
-horizontal speed, with the 1:1 line).
+Into a folder: ``compare_timeseries.png``, one row per estimator and one column per wind
+component (north, east, down), the truth in black and the estimate with its own 2-sigma band
+(the ``wind_*_std`` it wrote), the axes of a column shared and set by the truth and the
+better estimates, so a diverging filter cannot flatten the others; ``compare_error_hist.png``,
+the horizontal speed error per estimator; ``compare_scatter.png``, estimated against true
+horizontal speed with the 1:1 line, only where the truth varies (a constant truth makes it a
+vertical smear: it is left out, and the time series says all there is).
 """
 
 from __future__ import annotations
@@ -19,6 +22,26 @@ from windcli.compare.core import Comparison
 from windcli.errors import WindcliError
 
 PLOT_NAMES = ("compare_timeseries.png", "compare_error_hist.png", "compare_scatter.png")
+#: below this std of the true horizontal speed (m/s) the scatter is not drawn
+SCATTER_MIN_STD = 0.3
+
+
+def _limits(comp: Comparison, c: str) -> tuple[float, float] | None:
+    """The y range of a component's column: the truth's, widened to hold the estimates whose
+    RMSE is within 3 times the best one's (a diverged filter is cut, its own row says so)."""
+    vals = [np.asarray(r.aligned[f"truth_{c}"], float) for r in comp.rows[:1]]
+    rm = [r.metrics.get(f"{c}_rmse", np.nan) for r in comp.rows]
+    best = np.nanmin(rm) if np.isfinite(rm).any() else np.nan
+    for r, e in zip(comp.rows, rm, strict=True):
+        if np.isfinite(e) and e <= 3 * best + 0.1:
+            vals.append(np.asarray(r.aligned[f"est_{c}"], float))
+    v = np.concatenate(vals)
+    v = v[np.isfinite(v)]
+    if not v.size:
+        return None
+    lo, hi = np.percentile(v, [0.5, 99.5])
+    pad = max(0.15 * (hi - lo), 0.5)
+    return float(lo - pad), float(hi + pad)
 
 
 def _save(fig, path: Path) -> Path:
@@ -50,22 +73,43 @@ def plot_comparison(comp: Comparison, folder: str | os.PathLike, force: bool = F
     Path(folder).mkdir(parents=True, exist_ok=True)
     out = []
 
-    # ---- time series per component
-    fig, axs = plt.subplots(3, 1, figsize=(11, 8), sharex=True, constrained_layout=True)
-    r0 = comp.rows[0]
-    for j, (c, name) in enumerate(zip("ned", ("north", "east", "down"), strict=True)):
-        ax = axs[j]
-        ax.plot(r0.aligned["t_truth"], r0.aligned[f"truth_{c}"], "k-", lw=1.0, label="truth")
-        for r in comp.rows:
-            v = r.aligned[f"est_{c}"]
-            if c == "d" and not r.vertical:
-                continue
-            ax.plot(r.aligned["t"], v, lw=0.9, label=r.label)
-        ax.set_ylabel(f"wind {name} (m/s)")
-        ax.grid(alpha=0.3)
-    axs[0].legend(loc="best", fontsize=8, ncol=min(4, len(comp.rows) + 1))
-    axs[-1].set_xlabel("t (s, estimates' clock)")
-    fig.suptitle(f"wind blowing to, estimates vs truth ({Path(comp.truth_path).name})")
+    # ---- time series: a row per estimator, a column per component, 2-sigma bands
+    comps = [("n", "north"), ("e", "east")] + (
+        [("d", "down")] if any(r.vertical for r in comp.rows) else []
+    )
+    nr = len(comp.rows)
+    fig, axs = plt.subplots(
+        nr, len(comps), figsize=(4.6 * len(comps), 1.9 + 1.7 * nr), sharex=True,
+        squeeze=False, constrained_layout=True,
+    )  # fmt: skip
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for j, (c, name) in enumerate(comps):
+        lims = _limits(comp, c)
+        for i, r in enumerate(comp.rows):
+            ax = axs[i, j]
+            a = r.aligned
+            ax.plot(a["t_truth"], a[f"truth_{c}"], "k-", lw=0.8, label="truth")
+            if c != "d" or r.vertical:
+                col = colors[i % len(colors)]
+                sd = np.asarray(a.get(f"std_{c}", np.nan), float) * np.ones(len(a["t"]))
+                if np.isfinite(sd).any():
+                    ax.fill_between(a["t"], a[f"est_{c}"] - 2 * sd, a[f"est_{c}"] + 2 * sd,
+                                    color=col, alpha=0.25, lw=0, label="+-2 std")  # fmt: skip
+                rm = r.metrics.get(f"{c}_rmse", np.nan)
+                ax.plot(a["t"], a[f"est_{c}"], color=col, lw=0.9, label=f"RMSE {rm:.2f}")
+                ax.legend(loc="upper right", fontsize=7, ncol=3, framealpha=0.7)
+            else:
+                ax.text(0.5, 0.9, "not estimated", transform=ax.transAxes, ha="center",
+                        fontsize=8, color="0.4")  # fmt: skip
+            if lims is not None:
+                ax.set_ylim(*lims)
+            ax.grid(alpha=0.3)
+            if j == 0:
+                ax.set_ylabel(f"{r.label}\n(m/s)")
+            if i == 0:
+                ax.set_title(f"wind {name}")
+        axs[-1, j].set_xlabel("t (s, estimates' clock)")
+    fig.suptitle(f"wind blowing to: estimates vs truth ({Path(comp.truth_path).name})")
     out.append(_save(fig, paths[0]))
     plt.close(fig)
 
@@ -84,7 +128,10 @@ def plot_comparison(comp: Comparison, folder: str | os.PathLike, force: bool = F
     out.append(_save(fig, paths[1]))
     plt.close(fig)
 
-    # ---- scatter of the speeds
+    # ---- scatter of the speeds, where the truth varies
+    a0 = comp.rows[0].aligned
+    if not np.nanstd(np.hypot(a0["truth_n"], a0["truth_e"])) >= SCATTER_MIN_STD:
+        return out
     fig, ax = plt.subplots(figsize=(6, 6), constrained_layout=True)
     lo, hi = np.inf, -np.inf
     for r in comp.rows:
