@@ -1092,7 +1092,7 @@ def plot_calibration(cal: Calibration, folder) -> list[Path]:
         out.append(p)
     if cal.drag is None:
         return out
-    fig, axs = plt.subplots(1, 3, figsize=(13, 4))
+    fig, axs = plt.subplots(1, 3, figsize=(13, 4), constrained_layout=True)
     fit = cal.drag.force(s["v_r"])
     for i, ax in enumerate(axs):
         ax.plot(s["v_r"][:, i], s["f_d"][:, i], ".", ms=2, label="measured")
