@@ -70,6 +70,10 @@ _COLUMNS = (
 )
 
 
+#: the table's first block ends before this column (dir MAE, correlations, truth speed follow)
+SPLIT = 13
+
+
 def _grid(header: list[str], units: list[str], cells: list[list[str]]) -> list[str]:
     widths = [max(len(x) for x in col) for col in zip(header, units, *cells, strict=True)]
 
@@ -107,14 +111,16 @@ def format_table(comp: Comparison, warnings: bool = True) -> str:
     if r0 is not None:
         lv = r0.truth_stream + (f" at {r0.truth_height:g} m" if r0.truth_height else "")
         lines.append(f"  stream {lv}; truth times {r0.shift:+.3f} s onto the estimates' clock")
-    lines.append(
-        "errors are estimate - truth (wind blowing to, NED); speed = horizontal; "
-        "lag > 0: estimates later than the truth (* applied)"
-    )
+    lines.append("errors are estimate - truth (wind blowing to, NED); speed = horizontal;")
+    lines.append("lag > 0: estimates later than the truth (* applied)")
     lines.append("")
-    header = [c[0] for c in _COLUMNS]
-    units = [c[1] for c in _COLUMNS]
-    lines += _grid(header, units, [[c[2](r) for c in _COLUMNS] for r in comp.rows])
+    # two blocks of at most ~120 characters: the errors, then the agreement with the truth
+    for k, cols in enumerate((_COLUMNS[:SPLIT], _COLUMNS[:1] + _COLUMNS[SPLIT:])):
+        if k:
+            lines.append("")
+        header = [c[0] for c in cols]
+        units = [c[1] for c in cols]
+        lines += _grid(header, units, [[c[2](r) for c in cols] for r in comp.rows])
     if any(r.windowed for r in comp.rows):
         w = next(r.windowed for r in comp.rows if r.windowed)["window"]
         lines += ["", f"{w:g} s block means:"]
@@ -142,12 +148,33 @@ def format_table(comp: Comparison, warnings: bool = True) -> str:
             extra.append(f"distance to the truth sensor {r.distance:.1f} m")
         if r.height_difference is not None:
             extra.append(f"height above it {r.height_difference:+.1f} m")
-        lines.append(f"{r.label}: " + "; ".join(extra))
-        lines += [f"  {n}" for n in r.notes]
+        lines.append(f"{r.label}: {extra[0]}")  # the rest one per line: lines stay short
+        lines += [f"  {x}" for x in extra[1:]]
+        lines += [_wrap(n, "  ") for n in r.notes]
         if warnings:
-            lines += [f"  warning: {w}" for w in r.warnings]
-    lines += [f"warning: {w}" for w in comp.warnings]
+            lines += [_wrap(f"warning: {w}", "  ") for w in r.warnings]
+    lines += [_wrap(f"warning: {w}", "") for w in comp.warnings]
     return "\n".join(lines)
+
+
+#: the report's text lines are wrapped at this width (the tables stay one line per row)
+WIDTH = 100
+
+
+def _wrap(text: str, indent: str) -> str:
+    """A note or warning wrapped at :data:`WIDTH`, its continuation lines indented more."""
+    import textwrap
+
+    return "\n".join(
+        textwrap.wrap(
+            text,
+            WIDTH,
+            initial_indent=indent,
+            subsequent_indent=indent + "    ",
+            break_on_hyphens=False,
+            break_long_words=False,
+        )  # fmt: skip
+    )
 
 
 def to_json(comp: Comparison) -> str:
