@@ -20,6 +20,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import fft as sp_fft
 
 from windcli.flight import Flight, Stream
 
@@ -167,7 +168,14 @@ def estimate_lag(t_a, a, t_b, b, max_lag: float = 5.0, dt: float | None = None) 
     Both signals are interpolated onto one uniform grid over their common span (spacing
     ``dt``, default the coarser median spacing of the two, at most 0.1 s), detrended, and
     correlated over lags up to ``max_lag``; the peak is refined by a parabola through the
-    three highest points. NaN samples are left out of each product.
+    three highest points. NaN samples are left out of each product: at each lag, the grid
+    rows where a component of either signal is NaN are dropped, both signals' means are
+    taken over the rows left, and the correlation is normalised by their variances over
+    those rows (a lag with fewer than 10 such rows, or a zero variance, is skipped).
+
+    The sums this needs at every lag (counts, sums, sums of squares and of products over
+    the rows left) are cross-correlations of the masked signals and of the masks, computed
+    with FFTs: the cost is O(N log N) in the grid length N, not O(N x lags).
 
     Parameters
     ----------
@@ -217,20 +225,7 @@ def estimate_lag(t_a, a, t_b, b, max_lag: float = 5.0, dt: float | None = None) 
     gb = gb - np.nanmean(gb, axis=0)
     kmax = int(math.ceil(max_lag / dt))
     lags = np.arange(-kmax, kmax + 1)
-    corr = np.full(lags.size, np.nan)
-    n = grid.size
-    for i, k in enumerate(lags):
-        # b(t) ~ a(t - lag): compare b[j] with a[j - k]
-        if k >= 0:
-            x, y = ga[: n - k], gb[k:]
-        else:
-            x, y = ga[-k:], gb[: n + k]
-        ok = np.isfinite(x).all(axis=1) & np.isfinite(y).all(axis=1)
-        if ok.sum() < 10:
-            continue
-        xa, ya = x[ok] - x[ok].mean(axis=0), y[ok] - y[ok].mean(axis=0)
-        den = math.sqrt(float(np.sum(xa * xa)) * float(np.sum(ya * ya)))
-        corr[i] = float(np.sum(xa * ya)) / den if den > 0 else np.nan
+    corr = _masked_correlation(ga, gb, kmax)
     if not np.isfinite(corr).any():
         raise ValueError("the signals have no finite overlap to correlate")
     i = int(np.nanargmax(corr))
@@ -242,6 +237,68 @@ def estimate_lag(t_a, a, t_b, b, max_lag: float = 5.0, dt: float | None = None) 
             frac = 0.5 * (c0 - c2) / den
     ok = np.isfinite(ga).all(axis=1) & np.isfinite(gb).all(axis=1)
     return LagEstimate(float((lags[i] + frac) * dt), float(corr[i]), float(dt), int(ok.sum()))
+
+
+# A variance below this fraction of the mean square is round-off (a constant signal), not
+# signal: the FFT sums carry errors of about 1e-16 of the signal's energy.
+_ZERO_VARIANCE = 1e-10
+
+
+def _masked_correlation(x: np.ndarray, y: np.ndarray, kmax: int) -> np.ndarray:
+    """Joint normalised correlation of ``y`` against ``x`` at lags ``-kmax..kmax``.
+
+    At lag ``k`` the pairs are ``(x[j], y[j + k])`` over the rows ``j`` where every
+    component of both is finite; means and variances are those of the pairs. The sums over
+    the pairs are cross-correlations ``sum_j p[j] q[j + k]`` of the signals with their NaN
+    rows set to zero and of the 0/1 masks, by FFT zero-padded past ``n + kmax`` so that no
+    lag wraps around.
+
+    Parameters
+    ----------
+    x, y : ndarray (n, k)
+        The two signals on one grid, NaN where missing.
+    kmax : int
+        Largest lag, grid steps.
+
+    Returns
+    -------
+    ndarray (2 kmax + 1,)
+        The correlation at lags ``-kmax..kmax``; NaN where fewer than 10 pairs or a zero
+        variance.
+    """
+    n = x.shape[0]
+    mx = np.isfinite(x).all(axis=1)
+    my = np.isfinite(y).all(axis=1)
+    xz = np.where(mx[:, None], x, 0.0)
+    yz = np.where(my[:, None], y, 0.0)
+    size = sp_fft.next_fast_len(n + kmax, real=True)
+    idx = np.arange(-kmax, kmax + 1) % size
+
+    def spec(*cols):
+        return sp_fft.rfft(np.column_stack(cols), n=size, axis=0)
+
+    # columns: mask, sum of squares over the components, then each component
+    fx = spec(mx.astype(float), (xz * xz).sum(axis=1), *xz.T)
+    fy = spec(my.astype(float), (yz * yz).sum(axis=1), *yz.T)
+
+    def xcorr(p, q):
+        # sum_j p[j] q[j + k] at lags -kmax..kmax
+        return sp_fft.irfft(np.conj(p) * q, n=size, axis=0)[idx]
+
+    count = np.rint(xcorr(fx[:, 0], fy[:, 0]))
+    sxx = xcorr(fx[:, 1], fy[:, 0])  # sum of x^2 over the pairs
+    syy = xcorr(fx[:, 0], fy[:, 1])
+    sxy = xcorr(fx[:, 2:], fy[:, 2:]).sum(axis=1)  # joint: summed over the components
+    sx = xcorr(fx[:, 2:], fy[:, :1])  # (lags, k): per component
+    sy = xcorr(fx[:, :1], fy[:, 2:])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cov = sxy - (sx * sy).sum(axis=1) / count
+        vx = sxx - (sx * sx).sum(axis=1) / count
+        vy = syy - (sy * sy).sum(axis=1) / count
+        corr = cov / np.sqrt(vx * vy)
+    bad = (count < 10) | (vx <= _ZERO_VARIANCE * sxx) | (vy <= _ZERO_VARIANCE * syy)
+    corr[bad] = np.nan
+    return corr
 
 
 @dataclass
