@@ -894,6 +894,67 @@ def simulate(
     click.echo(scenarios.describe(result, files))
 
 
+@main.command()
+@click.argument("source", type=click.Path(path_type=Path))
+@click.option(
+    "-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
+    default=Path("batch"), show_default=True,
+    help="Folder receiving a folder per flight and batch.parquet / batch.csv.",
+)  # fmt: skip
+@click.option("--workers", type=click.IntRange(min=1), help="Processes (default: all cores).")
+@click.option(
+    "--scheduler", metavar="tcp://HOST:PORT", help="Run on this Dask cluster's scheduler."
+)
+@click.option(
+    "--dask", type=click.Choice(["local"]),
+    help="Start a Dask LocalCluster of --workers processes (pip install 'windcli[distributed]').",
+)  # fmt: skip
+@click.option(
+    "--memory-limit", default="auto", show_default=True,
+    help="Memory per Dask worker (e.g. 4GB); a flight that needs more fails alone.",
+)  # fmt: skip
+@click.option("--force", is_flag=True, help="Rerun the flights whose inputs are unchanged too.")
+@click.option(
+    "--max-rmse", type=click.FloatRange(min=0, min_open=True),
+    help="A flight whose horizontal speed RMSE exceeds this (m/s) counts as failed (exit 1).",
+)  # fmt: skip
+@click.option("--json", "as_json", is_flag=True, help="Print the records as JSON.")
+@guarded
+def batch(source, out_dir, workers, scheduler, dask, memory_limit, force, max_rmse, as_json):
+    """Ingest, estimate and compare many flights: a manifest TOML or a folder of logs.
+
+    Each flight goes to OUT/NAME/ (its estimates, compare.json, batch.json); one table of
+    per-flight, per-filter figures to OUT/batch.parquet and OUT/batch.csv; a summary per
+    filter is printed. A flight that fails is recorded with its reason and does not stop
+    the others; a flight whose inputs (sha256) and settings are unchanged is not rerun
+    (--force reruns it). Exit code 0 when all succeeded, 1 when any flight failed or
+    exceeded --max-rmse, 2 for a bad manifest. The manifest's keys: windcli/batch.py.
+
+    \b
+    Examples:
+      windcli batch sample_logs -o out/batch
+      windcli batch flights.toml -o out/campaign --workers 8 --max-rmse 1.5
+      windcli batch flights.toml --dask local --workers 4 --memory-limit 4GB
+      windcli batch flights.toml --scheduler tcp://10.0.0.5:8786 --json
+    """
+    from windcli.batch import batch as do_batch
+    from windcli.batch import records_json
+
+    result = do_batch(
+        source, out_dir, workers=workers, scheduler=scheduler, dask=dask,
+        memory_limit=memory_limit, force=force, max_rmse=max_rmse,
+        progress=lambda s: click.echo(f"windcli: batch: {s}", err=True),
+    )  # fmt: skip
+    if as_json:
+        click.echo(records_json(result))
+    else:
+        click.echo(result.summary())
+        for p in result.files:
+            click.echo(f"wrote {p}")
+    if result.failed:
+        sys.exit(1)
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()
 

@@ -313,6 +313,14 @@ def height_origin(flight: Flight) -> str | None:
     return "ground" if got[2][0] else "air"
 
 
+def _plural(line: str) -> str:
+    """ "iekf, ekf: not run: needs X" -> "iekf, ekf need X" (one filter: "needs")."""
+    names, _, why = line.partition(": not run: ")
+    if "," in names and why.startswith("needs "):
+        why = "need " + why[6:]
+    return f"{names} {why}"
+
+
 def _at_rest(flight: Flight, max_height: float = 1.0, max_speed: float = 0.3) -> str | None:
     """A warning when the GPS shows no flight at all (a bench or ground test): the height
     never rises ``max_height`` m above its lowest and the horizontal ground speed stays below
@@ -445,7 +453,7 @@ def estimate(
             have = ", ".join(flight.streams) or "none"
             raise runner.FilterError(
                 f"no filter can run on this flight (it has: {have}; "
-                + "; ".join(w.replace(": not run: ", " ") for w in not_run)
+                + "; ".join(_plural(w) for w in not_run)
                 + ")"
             )
     filters = list(filters)
