@@ -223,3 +223,17 @@ def test_all_nan_gps_refuses_the_filter_by_name(hover):
         estimate(f, CAL, filters=["iekf"])
     with pytest.raises(runner.FilterError, match="no filter can run on this flight"):
         estimate(f, CAL)
+
+
+def test_an_imu_too_slow_to_propagate_with_is_refused_before_running():
+    """A ground station's telemetry log holds the IMU at 1-2 Hz (the 2020 Delft .data: 1.6
+    Hz): the filters diverged on it (air-relative speed 102 m/s); now refused by name."""
+    from windcli.ingest import load
+
+    f = load(f"{SAMPLES}/fixedwing_survey.data")
+    imu = f["imu"]
+    keep = np.zeros(len(imu), bool)
+    keep[::60] = True  # 100 Hz -> 1.7 Hz
+    f.streams["imu"] = imu.select(keep)
+    with pytest.raises(runner.FilterError, match=r"IMU, which the log holds at 1\.7 Hz"):
+        runner.run("mekf", f, None, start=20.0, end=60.0)

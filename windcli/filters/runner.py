@@ -368,6 +368,7 @@ def run(
         return Stream("estimates", cols, units=units, attrs=attrs)
     prep = mod.prepare(flight, calibration, config)
     tin = prep.inputs["t"]
+    _check_input_rate(mod, tin, start, end)
     mtimes = {k: v[:, 0] for k, v in prep.measurements.items()}
     sched = build_schedule(tin, mtimes, tuple(mod.MEASUREMENTS), start, end)
     if hasattr(mod, "initial_state"):  # x0 at the first event (start may trim the log)
@@ -417,6 +418,32 @@ def run(
     attrs["health"] = h.report
     attrs["warnings"] = [f"{mod.NAME}: {w}" for w in prep.info.get("warnings", [])] + h.warnings
     return Stream("estimates", cols, units=units, attrs=attrs)
+
+
+#: the slowest input (IMU) rate a filter loop is run on, Hz: the state is propagated with
+#: the input between updates; below this a turn or a gust falls between two samples (a
+#: ground station's telemetry log holds the IMU at 1-2 Hz, the aircraft's SD card 50-500 Hz)
+MIN_INPUT_RATE = 5.0
+
+
+def _check_input_rate(mod, tin: np.ndarray, start, end) -> None:
+    """Refuse, before running, an input stream too slow to propagate the state with."""
+    t = np.asarray(tin, float)
+    t = t[
+        (t >= (start if start is not None else -np.inf))
+        & (t <= (end if end is not None else np.inf))
+    ]
+    if len(t) < 3:
+        raise FilterError(
+            f"filter {mod.NAME!r}: fewer than 3 input (IMU) samples in the time range"
+        )
+    rate = 1.0 / float(np.median(np.diff(t)))
+    if rate < MIN_INPUT_RATE:
+        raise FilterError(
+            f"filter {mod.NAME!r} propagates its state with the IMU, which the log holds at "
+            f"{rate:.1f} Hz (needs >= {MIN_INPUT_RATE:g} Hz: a telemetry log? the aircraft's "
+            "own SD-card log has the full rate)"
+        )
 
 
 def _check_plausible(mod, prep, sched, out, rows, X, t_rows, health) -> None:
