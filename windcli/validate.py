@@ -38,12 +38,14 @@ value (offsets, initial states, ``A``). A Config whose field breaks a convention
 ``[vehicle]``, ``[thrust]``, ``[drag]`` and ``[tilt_map]`` tables, whose fields are not a
 dataclass: mass in (0, 1000) kg; eq. 34's five coefficients finite, its normalisation's
 standard deviations > 0; ``D1`` / ``D2`` three values (the diagonal) or a 3 x 3 matrix, finite,
-each diagonal coefficient >= 0 (positive opposes the air-relative velocity; a negative one
-turns the wind round) and, on body x and y, D1 + D2 > 0 (without drag the horizontal wind is
-not observable: the filters run away to hundreds of m/s); ``d0`` three finite values. A tilt
-map alone (no ``[thrust]``, no ``[drag]``: ``windcli calibrate --tilt-only``) needs
-``[tilt_map]`` and no mass. Each Config field's accepted form in words is
-:func:`schema` (``Setting.expected``), the text an ``estimate --list-settings`` would print.
+per axis a drag that opposes the air-relative velocity from :data:`DRAG_OPPOSES_FROM` up
+(``D2 >= 0`` and ``D1 + D2 V >= 0``: a negative one turns the wind round; a slightly
+negative D1 beside D2, as ``calibrate --drag both`` fits, is fine) and, on body x and y,
+D1 + D2 > 0 (without drag the horizontal wind is not observable: the filters run away to
+hundreds of m/s); ``d0`` three finite values. A tilt map alone (no ``[thrust]``, no
+``[drag]``: ``windcli calibrate --tilt-only``) needs ``[tilt_map]`` and no mass. Each Config
+field's accepted form in words is :func:`schema` (``Setting.expected``), which
+``windcli estimate --list-settings`` prints.
 """
 
 from __future__ import annotations
