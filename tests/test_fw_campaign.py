@@ -1,15 +1,10 @@
-"""The Section V campaign of paper 000 (benchmarks/fw_campaign.py): a fast version (two short
+"""The Section V campaign of paper 000 (windcli.campaigns.fixedwing): a fast version (two short
 runs, loose bounds) and the full 200-run one (``-m slow``) against the issue's targets."""
-
-import sys
 
 import numpy as np
 import pytest
 
-from conftest import ROOT
-
-sys.path.insert(0, str(ROOT / "benchmarks"))
-import fw_campaign  # noqa: E402
+from windcli.campaigns import fixedwing as fw_campaign
 
 
 def _check_common(s, wind_max, euler_max):

@@ -1,21 +1,13 @@
-"""The Section 5 campaign of paper 002 (``benchmarks/helix_campaign.py``): both filters from
+"""The Section 5 campaign of paper 002 (``windcli.campaigns.helix``): both filters from
 the deliberately bad initial estimate on seeded helices. A fast version (2 short flights,
 loose bounds) runs by default; the 20-run campaign is marked slow."""
 
 from __future__ import annotations
 
-import sys
-
 import numpy as np
 import pytest
 
-from conftest import ROOT
-
-sys.path.insert(0, str(ROOT / "benchmarks"))
-try:
-    import helix_campaign as hc
-finally:
-    sys.path.pop(0)
+from windcli.campaigns import helix as hc
 
 
 def _check(s, level_max, iekf_tol):

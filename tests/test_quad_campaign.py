@@ -1,4 +1,4 @@
-"""The Section IV-E Monte-Carlo campaign of paper 001 (``benchmarks/quad_campaign.py``): what
+"""The Section IV-E Monte-Carlo campaign of paper 001 (``windcli.campaigns.quad``): what
 the paper reports must hold on simulated hovers. A fast version (4 short flights, loose
 bounds) runs by default; the 50-run campaign of the closing note is marked slow."""
 
@@ -10,12 +10,8 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
-
-sys.path.insert(0, str(ROOT / "benchmarks"))
-try:
-    import quad_campaign as qc
-finally:
-    sys.path.pop(0)
+from windcli.campaign import seed_note
+from windcli.campaigns import quad as qc
 
 
 def _check(s, steady_tol, transient_tol, tekf_ratio, nees_band):
@@ -78,9 +74,9 @@ def test_campaign_realistic_50_runs():
 
 
 def test_seed_note_and_calibration_mode():
-    assert "held out" in qc.seed_note(1000, 50)
-    assert "TUNING set" in qc.seed_note(0, 50)
-    assert "partly" in qc.seed_note(90, 20)
+    assert "held out" in seed_note(range(1000, 1050))
+    assert "TUNING set" in seed_note(range(0, 50))
+    assert "partly" in seed_note(range(90, 110))
     assert qc._calibration_mode("auto", "ideal") == "bundled"
     assert qc._calibration_mode("auto", "realistic") == "per-seed"
     with pytest.raises(ValueError):
@@ -116,8 +112,20 @@ def test_campaign_realistic_small():
     assert "v_wz" in qc.format_tables(s)
 
 
+def _script():
+    """benchmarks/quad_campaign.py, the thin caller."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import quad_campaign
+    finally:
+        sys.path.pop(0)
+    return quad_campaign
+
+
 def test_main_prints_the_seed_set(capsys):
-    qc.main(["-n", "2", "--duration", "30", "--workers", "2", "--tables", "VI", "--seed0", "0"])
+    _script().main(
+        ["-n", "2", "--duration", "30", "--workers", "2", "--tables", "VI", "--seed0", "0"]
+    )
     out = capsys.readouterr().out
     assert "seeds 0-1: the TUNING set" in out and "sensor errors ideal, calibration bundled" in out
 

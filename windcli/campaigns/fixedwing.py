@@ -1,5 +1,7 @@
 """Monte-Carlo campaign of paper 000 Section V on simulated box surveys: the shape of Table 3.
 
+    windcli campaign fixedwing-survey [-n 200] [--duration 150] [--workers N] [--seeds A:B]
+                                      [--sensor-errors ideal|realistic|FILE.toml] [--filters ...]
     python benchmarks/fw_campaign.py [-n 200] [--duration 150] [--workers N] [--skip 0]
                                      [--sensor-errors ideal|realistic|FILE.toml] [--seed0 S]
 
@@ -38,20 +40,23 @@ Printed, per filter, Table 3's two halves over the runs and the rows after ``--s
 
 from __future__ import annotations
 
-import argparse
 import importlib
-import os
-import sys
-import time
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
+from windcli.campaign import Engine, Outcome, seed_batches
+
+SCENARIO = "fixedwing-survey"
 FILTERS = (
     "mekf", "v-ukf", "va-ukf", "mekf-realistic", "mekf-auto", "v-ukf-realistic",
     "va-ukf-realistic", "fw-iekf",
 )  # fmt: skip
 PAPER_FILTERS = FILTERS[:3]  #: the paper's three (Table 3)
+DEFAULT_FILTERS = FILTERS
+DEFAULT_N, DEFAULT_DURATION = 200, 150.0
+OPTIONS = ("skip",)  #: the campaign's own settings (:func:`execute`)
+ERRORS_KIND = "fixedwing"
+BATCH = 4  # seeds per task
 MODULES = {
     "mekf": "windcli.filters.mekf",
     "v-ukf": "windcli.filters.v_ukf",
@@ -122,9 +127,13 @@ def run_flight(flight, truth, skip=0.0, filters=FILTERS):
     dict
         filter -> group -> ``(sse, count, sum_std, nees_1hz)``: the sum of squared errors and
         of the stds over the rows after ``skip`` s and the 3 components (Euler in rad), and
-        the diagonal NEES at each whole second after ``skip`` (NaN when diverged there).
+        the diagonal NEES at each whole second after ``skip`` (NaN when diverged there);
+        ``_diverged``, ``_healthy`` (the healthy fraction,
+        :func:`windcli.filters.health.assess_kernel`) and, with drawn sensor errors and an
+        airspeed scale state, ``_scale_err`` (its end value against the drawn effective one).
     """
     from windcli.filters import runner
+    from windcli.filters.health import assess_kernel
 
     out = {}
     for name in filters:
@@ -192,6 +201,7 @@ def run_flight(flight, truth, skip=0.0, filters=FILTERS):
             eff = se["pitot_scale"] + se["pitot_offset"] * u.mean() / np.mean(u * u)
             groups["_scale_err"] = float(X[-1, col["airspeed_scale"]] / eff - 1.0)
         groups["_diverged"] = bool(res["status"][0] != 0)
+        groups["_healthy"] = assess_kernel(mod, prep, res, t).report["healthy_fraction"]
         out[name] = groups
     return out
 
@@ -219,26 +229,20 @@ def campaign(
     first_seed=0,
     sensor_errors="ideal",
     filters=FILTERS,
+    seeds=None,
+    engine=None,
 ):
-    """Run the campaign; list (one per run, seed order) of :func:`run_flight` dicts."""
-    workers = workers or os.cpu_count() or 1
-    seeds = list(range(first_seed, first_seed + n))
+    """Run the campaign; list (one per run, seed order) of :func:`run_flight` dicts.
+
+    Seeds ``first_seed .. first_seed + n - 1`` (or ``seeds``); ``engine``: where the tasks
+    run (:class:`windcli.campaign.Engine`; default a process pool of ``workers``)."""
+    engine = engine or Engine(workers)
+    seeds = list(seeds) if seeds is not None else list(range(first_seed, first_seed + n))
     jobs = [
-        (seeds[i : i + 4], duration, skip, sensor_errors, tuple(filters)) for i in range(0, n, 4)
+        (b, duration, skip, sensor_errors, tuple(filters))
+        for b in seed_batches(seeds, BATCH, engine.workers)
     ]
-    runs = []
-    if workers == 1:
-        for j in jobs:
-            runs.extend(_job(j))
-            if progress:
-                progress(len(runs), n)
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as ex:
-            for r in ex.map(_job, jobs):
-                runs.extend(r)
-                if progress:
-                    progress(len(runs), n)
-    return runs
+    return engine.map(_job, jobs, len(seeds), progress)
 
 
 def summarise(runs) -> dict:
@@ -329,35 +333,43 @@ def format_table(summary) -> str:
     return "\n".join(lines)
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("-n", type=int, default=200)
-    ap.add_argument("--duration", type=float, default=150.0)
-    ap.add_argument("--workers", type=int, default=None)
-    ap.add_argument("--skip", type=float, default=0.0, help="score rows after this time, s")
-    ap.add_argument("--sensor-errors", default="ideal", help="ideal | realistic | FILE.toml")
-    ap.add_argument(
-        "--seed0", type=int, default=0, help="first seed (tune on 0-99, report on 1000 and up)"
+#: record column per state group (Euler angles in degrees, the others SI)
+COLUMN = {"euler": "euler_deg", "v": "vel", "x": "pos", "w_b": "gyro_bias",
+          "a_b": "accel_bias", "w": "wind", "w30": "wind_30s"}  # fmt: skip
+
+
+def records(runs, seeds) -> list[dict]:
+    """One record per run and filter: per state group the RMSE and the mean estimated std
+    over the scored rows and components, the mean diagonal NEES (3 dof) over the seconds;
+    diverged, the healthy fraction and the airspeed scale error (where there is one)."""
+    out = []
+    for seed, run in zip(seeds, runs, strict=True):
+        for name in (f for f in FILTERS if f in run):
+            g = run[name]
+            rec = {"seed": seed, "filter": name, "diverged": g["_diverged"]}
+            for grp, c in COLUMN.items():
+                sse, cnt, sst, nees = g.get(grp, (np.nan, 0, np.nan, np.full(1, np.nan)))
+                scale = np.degrees(1.0) if grp == "euler" else 1.0
+                rec[f"rmse_{c}"] = float(np.sqrt(sse / cnt)) * scale if cnt else np.nan
+                rec[f"std_{c}"] = float(sst / cnt) * scale if cnt else np.nan
+                if grp != "w30":  # no NEES of a running mean
+                    fin = np.isfinite(nees)
+                    rec[f"nees_{c}"] = float(np.mean(nees[fin])) if fin.any() else np.nan
+            rec["healthy_fraction"] = g["_healthy"]
+            rec["airspeed_scale_error"] = g.get("_scale_err", np.nan)
+            out.append(rec)
+    return out
+
+
+def execute(seeds, filters, sensor_errors, duration, engine, progress=None,
+            skip=0.0) -> Outcome:  # fmt: skip
+    """The campaign for :func:`windcli.campaign.run`: its summary, table and records."""
+    runs = campaign(duration=duration, skip=skip, progress=progress, sensor_errors=sensor_errors,
+                    filters=filters, seeds=seeds, engine=engine)  # fmt: skip
+    summary = summarise(runs)
+    return Outcome(
+        summary,
+        format_table(summary),
+        records(runs, seeds),
+        f"sensor errors {sensor_errors}, scored after {skip:g} s",
     )
-    ap.add_argument("--filters", default=",".join(FILTERS), help="comma-separated subset")
-    a = ap.parse_args(argv)
-    t0 = time.perf_counter()
-
-    def progress(i, n):
-        print(f"\r  {i}/{n} flights", end="", file=sys.stderr, flush=True)
-
-    filters = tuple(f for f in a.filters.split(",") if f)
-    runs = campaign(a.n, a.duration, a.workers, a.skip, progress, a.seed0, a.sensor_errors, filters)
-    print(file=sys.stderr)
-    print(format_table(summarise(runs)))
-    kind = "tuning" if a.seed0 + a.n <= 100 else ("report" if a.seed0 >= 1000 else "mixed")
-    print(
-        f"({a.n} flights of {a.duration:g} s, seeds {a.seed0}-{a.seed0 + a.n - 1} ({kind} "
-        f"seeds), sensor errors {a.sensor_errors}, scored after {a.skip:g} s, "
-        f"{time.perf_counter() - t0:.0f} s on {a.workers or os.cpu_count()} workers)"
-    )
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,5 +1,7 @@
 """Monte-Carlo campaign of paper 002 Section 5 on simulated helices: the shape of Fig. 3.
 
+    windcli campaign fixedwing-helix [-n 20] [--duration 60] [--workers 2] [--seeds A:B]
+                                     [--filters fw-iekf,fw-ekf,...,fw-ekf-euler]
     python benchmarks/helix_campaign.py [-n 20] [--duration 60] [--workers 2] [--plot out.png]
                                         [--seed0 1000] [--extra fw-ekf-euler]
 
@@ -27,15 +29,14 @@ per-axis stds, 1 when consistent) and each kind's mean NIS per dimension (1 when
 
 from __future__ import annotations
 
-import argparse
 import math
-import os
 import sys
-import time
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
+from windcli.campaign import Engine, Outcome, seed_batches
+
+SCENARIO = "fixedwing-helix"
 FILTERS = ("fw-iekf", "fw-ekf")
 #: run beside them: the direct wind triangle (its defaults, no window), the bar to beat, and
 #: fw-iekf with the gust drive (se3wind.Config.q_gust) and R matched to the helix's sensors
@@ -46,6 +47,11 @@ ALL = FILTERS + BASELINES
 #: columns run only when asked (``--extra``): paper 002's EKF as printed, on Euler angles
 #: (:mod:`windcli.filters.fw_ekf_euler`), from the same initial estimate, Q and R
 OPTIONAL = ("fw-ekf-euler",)
+DEFAULT_FILTERS = ALL
+DEFAULT_N, DEFAULT_DURATION = 20, 60.0
+OPTIONS = ()  #: no settings of its own
+ERRORS_KIND = "fixedwing"
+BATCH = 5  # seeds simulated in one vectorised loop (one task)
 GUST = dict(
     gps_pos_std=(1.0, 1.0, 1.0), vr_std=0.1, attitude_std=0.005, gyro_std=0.005, q_gust=8.0,
     q_omega=0.1,
@@ -88,7 +94,9 @@ def paper_config():
 
 def run_flight(flight, truth, duration, names=ALL):
     """Both filters on one flight: dict filter -> (n_grid, 3) wind error N/E/D (NaN after a
-    divergence) on the grid ``k DT_GRID``."""
+    divergence) on the grid ``k DT_GRID``; ``filter/nees`` (n_grid,) the 3-dof wind NEES,
+    ``filter/nis`` the mean NIS per dimension of each kind after ``CONVERGED`` s and
+    ``filter/health`` the healthy fraction (NaN when diverged)."""
     from windcli.filters import runner, se3wind
 
     n_grid = int(duration / DT_GRID)
@@ -98,6 +106,7 @@ def run_flight(flight, truth, duration, names=ALL):
         a = np.full((n_grid, 3), np.nan)
         nees = np.full(n_grid, np.nan)
         nis = np.full(len(se3wind.MEASUREMENTS), np.nan)
+        healthy = math.nan
         try:
             filt, cfg = _spec(name)
             est = runner.run(filt, flight, None, cfg)
@@ -121,41 +130,36 @@ def run_flight(flight, truth, duration, names=ALL):
                 v = est[f"nis_{k}"][late] if f"nis_{k}" in est else np.array([])
                 if np.isfinite(v).any():
                     nis[j] = float(np.nanmean(v)) / d
+            healthy = est.attrs["health"]["healthy_fraction"]
         except runner.FilterDiverged as e:  # keep NaN: counted as diverged
             print(f"  {name} diverged at {e.time:.2f} s", file=sys.stderr)
         out[name] = a
         out[name + "/nees"] = nees
         out[name + "/nis"] = nis
+        out[name + "/health"] = np.float64(healthy)
     return out
 
 
 def _job(args):
-    seeds, duration = args[:2]
-    names = args[2] if len(args) > 2 else ALL
+    """One task: the flights of a batch of seeds, simulated in one vectorised loop."""
+    seeds, duration, names, errors = args
     from windcli.sim.scenarios import run_many
 
-    flights = run_many("fixedwing-helix", seeds, duration=duration)
+    flights = run_many("fixedwing-helix", seeds, duration=duration, sensor_errors=errors)
     return [run_flight(r.to_flight(), r.truth_stream(), duration, names) for r in flights]
 
 
-def campaign(n=20, duration=60.0, workers=None, progress=None, batch=5, first_seed=0, names=ALL):
+def campaign(n=20, duration=60.0, workers=None, progress=None, batch=BATCH, first_seed=0,
+             names=ALL, seeds=None, engine=None, sensor_errors="ideal"):  # fmt: skip
     """Run the campaign; dict filter -> (n, n_grid, 3) wind errors (runs stacked). Seeds
-    ``first_seed`` .. ``first_seed + n - 1`` (tune on 0-99, report on 1000 and up)."""
-    workers = workers or os.cpu_count() or 1
-    seeds = list(range(first_seed, first_seed + n))
-    jobs = [(seeds[i : i + batch], duration, names) for i in range(0, n, batch)]
-    per_run = []
-    if workers == 1:
-        for j in jobs:
-            per_run.extend(_job(j))
-            if progress:
-                progress(len(per_run), n)
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as ex:
-            for r in ex.map(_job, jobs):
-                per_run.extend(r)
-                if progress:
-                    progress(len(per_run), n)
+    ``first_seed`` .. ``first_seed + n - 1`` (or ``seeds``; tune on 0-99, report on 1000 and
+    up), ``batch`` of them per task; ``engine``: where the tasks run
+    (:class:`windcli.campaign.Engine`; default a process pool of ``workers``)."""
+    engine = engine or Engine(workers)
+    seeds = list(seeds) if seeds is not None else list(range(first_seed, first_seed + n))
+    jobs = [(b, duration, tuple(names), sensor_errors)
+            for b in seed_batches(seeds, batch, engine.workers)]  # fmt: skip
+    per_run = engine.map(_job, jobs, len(seeds), progress)
     return {f: np.stack([r[f] for r in per_run]) for f in per_run[0]}
 
 
@@ -197,11 +201,19 @@ def summarise(res) -> dict:
             # per kind: the mean over the runs of each run's mean NIS / dim
             v = res[name + "/nis"][ok]
             out[name]["nis"] = np.nanmean(v, axis=0) if np.isfinite(v).any() else None
-    i, e = out["fw-iekf"], out["fw-ekf"]
-    both = np.isfinite(i["run_converged"]) & np.isfinite(e["run_converged"])
-    out["iekf_wins_converged"] = int(np.sum(i["run_converged"][both] < e["run_converged"][both]))
-    out["iekf_wins_transient"] = int(np.sum(i["run_transient"][both] < e["run_transient"][both]))
-    out["compared"] = int(both.sum())
+    if "fw-iekf" not in out:  # nothing to compare the EKFs with
+        return out
+    i = out["fw-iekf"]
+    if "fw-ekf" in out:
+        e = out["fw-ekf"]
+        both = np.isfinite(i["run_converged"]) & np.isfinite(e["run_converged"])
+        out["iekf_wins_converged"] = int(
+            np.sum(i["run_converged"][both] < e["run_converged"][both])
+        )
+        out["iekf_wins_transient"] = int(
+            np.sum(i["run_transient"][both] < e["run_transient"][both])
+        )
+        out["compared"] = int(both.sum())
     for o in (f for f in OPTIONAL if f in out):  # the IEKF against an optional EKF too
         e = out[o]
         both = np.isfinite(i["run_converged"]) & np.isfinite(e["run_converged"])
@@ -217,7 +229,7 @@ def format_report(s) -> str:
     lines.append(f"{'t (s)':>7} " + " ".join(f"{f:>8}" for f in names))
     for tt in TIMES:
         k = int(round(tt / DT_GRID))
-        if k < len(s[FILTERS[0]]["rmse_t"]):
+        if k < len(s[names[0]]["rmse_t"]):
             lines.append(f"{tt:7.1f} " + " ".join(f"{s[f]['rmse_t'][k]:8.2f}" for f in names))
     lines.append("")
     lines.append(
@@ -236,12 +248,13 @@ def format_report(s) -> str:
             f"{f:8} {tr:>20} {cv:>20} {r['converged_3d']:6.2f} {r['t_converge']:6.2f}s "
             f"{r['diverged']:4d} {r.get('nees', math.nan) / 3:8.3g}  {nis}"
         )
-    lines.append(
-        f"IEKF lower than EKF in {s['iekf_wins_converged']}/{s['compared']} runs after "
-        f"{CONVERGED:g} s, {s['iekf_wins_transient']}/{s['compared']} over the first "
-        f"{TRANSIENT:g} s; t_conv: RMSE(t) (1-s mean) stays below 1.5x its level after "
-        f"{CONVERGED:g} s"
-    )
+    if "compared" in s:
+        lines.append(
+            f"IEKF lower than EKF in {s['iekf_wins_converged']}/{s['compared']} runs after "
+            f"{CONVERGED:g} s, {s['iekf_wins_transient']}/{s['compared']} over the first "
+            f"{TRANSIENT:g} s; t_conv: RMSE(t) (1-s mean) stays below 1.5x its level after "
+            f"{CONVERGED:g} s"
+        )
     for o in (f for f in OPTIONAL if f"vs {f}" in s):
         w = s[f"vs {o}"]
         lines.append(
@@ -282,7 +295,8 @@ def save_plot(s, path, t_max=None):
         ax.semilogy(t, r, label=f.upper().replace("FW-", ""))
     ax.set_xlabel("time (s)")
     ax.set_ylabel("wind RMS error (m/s)")
-    ax.set_title(f"paper 002 Fig. 3 shape, {s[FILTERS[0]]['runs']} helix runs")
+    runs = next(s[f]["runs"] for f in ALL + OPTIONAL if f in s)
+    ax.set_title(f"paper 002 Fig. 3 shape, {runs} helix runs")
     if t_max:
         ax.set_xlim(0, t_max)
     ax.legend()
@@ -292,39 +306,37 @@ def save_plot(s, path, t_max=None):
     plt.close(fig)
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("-n", type=int, default=20)
-    ap.add_argument("--duration", type=float, default=60.0)
-    ap.add_argument("--workers", type=int, default=None)
-    ap.add_argument("--plot", default=None, help="write Fig. 3 as a PNG here (and print ASCII)")
-    ap.add_argument(
-        "--seed0", type=int, default=0, help="first seed (tune on 0-99, report on 1000 and up)"
-    )
-    ap.add_argument(
-        "--extra", action="append", default=[], choices=OPTIONAL, help="an optional column"
-    )
-    a = ap.parse_args(argv)
-    t0 = time.perf_counter()
-
-    def progress(i, n):
-        print(f"\r  {i}/{n} flights", end="", file=sys.stderr, flush=True)
-
-    names = ALL + tuple(dict.fromkeys(a.extra))
-    s = summarise(campaign(a.n, a.duration, a.workers, progress, first_seed=a.seed0, names=names))
-    print(file=sys.stderr)
-    print(format_report(s))
-    if a.plot:
-        print(ascii_plot(s))
-        save_plot(s, a.plot)
-        print(f"wrote {a.plot}")
-    kind = "tuning" if a.seed0 + a.n <= 100 else ("report" if a.seed0 >= 1000 else "mixed")
-    print(
-        f"({a.n} flights of {a.duration:g} s, seeds {a.seed0}-{a.seed0 + a.n - 1} ({kind} "
-        f"seeds), {time.perf_counter() - t0:.0f} s)"
-    )
-    return 0
+def records(res: dict, seeds) -> list[dict]:
+    """One record per run and filter: the wind RMSE per component over the first
+    ``TRANSIENT`` s and after ``CONVERGED`` s (m/s), the 3-D RMSE of both, the wind NEES per
+    dof after ``CONVERGED`` s, the mean NIS per dimension of each kind, the healthy fraction
+    and diverged."""
+    k0, k1 = int(TRANSIENT / DT_GRID), int(CONVERGED / DT_GRID)
+    out = []
+    for j, seed in enumerate(seeds):
+        for name in (f for f in ALL + OPTIONAL if f in res):
+            e = res[name][j]
+            rec = {"seed": seed, "filter": name, "diverged": bool(not np.all(np.isfinite(e)))}
+            with np.errstate(all="ignore"):
+                for k, c in enumerate("ned"):
+                    rec[f"rmse_wind_{c}_transient"] = float(np.sqrt(np.mean(e[:k0, k] ** 2)))
+                    rec[f"rmse_wind_{c}_converged"] = float(np.sqrt(np.mean(e[k1:, k] ** 2)))
+                rec["rmse_wind_3d_transient"] = float(np.sqrt(np.mean(np.sum(e[:k0] ** 2, 1))))
+                rec["rmse_wind_3d_converged"] = float(np.sqrt(np.mean(np.sum(e[k1:] ** 2, 1))))
+                ne = res[name + "/nees"][j][k1:]
+                fin = np.isfinite(ne)
+                rec["nees_wind_per_dof"] = float(np.mean(ne[fin])) / 3 if fin.any() else np.nan
+            for kind, v in zip(MEAS_SHORT, res[name + "/nis"][j], strict=True):
+                rec[f"nis_{kind}_per_dim"] = float(v)
+            rec["healthy_fraction"] = float(res[name + "/health"][j])
+            out.append(rec)
+    return out
 
 
-if __name__ == "__main__":
-    raise SystemExit(main())
+def execute(seeds, filters, sensor_errors, duration, engine, progress=None) -> Outcome:
+    """The campaign for :func:`windcli.campaign.run`: its summary, tables and records."""
+    res = campaign(duration=duration, progress=progress, names=filters, seeds=seeds,
+                   engine=engine, sensor_errors=sensor_errors)  # fmt: skip
+    summary = summarise(res)
+    return Outcome(summary, format_report(summary), records(res, seeds),
+                   f"sensor errors {sensor_errors}")  # fmt: skip

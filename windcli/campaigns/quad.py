@@ -1,5 +1,7 @@
 """Monte-Carlo campaign of paper 001 Section IV-E on simulated hovers: Tables VI-VIII shapes.
 
+    windcli campaign quad-hover [-n 50] [--duration 90] [--workers 2] [--seeds 1000:1050]
+        [--sensor-errors ideal|realistic|FILE.toml] [--tables VI,VII,VIII] [--filters ...]
     python benchmarks/quad_campaign.py [-n 50] [--duration 90] [--workers 2]
         [--seed0 1000] [--sensor-errors ideal|realistic|FILE.toml] [--calibration auto]
         [--tables VI,VII,VIII]
@@ -26,8 +28,8 @@ attitude (``logged``). The TEKF draws position, ground velocity and wind the sam
 EKF and IEKF of one run start from the same draw. The filters' P0 is the draw's covariance.
 
 Seeds: the filters' noise settings (``q_wind`` ...) were tuned on seeds 0-99; report on
-held-out seeds, ``--seed0 1000`` (the default of the command; :func:`campaign` keeps 0). The
-printout says which set the seeds belong to.
+held-out seeds, 1000 and up (the default of the commands; :func:`campaign` keeps 0). The
+printout says which set the seeds belong to (:func:`windcli.campaign.seed_note`).
 
 Sensor errors (``--sensor-errors``, :mod:`windcli.sim.errors`, ``kind="quad"``): ``ideal``
 is the simulator whose drag and thrust are the filters' models; ``realistic`` draws a true
@@ -101,48 +103,65 @@ m/s), and an estimated drag scale settled at 1.6-2.0 on an ideal hover whose tru
 
 from __future__ import annotations
 
-import argparse
-import os
+import re
 import sys
 import tempfile
-import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+from windcli.campaign import Engine, Outcome, seed_batches
+
+SCENARIO = "quad-hover"
 TABLES = {
     "VI": ("polynomial", "quadratic"),
     "VII": ("projection", "quadratic"),
     "VIII": ("polynomial", "linear"),
 }
 FILTERS = ("ekf", "iekf", "iekf-paper", "tekf")
+DEFAULT_FILTERS = FILTERS
+DEFAULT_N, DEFAULT_DURATION = 50, 90.0
+#: the campaign's own settings (:func:`execute`); sensor errors of the quad kind
+OPTIONS = ("tables", "calibration", "attitude_init", "attitude_std", "gate")
+ERRORS_KIND = "quad"
+BATCH = 5  # seeds simulated in one vectorised loop (one task)
 #: campaign names that are a registered filter with other settings: the paper's IEKF (no
 #: estimated or consider states, the calibration taken as exact) beside the default one
 VARIANTS = {"iekf-paper": ("iekf", {"model": "paper"})}
 DT_GRID = 0.1  # s, the common time grid of the error series
 TRANSIENT = 10.0  # s
-TUNING_SEEDS = (0, 99)  # the seeds the filters' settings were tuned on
 #: hover segment given to calibrate() on the per-seed calibration flights (s from the start
 #: of the log, and before its end): the auto-detection needs the GPS height within 2 m of
 #: its median, which a realistic GPS's coloured vertical error (2 x 0.3-1 m) breaks
 CAL_MARGIN = 20.0
 
 
+def _samples() -> Path:
+    """The bundled sample logs: the checkout's ``sample_logs/``, else the user cache's copy
+    (:func:`windcli.demo.sample_folder`, simulated the first time)."""
+    from windcli import demo
+
+    here = Path(__file__).resolve().parents[2] / "sample_logs"
+    if all((here / f).exists() for f in demo.NEEDED):
+        return here
+    return demo.sample_folder(None, lambda s: print(f"windcli: {s}", file=sys.stderr))
+
+
 def calibrations(tables=TABLES) -> dict:
     """Table -> Calibration fitted on the bundled simulated calibration hover."""
+    from windcli import demo
     from windcli.calibrate import calibrate
 
+    S = _samples()
     out = {}
     for name, (thrust, drag) in tables.items():
         out[name] = calibrate(
-            ROOT / "sample_logs" / "quad_calibration.bin",
-            ROOT / "sample_logs" / "quad_calibration_trisonica.txt",
-            7.91,
+            S / demo.QUAD_CALIBRATION,
+            S / demo.QUAD_CALIBRATION_TRUTH,
+            demo.MASS,
             thrust=thrust,
             drag=drag,
-            clock_offset=0.8,
+            clock_offset=demo.TRISONICA_CLOCK_AHEAD,
             name=f"sim-{thrust}-{drag}",
         )
     return out
@@ -229,15 +248,19 @@ def _start(mod, name, flight, cal, seg, draw, attitude_init, attitude_std, cfg=N
     return prep, sched
 
 
-def run_flight(flight, truth, cals, seed, attitude_init="identity", attitude_std=0.6, gate=None):
+def run_flight(flight, truth, cals, seed, attitude_init="identity", attitude_std=0.6, gate=None,
+               filters=FILTERS, health=None):  # fmt: skip
     """Every filter x table on one flight: dict (table, filter) -> (n_grid, 6) array of the
     north/east/down wind errors and stds on the grid ``t0 + k DT_GRID`` (NaN after
-    divergence): columns err_n, err_e, std_n, std_e, err_d, std_d."""
+    divergence): columns err_n, err_e, std_n, std_e, err_d, std_d. ``health``: a dict that
+    receives (table, filter) -> the run's healthy fraction
+    (:func:`windcli.filters.health.assess_kernel`)."""
     import importlib
 
     from windcli.estimate import airborne_segment
     from windcli.filters import FILTERS as REG
     from windcli.filters import runner
+    from windcli.filters.health import assess_kernel
 
     seg = airborne_segment(flight)
     n_grid = int((seg[1] - seg[0]) / DT_GRID)
@@ -245,7 +268,7 @@ def run_flight(flight, truth, cals, seed, attitude_init="identity", attitude_std
     draw = _draw(rng, attitude_std)
     out = {}
     for table, cal in cals.items():
-        for name in FILTERS:
+        for name in filters:
             base, kw = VARIANTS.get(name, (name, {}))
             mod = importlib.import_module(REG[base])
             cfg = mod.Config(**kw) if gate is None else mod.Config(gate_probability=gate, **kw)
@@ -255,6 +278,8 @@ def run_flight(flight, truth, cals, seed, attitude_init="identity", attitude_std
             res = runner.execute(mod, prep, sched)
             rows = np.unique(sched.index[sched.kind == 0])
             t = prep.inputs["t"][rows]
+            if health is not None:
+                health[(table, name)] = assess_kernel(mod, prep, res, t).report["healthy_fraction"]
             X, S = res["X"][rows], res["std"][rows]
             col = {s: j for j, s in enumerate(mod.STATES)}
             tg = t[0] + DT_GRID * np.arange(n_grid)
@@ -273,7 +298,9 @@ def run_flight(flight, truth, cals, seed, attitude_init="identity", attitude_std
 
 
 def _job(args):
-    seeds, duration, attitude_init, attitude_std, gate, cals, errs, tables = args
+    """One task: the flights of a batch of seeds. A list of (seed, errors dict, trusted,
+    healthy fractions) per seed."""
+    seeds, duration, attitude_init, attitude_std, gate, cals, errs, tables, filters = args
     from windcli.sim.scenarios import run, run_many
 
     flights = run_many("quad-hover", seeds, duration=duration, sensor_errors=errs)
@@ -283,8 +310,10 @@ def _job(args):
         if c is None:  # per seed: the same true vehicle's calibration flight
             c = seed_calibrations(run("quad-calibration", s, sensor_errors=errs), tables)
             trusted = all(_trusted(cal) for cal in c.values())
-        res = run_flight(r.to_flight(), r.truth_stream(), c, s, attitude_init, attitude_std, gate)
-        out.append((s, res, trusted))
+        health = {}
+        res = run_flight(r.to_flight(), r.truth_stream(), c, s, attitude_init, attitude_std,
+                         gate, filters, health)  # fmt: skip
+        out.append((s, res, trusted, health))
     return out
 
 
@@ -293,8 +322,6 @@ def _trusted(cal) -> bool:
     fitted vertex). On ideal vehicles the rest still fits eq. 34 exactly; on realistic ones
     these are the calibrations whose thrust model collapses (1450-5590 of 5610 samples out,
     the runs with wind errors of several m/s)."""
-    import re
-
     for w in cal.warnings:
         m = re.match(r"(\d+) of (\d+) hover samples lie below the vertex", w)
         if m and int(m.group(1)) > 0.2 * int(m.group(2)):
@@ -310,46 +337,53 @@ def _calibration_mode(calibration: str, sensor_errors) -> str:
     return calibration
 
 
+def _tables(tables) -> dict:
+    """Name -> (thrust, drag) of the tables asked for (all by default)."""
+    from windcli.errors import WindcliError
+
+    if isinstance(tables, str):
+        tables = [x.strip() for x in tables.split(",") if x.strip()]
+    unknown = [x for x in tables or () if x not in TABLES]
+    if unknown:
+        raise WindcliError(
+            f"--tables: unknown table(s) {', '.join(unknown)}; choose from {', '.join(TABLES)}"
+        )
+    return {k: TABLES[k] for k in (tables or TABLES)}
+
+
 def campaign(n=50, duration=90.0, workers=None, attitude_init="identity", attitude_std=0.6,
              gate=None, progress=None, seed0=0, sensor_errors="ideal", calibration="auto",
-             tables=None, return_info=False):  # fmt: skip
+             tables=None, return_info=False, filters=FILTERS, seeds=None,
+             engine=None):  # fmt: skip
     """Run the campaign; dict (table, filter) -> (n, n_grid, 6) array (runs stacked, in the
     order of the seeds).
 
-    Seeds ``seed0 .. seed0 + n - 1``; ``sensor_errors`` and ``calibration`` as the module
-    docstring says; ``tables``: a subset of :data:`TABLES` (names), default all.
-    ``return_info``: also return {"seeds": [...], "trusted": [bool per run]} (False where a
-    per-seed calibration's eq. 34 fit collapsed, :func:`_trusted`).
+    Seeds ``seed0 .. seed0 + n - 1`` (or ``seeds``); ``sensor_errors`` and ``calibration``
+    as the module docstring says; ``tables``: a subset of :data:`TABLES` (names), default
+    all. ``engine``: where the tasks run (:class:`windcli.campaign.Engine`; default a
+    process pool of ``workers``). ``return_info``: also return {"seeds": [...], "trusted":
+    [bool per run], "health": [{(table, filter): healthy fraction} per run]} (trusted False
+    where a per-seed calibration's eq. 34 fit collapsed, :func:`_trusted`).
     """
-    workers = workers or os.cpu_count() or 1
-    tabs = {k: TABLES[k] for k in (tables or TABLES)}
+    engine = engine or Engine(workers)
+    tabs = _tables(tables)
     mode = _calibration_mode(calibration, sensor_errors)
     cals = calibrations(tabs) if mode == "bundled" else None
-    seeds = list(range(seed0, seed0 + n))
-    batches = [seeds[i::workers] for i in range(workers) if seeds[i::workers]]
-    # small batches so progress moves and memory stays flat
-    jobs = []
-    for b in batches:
-        for i in range(0, len(b), 5):
-            jobs.append((b[i : i + 5], duration, attitude_init, attitude_std, gate, cals,
-                         sensor_errors, tabs))  # fmt: skip
-    per_run = []
-    if workers == 1:
-        for j in jobs:
-            per_run.extend(_job(j))
-            if progress:
-                progress(len(per_run), n)
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as ex:
-            for r in ex.map(_job, jobs):
-                per_run.extend(r)
-                if progress:
-                    progress(len(per_run), n)
-    per_run.sort(key=lambda x: x[0])  # in the order of the seeds
-    m = min(a.shape[0] for _, r, _ in per_run for a in r.values())
-    res = {k: np.stack([r[k][:m] for _, r, _ in per_run]) for k in per_run[0][1]}
+    seeds = list(seeds) if seeds is not None else list(range(seed0, seed0 + n))
+    jobs = [
+        (b, duration, attitude_init, attitude_std, gate, cals, sensor_errors, tabs,
+         tuple(filters))
+        for b in seed_batches(seeds, BATCH, engine.workers)
+    ]  # fmt: skip
+    per_run = engine.map(_job, jobs, len(seeds), progress)  # in the order of the seeds
+    m = min(a.shape[0] for _, r, _, _ in per_run for a in r.values())
+    res = {k: np.stack([r[k][:m] for _, r, _, _ in per_run]) for k in per_run[0][1]}
     if return_info:
-        info = {"seeds": [x[0] for x in per_run], "trusted": [x[2] for x in per_run]}
+        info = {
+            "seeds": [x[0] for x in per_run],
+            "trusted": [x[2] for x in per_run],
+            "health": [x[3] for x in per_run],
+        }
         return res, info
     return res
 
@@ -402,16 +436,18 @@ def summarise(res) -> dict:
 
 
 def format_tables(summary) -> str:
+    """Tables VI-VIII's shape: per table and filter the wind RMSE, NEES and its band."""
     lines = []
     tables = sorted({k[0] for k in summary}, key=list(TABLES).index)
     for table in tables:
+        names = [f for f in FILTERS if (table, f) in summary]
         thrust, drag = TABLES[table]
         lines.append(f"Table {table} shape: wind RMSE (m/s), {thrust} thrust, {drag} drag")
         lines.append(
             f"{'estimator':10} {'wind':5} {'RMSE':>7} {'0-10 s':>7} {'>10 s':>7} "
             f"{'NEES':>6} {'in 95%':>7}"
         )
-        for name in FILTERS:
+        for name in names:
             s = summary[(table, name)]
             for k, c in enumerate(("v_wx", "v_wy")):
                 lines.append(
@@ -428,86 +464,79 @@ def format_tables(summary) -> str:
                     f"{name.upper():10} {'v_wz':5} {'':7} {'':7} {s['rmse_d_steady']:7.4f} "
                     f"{s['nees_d']:6.2f}   (bias {s['bias_d_steady']:+.3f})"
                 )
-        s = summary[(table, FILTERS[0])]
+        s = summary[(table, names[0])]
         lines.append(
             f"  {s['runs']} runs; NEES per component after {TRANSIENT:g} s, 95% band "
             f"{s['band'][0]:.2f}-{s['band'][1]:.2f}; diverged: "
-            + ", ".join(f"{f} {summary[(table, f)]['diverged']}" for f in FILTERS)
+            + ", ".join(f"{f} {summary[(table, f)]['diverged']}" for f in names)
         )
         lines.append("")
     return "\n".join(lines)
 
 
-def seed_note(seed0: int, n: int) -> str:
-    """Which set the seeds belong to: held out, the tuning set, or overlapping it."""
-    lo, hi = seed0, seed0 + n - 1
-    t0, t1 = TUNING_SEEDS
-    if hi < t0 or lo > t1:
-        kind = "held out (the filters were tuned on seeds 0-99)"
-    elif lo >= t0 and hi <= t1:
-        kind = "the TUNING set (seeds 0-99): in-sample figures, report on --seed0 1000"
-    else:
-        kind = "partly the tuning set (seeds 0-99): in-sample figures"
-    return f"seeds {lo}-{hi}: {kind}"
+def records(res: dict, info: dict) -> list[dict]:
+    """One record per run, table and filter: the wind RMSE per component over the whole run,
+    the first ``TRANSIENT`` s and after (m/s), the NEES per component after ``TRANSIENT``
+    (``mean_t e^2 / sigma^2``, 1 dof), the healthy fraction, diverged, and whether the run's
+    calibration is trusted (:func:`_trusted`)."""
+    k0 = int(TRANSIENT / DT_GRID)
+    out = []
+    for j, seed in enumerate(info["seeds"]):
+        for (table, name), a in res.items():
+            e = a[j]
+            rec = {"seed": seed, "table": table, "thrust": TABLES[table][0],
+                   "drag": TABLES[table][1], "filter": name,
+                   "diverged": bool(not np.all(np.isfinite(e[:, [0, 1, 4]])))}  # fmt: skip
+            with np.errstate(all="ignore"):
+                for c, ke, ks in (("n", 0, 2), ("e", 1, 3), ("d", 4, 5)):
+                    x, s = e[:, ke], e[:, ks]
+                    rec[f"rmse_wind_{c}"] = float(np.sqrt(np.mean(x**2)))
+                    rec[f"rmse_wind_{c}_transient"] = float(np.sqrt(np.mean(x[:k0] ** 2)))
+                    rec[f"rmse_wind_{c}_steady"] = float(np.sqrt(np.mean(x[k0:] ** 2)))
+                    rec[f"nees_wind_{c}"] = float(np.mean((x[k0:] / s[k0:]) ** 2))
+            rec["healthy_fraction"] = info["health"][j].get((table, name))
+            rec["calibration_trusted"] = bool(info["trusted"][j])
+            out.append(rec)
+    return out
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("-n", type=int, default=50)
-    ap.add_argument("--duration", type=float, default=90.0)
-    ap.add_argument("--workers", type=int, default=None)
-    ap.add_argument(
-        "--seed0", type=int, default=1000,
-        help="first seed (default 1000: held out; the filters were tuned on seeds 0-99)",
-    )  # fmt: skip
-    ap.add_argument(
-        "--sensor-errors", default="ideal", metavar="ideal|realistic|FILE.toml",
-        help="quad sensor-error profile of the hover (and per-seed calibration) flights",
-    )  # fmt: skip
-    ap.add_argument(
-        "--calibration", choices=("auto", "bundled", "per-seed"), default="auto",
-        help="bundled sample calibration, or each seed's own calibration flight (auto: "
-        "bundled for ideal, per-seed otherwise)",
-    )  # fmt: skip
-    ap.add_argument("--tables", default=",".join(TABLES), help="e.g. VI or VI,VIII")
-    ap.add_argument("--attitude-init", choices=("identity", "logged"), default="identity")
-    ap.add_argument("--attitude-std", type=float, default=0.6)
-    ap.add_argument(
-        "--gate", type=float, default=None,
-        help="gate false-alarm probability of every filter (0: no gate, as Algorithm 1; "
-        "default: the filters' own)",
-    )  # fmt: skip
-    a = ap.parse_args(argv)
-    t0 = time.perf_counter()
-
-    def progress(i, n):
-        print(f"\r  {i}/{n} flights", end="", file=sys.stderr, flush=True)
-
-    tables = [x.strip() for x in a.tables.split(",") if x.strip()]
-    unknown = [x for x in tables if x not in TABLES]
-    if unknown:
-        ap.error(f"unknown table(s) {', '.join(unknown)}; choose from {', '.join(TABLES)}")
-    res, info = campaign(a.n, a.duration, a.workers, a.attitude_init, a.attitude_std, a.gate,
-                         progress, seed0=a.seed0, sensor_errors=a.sensor_errors,
-                         calibration=a.calibration, tables=tables, return_info=True)  # fmt: skip
-    print(file=sys.stderr)
-    print(format_tables(summarise(res)))
+def report(res: dict, info: dict) -> tuple[dict, str]:
+    """The summary and the printed tables; with per-seed calibrations whose eq. 34 fit
+    collapsed (:func:`_trusted`), the seeds and the tables again without them."""
+    summary = summarise(res)
+    text = [format_tables(summary)]
     bad = [s for s, ok in zip(info["seeds"], info["trusted"], strict=True) if not ok]
     if bad:
-        seeds = ", ".join(map(str, bad))
-        print(f"calibrate left over 20 % of the hover samples out of the eq. 34 fit (below "
-              f"its fitted vertex) on {len(bad)} of {a.n} seeds: {seeds}")  # fmt: skip
+        text.append(
+            f"calibrate left over 20 % of the hover samples out of the eq. 34 fit (below "
+            f"its fitted vertex) on {len(bad)} of {len(info['seeds'])} seeds: "
+            f"{', '.join(map(str, bad))}"
+        )
         if any(info["trusted"]):
-            print("without those runs:\n")
-            print(format_tables(summarise(select_runs(res, info["trusted"]))))
-    print(seed_note(a.seed0, a.n))
-    print(f"(sensor errors {a.sensor_errors}, calibration "
-          f"{_calibration_mode(a.calibration, a.sensor_errors)}; {a.n} flights of "
-          f"{a.duration:g} s, attitude init {a.attitude_init}, gate "
-          f"{'default' if a.gate is None else a.gate}, "
-          f"{time.perf_counter() - t0:.0f} s)")  # fmt: skip
-    return 0
+            text.append("without those runs:\n")
+            text.append(format_tables(summarise(select_runs(res, info["trusted"]))))
+    return summary, "\n".join(text)
 
 
-if __name__ == "__main__":
-    raise SystemExit(main())
+def execute(seeds, filters, sensor_errors, duration, engine, progress=None, tables=None,
+            calibration="auto", attitude_init="identity", attitude_std=0.6,
+            gate=None) -> Outcome:  # fmt: skip
+    """The campaign for :func:`windcli.campaign.run`: its summary, tables and records."""
+    from windcli.errors import WindcliError
+
+    if calibration not in ("auto", "bundled", "per-seed"):
+        raise WindcliError(f"--calibration takes auto, bundled or per-seed, not {calibration!r}")
+    if attitude_init not in ("identity", "logged"):
+        raise WindcliError(f"attitude_init takes identity or logged, not {attitude_init!r}")
+    res, info = campaign(
+        duration=duration, attitude_init=attitude_init, attitude_std=attitude_std, gate=gate,
+        progress=progress, sensor_errors=sensor_errors, calibration=calibration, tables=tables,
+        return_info=True, filters=filters, seeds=seeds, engine=engine,
+    )  # fmt: skip
+    summary, text = report(res, info)
+    settings = (
+        f"sensor errors {sensor_errors}, calibration "
+        f"{_calibration_mode(calibration, sensor_errors)}, attitude init {attitude_init}, "
+        f"gate {'default' if gate is None else gate}"
+    )
+    return Outcome(summary, text, records(res, info), settings)
