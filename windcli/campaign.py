@@ -81,7 +81,7 @@ def parse_seeds(text: str | None, n: int | None, default_n: int) -> list[int]:
             "or A: (n seeds from A)"
         )
     if n is not None and hi - lo != n:
-        raise WindcliError(f"--seeds {text} holds {hi - lo} seeds but -n is {n}: give one")
+        raise WindcliError(f"--seeds {text} holds {hi - lo} seeds but -n is {n}: give one of them")
     return list(range(lo, hi))
 
 
@@ -177,11 +177,11 @@ def _check_filters(mod, filters) -> tuple[str, ...]:
     if isinstance(filters, str):
         filters = [f.strip() for f in filters.split(",")]
     filters = tuple(dict.fromkeys(f for f in filters if f))
-    bad = [f for f in filters if f not in mod.FILTERS]
+    bad = [f for f in filters if f not in mod.CHOICES]
     if bad or not filters:
         raise WindcliError(
             f"--filters {','.join(filters) or '(none)'}: {mod.SCENARIO} runs "
-            f"{', '.join(mod.FILTERS)}" + (f"; unknown: {', '.join(bad)}" if bad else "")
+            f"{', '.join(mod.CHOICES)}" + (f"; unknown: {', '.join(bad)}" if bad else "")
         )
     return filters
 
@@ -242,9 +242,11 @@ def run(
     mod = definition(scenario)
     unknown = sorted(set(options) - set(mod.OPTIONS))
     if unknown:
+        k = unknown[0]
+        where = [name for name in SCENARIOS if k in definition(name).OPTIONS]
         raise WindcliError(
-            f"{scenario}: no option {', '.join(unknown)}"
-            + (f" (it takes {', '.join(mod.OPTIONS)})" if mod.OPTIONS else "")
+            f"--{k.replace('_', '-')} is not an option of {scenario}"
+            + (f" (only of {', '.join(where)})" if where else "")
         )
     if seeds is None or isinstance(seeds, str):
         seed_list = parse_seeds(seeds, n, mod.DEFAULT_N)

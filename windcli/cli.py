@@ -955,6 +955,75 @@ def batch(source, out_dir, workers, scheduler, dask, memory_limit, force, max_rm
         sys.exit(1)
 
 
+@main.command()
+@click.argument("scenario", metavar="SCENARIO")
+@click.option("-n", "n", type=click.IntRange(min=1), help="Runs (default 50 / 200 / 20).")
+@click.option("--filters", help="Comma-separated filters (default: the campaign's set).")
+@click.option(
+    "--sensor-errors", default="ideal", show_default=True, metavar="ideal|realistic|FILE.toml",
+    help="Sensor-error profile of the simulated flights (windcli/sim/errors.py).",
+)  # fmt: skip
+@click.option(
+    "--seeds", metavar="A:B",
+    help="Seeds A to B-1, or A: for N from A (default: the held-out 1000:1000+N; the "
+    "filters were tuned on 0-99).",
+)  # fmt: skip
+@click.option(
+    "--duration", type=click.FloatRange(min=0, min_open=True),
+    help="Flight duration (s); default 90 / 150 / 60.",
+)  # fmt: skip
+@click.option("--tables", help="quad-hover: the tables, e.g. VI or VI,VIII (default all).")
+@click.option("--workers", type=click.IntRange(min=1), help="Processes (default: all cores).")
+@click.option(
+    "--scheduler", metavar="tcp://HOST:PORT", help="Run on this Dask cluster's scheduler."
+)
+@click.option(
+    "--dask", type=click.Choice(["local"]),
+    help="Start a Dask LocalCluster of --workers processes (pip install 'windcli[distributed]').",
+)  # fmt: skip
+@click.option(
+    "--memory-limit", default="auto", show_default=True, help="Memory per Dask worker (e.g. 4GB)."
+)
+@click.option(
+    "-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
+    default=Path("campaign"), show_default=True,
+    help="Folder receiving SCENARIO.parquet, SCENARIO.csv (one row per run and filter) and "
+    "SCENARIO.txt (the printed tables).",
+)  # fmt: skip
+@click.option("--json", "as_json", is_flag=True, help="Print the summary and records as JSON.")
+@guarded
+def campaign(scenario, n, filters, sensor_errors, seeds, duration, tables, workers, scheduler,
+             dask, memory_limit, out_dir, as_json):  # fmt: skip
+    """Run a paper's Monte-Carlo campaign on simulated flights and print its tables.
+
+    SCENARIO: quad-hover (paper 001 Tables VI-VIII), fixedwing-survey (paper 000 Table 3)
+    or fixedwing-helix (paper 002 Fig. 3). One row per run and filter (seed, RMSE per state
+    group, NEES, healthy fraction) goes to OUT/SCENARIO.parquet and .csv; the summary tables
+    (RMSE, NEES and its 95 % band) are printed, with whether the seeds are the tuning set.
+    Runs on local processes or Dask, as windcli batch; the same figures either way.
+
+    \b
+    Examples:
+      windcli campaign fixedwing-survey -n 200 --filters mekf,v-ukf,va-ukf
+      windcli campaign quad-hover -n 50 --tables VI --sensor-errors realistic
+      windcli campaign fixedwing-helix -n 20 --seeds 1000:1020 --dask local --workers 4
+    """
+    from windcli.campaign import print_progress, result_json, run
+
+    options = {} if tables is None else {"tables": tables}
+    result = run(
+        scenario, n=n, filters=filters, sensor_errors=sensor_errors, seeds=seeds,
+        duration=duration, workers=workers, scheduler=scheduler, dask=dask,
+        memory_limit=memory_limit, out=out_dir, progress=print_progress, **options,
+    )  # fmt: skip
+    if as_json:
+        click.echo(result_json(result))
+        return
+    click.echo(result.text)
+    for p in result.files:
+        click.echo(f"wrote {p}")
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()
 

@@ -52,7 +52,7 @@ FILTERS = (
     "va-ukf-realistic", "fw-iekf",
 )  # fmt: skip
 PAPER_FILTERS = FILTERS[:3]  #: the paper's three (Table 3)
-DEFAULT_FILTERS = FILTERS
+CHOICES = DEFAULT_FILTERS = FILTERS  #: the filters it can run, and runs by default
 DEFAULT_N, DEFAULT_DURATION = 200, 150.0
 OPTIONS = ("skip",)  #: the campaign's own settings (:func:`execute`)
 ERRORS_KIND = "fixedwing"
@@ -274,8 +274,9 @@ def summarise(runs) -> dict:
             with np.errstate(all="ignore"):
                 nees = float(np.nanmean(mean_t)) if np.isfinite(mean_t).any() else float("nan")
             out[name][g] = {
-                "rmse": float(np.sqrt(sse / cnt)) * scale,
-                "std": float(sst / cnt) * scale,
+                # no rows scored (w30 on a flight under 30 s): NaN, not a division by zero
+                "rmse": float(np.sqrt(sse / cnt)) * scale if cnt else float("nan"),
+                "std": float(sst / cnt) * scale if cnt else float("nan"),
                 "nees": nees,
                 "in_band": float(np.mean((mean_t > lo) & (mean_t < hi))),
                 "band": (float(lo), float(hi)),
@@ -333,8 +334,8 @@ def format_table(summary) -> str:
     return "\n".join(lines)
 
 
-#: record column per state group (Euler angles in degrees, the others SI)
-COLUMN = {"euler": "euler_deg", "v": "vel", "x": "pos", "w_b": "gyro_bias",
+#: record column per state group (its RMSE and std: Euler angles in degrees, ``_deg``)
+COLUMN = {"euler": "euler", "v": "vel", "x": "pos", "w_b": "gyro_bias",
           "a_b": "accel_bias", "w": "wind", "w30": "wind_30s"}  # fmt: skip
 
 
@@ -349,9 +350,9 @@ def records(runs, seeds) -> list[dict]:
             rec = {"seed": seed, "filter": name, "diverged": g["_diverged"]}
             for grp, c in COLUMN.items():
                 sse, cnt, sst, nees = g.get(grp, (np.nan, 0, np.nan, np.full(1, np.nan)))
-                scale = np.degrees(1.0) if grp == "euler" else 1.0
-                rec[f"rmse_{c}"] = float(np.sqrt(sse / cnt)) * scale if cnt else np.nan
-                rec[f"std_{c}"] = float(sst / cnt) * scale if cnt else np.nan
+                scale, u = (np.degrees(1.0), "_deg") if grp == "euler" else (1.0, "")
+                rec[f"rmse_{c}{u}"] = float(np.sqrt(sse / cnt)) * scale if cnt else np.nan
+                rec[f"std_{c}{u}"] = float(sst / cnt) * scale if cnt else np.nan
                 if grp != "w30":  # no NEES of a running mean
                     fin = np.isfinite(nees)
                     rec[f"nees_{c}"] = float(np.mean(nees[fin])) if fin.any() else np.nan

@@ -47,6 +47,7 @@ ALL = FILTERS + BASELINES
 #: columns run only when asked (``--extra``): paper 002's EKF as printed, on Euler angles
 #: (:mod:`windcli.filters.fw_ekf_euler`), from the same initial estimate, Q and R
 OPTIONAL = ("fw-ekf-euler",)
+CHOICES = ALL + OPTIONAL  #: the columns it can run
 DEFAULT_FILTERS = ALL
 DEFAULT_N, DEFAULT_DURATION = 20, 60.0
 OPTIONS = ()  #: no settings of its own

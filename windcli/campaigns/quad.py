@@ -119,7 +119,7 @@ TABLES = {
     "VIII": ("polynomial", "linear"),
 }
 FILTERS = ("ekf", "iekf", "iekf-paper", "tekf")
-DEFAULT_FILTERS = FILTERS
+CHOICES = DEFAULT_FILTERS = FILTERS  #: the filters it can run, and runs by default
 DEFAULT_N, DEFAULT_DURATION = 50, 90.0
 #: the campaign's own settings (:func:`execute`); sensor errors of the quad kind
 OPTIONS = ("tables", "calibration", "attitude_init", "attitude_std", "gate")
