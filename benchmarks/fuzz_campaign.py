@@ -60,7 +60,7 @@ TIMEOUT_S = 10.0  #: a read slower than this is a hang
 ESTIMATE_TIMEOUT_S = 60.0  #: an estimate runs several filters over the whole flight
 MEMORY_LIMIT = 1 << 30  #: resident memory growth of one case that fails it (bytes)
 ESTIMATE_EVERY = 10  #: one read in this many is also estimated
-ESTIMATE_CAP = 3  #: at most this many estimates per source and campaign
+ESTIMATE_CAP = 2  #: at most this many estimates per source, or one per 50 cases if more
 SAMPLE_CALIBRATION = ROOT / "calibration" / "sk8_paper.toml"
 SAMPLES = ROOT / "sample_logs"
 TEST_DATA = ROOT / "tests" / "data"
@@ -100,16 +100,15 @@ def _real(rel: str) -> Path:
     return p
 
 
-def _one(path: Path, limit: int = 0, name: str | None = None, **options) -> Template:
+def _one(path: Path, limit: int = 0, **options) -> Template:
     """A single file, its first ``limit`` bytes (all when 0): a short base keeps cases fast."""
-    data = path.read_bytes()
-    name = name or path.name
+    data, name = path.read_bytes(), path.name
     return Template({name: data[:limit] if limit else data}, name, (name,), options)
 
 
 def _pair(data: Path, log: Path, data_limit: int, mutate: str) -> Template:
-    """A Paparazzi ``.log`` + ``.data``; the entry is the file that is damaged (a hostile
-    ``.log`` is met through its own name or beside the ``.data`` it names)."""
+    """A Paparazzi ``.log`` + ``.data`` (its first ``data_limit`` bytes, all when 0); the
+    file damaged (``mutate``: "data" or "log") is the one given to the reader."""
     d = data.read_bytes()
     files = {data.name: d[:data_limit] if data_limit else d, log.name: log.read_bytes()}
     entry = data.name if mutate == "data" else log.name
@@ -170,14 +169,14 @@ def _flight_csv(kind: str) -> Template:
 
 @functools.cache
 def _ros_messages():
-    """The bundled sample hover's 40-42 s as mavros messages (tests/test_io_rosbag.py)."""
+    """The bundled sample hover's 40-41 s as mavros messages (tests/test_io_rosbag.py)."""
     import test_io_rosbag as t
 
     f = io.read(t.SAMPLE)
     for s in list(f.streams.values()):
-        f.add(s.select((s.t >= 40.0) & (s.t < 42.0)))
+        f.add(s.select((s.t >= 40.0) & (s.t < 41.0)))
     msgs, _ = t.sample_messages(f)
-    msgs.items = [x for x in msgs.items if x[2] < t._ns(42.0)[()]]
+    msgs.items = [x for x in msgs.items if x[2] < t._ns(41.0)[()]]
     return msgs
 
 
@@ -224,14 +223,14 @@ SOURCES: list[Source] = [
         "dataflash",
         lambda: _one(_real("ardupilot/copter_3.3_loiter_log171.bin"), 150_000),
     ),
-    Source("tlog-quadplane", "tlog", lambda: _one(_real("mavlink/quadplane_sitl.tlog"), 120_000)),
+    Source("tlog-quadplane", "tlog", lambda: _one(_real("mavlink/quadplane_sitl.tlog"), 60_000)),
     Source("ulog-auav_x21", "ulog", lambda: _one(_real("px4/quad_auav_x21.ulg"), 150_000)),
     Source("ulog-synthetic", "ulog", _ulog_synthetic),
     Source(
         "paparazzi-survey-data",
         "paparazzi",
         lambda: _pair(
-            SAMPLES / "fixedwing_survey.data", SAMPLES / "fixedwing_survey.log", 150_000, "data"
+            SAMPLES / "fixedwing_survey.data", SAMPLES / "fixedwing_survey.log", 80_000, "data"
         ),
     ),
     Source(
@@ -244,7 +243,7 @@ SOURCES: list[Source] = [
     Source(
         "paparazzi-survey-data-alone",
         "paparazzi",
-        lambda: _one(SAMPLES / "fixedwing_survey.data", 100_000),
+        lambda: _one(SAMPLES / "fixedwing_survey.data", 60_000),
     ),
     Source(
         "paparazzi-longyearbyen-data",
@@ -348,9 +347,11 @@ def _xml_mutation(data: bytes, rng: np.random.Generator) -> tuple[bytes, str]:
         last = m.end(2)
         done.append(f"{m.group(1).decode()}={value[:12]!r}{'...' if len(value) > 12 else ''}")
     out += data[last:]
-    if any("&e5;" in v for _, v in picks):  # the entity must be declared to expand
-        out = ENTITIES.encode() + bytes(out)
-    return bytes(out), "xml " + ", ".join(done)
+    out = bytes(out)
+    if any("&e5;" in v for _, v in picks):  # declared before the root, so that it expands
+        i = out.index(b"?>") + 2 if out.startswith(b"<?xml") and b"?>" in out else 0
+        out = out[:i] + ENTITIES.encode() + out[i:]
+    return out, "xml " + ", ".join(done)
 
 
 def mutate(data: bytes, rng: np.random.Generator, xml: bool = False) -> tuple[bytes, str]:
@@ -449,6 +450,8 @@ class Watchdog:
         self._thread.join()
 
     def _alarm(self, signum, frame):
+        if not self._watching:  # a late alarm, after the case ended
+            return
         if self.fired is None:
             self.fired = "hang"
         raise Interrupted(self.fired)
@@ -472,8 +475,8 @@ class Watchdog:
         signal.setitimer(signal.ITIMER_REAL, timeout)
 
     def stop(self) -> None:
-        signal.setitimer(signal.ITIMER_REAL, 0)
         self._watching = False
+        signal.setitimer(signal.ITIMER_REAL, 0)
         self.peak = max(self.peak, _rss())
         # the thread cannot sample while a C call holds the GIL: what is still held counts
         if self.peak - self.base > self.memory_limit and self.fired is None:
@@ -489,7 +492,8 @@ class Outcome:
     result: str  #: "read", "error" (a LogError) or "failure"
     problem: str = ""  #: what failed, or the LogError's text
     seconds: float = 0.0
-    peak_rss: int = 0  #: bytes
+    peak_rss: int = 0  #: the process's resident memory at its highest in the case, bytes
+    rss_growth: int = 0  #: how far that is above the memory at the case's start, bytes
     estimate: str = ""  #: "", "ok", "error: ..." (a WindcliError) or "failure: ..."
     estimate_seconds: float = 0.0
 
@@ -566,7 +570,7 @@ def run_case(
     finally:
         dog.stop()
         out.seconds = time.perf_counter() - t0
-        out.peak_rss = dog.peak
+        out.peak_rss, out.rss_growth = dog.peak, dog.peak - dog.base
     if dog.fired and out.result != "failure":  # the reader swallowed the interruption
         out.result, out.problem = "failure", f"{dog.fired} (the reader caught the interruption)"
     if out.result == "read" and with_estimate:
@@ -583,20 +587,20 @@ def campaign(
     n: int,
     folder: Path,
     seed: int = 0,
-    skip: frozenset[int] = frozenset(),
     estimate_every: int = ESTIMATE_EVERY,
-    estimate_cap: int = ESTIMATE_CAP,
+    estimate_cap: int | None = None,
     dog: Watchdog | None = None,
 ) -> list[Outcome]:
-    """Cases 0..n-1 of one source (but ``skip``); one read in ``estimate_every`` is
-    estimated, at most ``estimate_cap`` times. :class:`Missing` when the source is absent."""
+    """Cases 0..n-1 of one source; one read in ``estimate_every`` is
+    estimated, at most ``estimate_cap`` times (default: :data:`ESTIMATE_CAP` or n / 50).
+    :class:`Missing` when the source is absent."""
     template(name)
+    if estimate_cap is None:
+        estimate_cap = max(ESTIMATE_CAP, n // 50)
     outs: list[Outcome] = []
     reads = estimated = 0
     with contextlib.nullcontext(dog) if dog else Watchdog() as d:
         for k in range(n):
-            if k in skip:
-                continue
             want = estimated < estimate_cap and reads % estimate_every == estimate_every - 1
             o = run_case(name, k, folder, d, seed, with_estimate=want)
             reads += o.result == "read" or bool(o.estimate)
@@ -607,22 +611,25 @@ def campaign(
 
 
 # ------------------------------------------------------------------------------ script
-def summary_row(name: str, outs: list[Outcome], seed: int) -> str:
-    res = [o.result for o in outs]
-    est = [o.estimate for o in outs if o.estimate]
-    return (
-        f"{name:30s} {len(outs):6d} {res.count('error'):7d} {res.count('read'):6d} "
-        f"{res.count('failure'):5d} {sum(e == 'ok' for e in est):3d}/{len(est):<3d} "
-        f"{max((o.seconds for o in outs), default=math.nan):7.2f} "
-        f"{max((o.peak_rss for o in outs), default=0) / 2**20:7.0f} {seed:5d}"
-    )
-
-
-HEADER = (
-    f"{'source (reader-file)':30s} {'cases':>6s} {'LogErr':>7s} {'reads':>6s} {'fail':>5s} "
-    f"{'est ok':>7s} {'max s':>7s} {'maxRSS':>7s} {'seed':>5s}\n"
-    f"{'':30s} {'':6s} {'':7s} {'':6s} {'':5s} {'':7s} {'':7s} {'MiB':>7s}"
+COLUMNS = (
+    f"{'source or reader':30s} {'cases':>6s} {'LogError':>8s} {'reads':>6s} {'fail':>5s} "
+    f"{'est ok/run':>10s} {'max s':>6s} {'est s':>6s} {'RSS MiB':>8s} {'+MiB':>6s} {'seed':>5s}"
 )
+
+
+def summary_row(label: str, outs: list[Outcome], seed: int) -> str:
+    """One line of the table: counts, the slowest read and estimate, the memory peaks."""
+    res = [o.result for o in outs]
+    est = [o for o in outs if o.estimate]
+    mib = 1 << 20
+    return (
+        f"{label:30s} {len(outs):6d} {res.count('error'):8d} {res.count('read'):6d} "
+        f"{res.count('failure'):5d} {sum(o.estimate == 'ok' for o in est):5d}/{len(est):<4d} "
+        f"{max((o.seconds for o in outs), default=math.nan):6.2f} "
+        f"{max((o.estimate_seconds for o in est), default=0.0):6.2f} "
+        f"{max((o.peak_rss for o in outs), default=0) / mib:8.0f} "
+        f"{max((o.rss_growth for o in outs), default=0) / mib:6.0f} {seed:5d}"
+    )
 
 
 def main(argv=None) -> int:
@@ -649,8 +656,9 @@ def main(argv=None) -> int:
                 o = run_case(name, a.case, folder / name, dog, a.seed, with_estimate=True)
                 print(f"{o} [{o.seconds:.2f} s; estimate: {o.estimate or '-'}]")
         return 0
-    print(HEADER)
+    print(COLUMNS)
     failures: list[Outcome] = []
+    by_reader: dict[str, list[Outcome]] = {}
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="fuzz-") as tmp, Watchdog() as dog:
         for name in names:
@@ -660,7 +668,11 @@ def main(argv=None) -> int:
                 print(f"{name:30s} skipped: {e}")
                 continue
             print(summary_row(name, outs, a.seed), flush=True)
+            by_reader.setdefault(BY_NAME[name].fmt, []).extend(outs)
             failures += [o for o in outs if o.result == "failure"]
+    print("\nper reader:")
+    for fmt, outs in by_reader.items():
+        print(summary_row(fmt, outs, a.seed))
     print(f"\n{time.perf_counter() - t0:.0f} s; {len(failures)} failure(s)")
     for o in failures:
         print(f"  {o}")

@@ -190,6 +190,10 @@ def test_a_hang_is_stopped_and_fails_the_case(monkeypatch, tmp_path):
     assert 0.3 <= time.perf_counter() - t0 < 3.0 and 0.3 <= o.seconds < 3.0
 
 
+needs_rss = pytest.mark.skipif(fz._rss() == 0, reason="no /proc/self/statm to read the RSS")
+
+
+@needs_rss
 def test_memory_growth_is_stopped_and_fails_the_case(monkeypatch, tmp_path):
     held = []
 
@@ -207,6 +211,7 @@ def test_memory_growth_is_stopped_and_fails_the_case(monkeypatch, tmp_path):
     held.clear()
 
 
+@needs_rss
 def test_memory_held_by_one_long_call_is_still_counted(monkeypatch, tmp_path):
     """The sampling thread cannot run while a C call holds the GIL; what is resident when
     the read ends still counts."""
