@@ -16,10 +16,10 @@ it with one seeded mutation (:func:`mutate`), reads the result through
 
 and the case took under :data:`TIMEOUT_S` seconds and its resident memory grew by less than
 :data:`MEMORY_LIMIT`. A :class:`ReaderBug`, any other exception, a hang or a memory blow-up is
-a failure. One read in :data:`ESTIMATE_EVERY` (at most :data:`ESTIMATE_CAP` per source) also
-runs :func:`windcli.estimate.estimate` with its default filter set (the sample calibration
-``calibration/sk8_paper.toml`` for a multirotor, none otherwise), which may only succeed or
-raise a :class:`WindcliError`.
+a failure. One read in :data:`ESTIMATE_EVERY` (at most :data:`ESTIMATE_CAP` per source, or
+one per 50 cases in a longer campaign) also runs :func:`windcli.estimate.estimate` with its
+default filter set (the sample calibration ``calibration/sk8_paper.toml`` for a multirotor,
+none otherwise), which may only succeed or raise a :class:`WindcliError`.
 
 Case ``k`` of a source is reproducible alone: its generator is seeded with (seed, the source's
 name, k), whatever ran before it. ``--case K --keep DIR`` writes that case's files to DIR.
