@@ -317,7 +317,8 @@ XML_KEYS = (
     "time_of_day", "data_file", "ac_id", "name", "id", "type", "format", "unit",
     "alt_unit_coef", "lat0", "lon0", "alt", "ground_alt", "value", "TIME_OF_DAY", "DATA_FILE",
 )  # fmt: skip
-#: nested entities declared before the root by the entity mutations (&e5; is 10^5 a's)
+#: nested entities declared before the root by the entity mutations: &e0; is 10 a's, each
+#: next one 10 of the one before, &e5; a million
 ENTITIES = (
     "<!DOCTYPE configuration [\n"
     '<!ENTITY e0 "aaaaaaaaaa">\n'

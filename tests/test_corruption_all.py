@@ -100,15 +100,19 @@ def test_mutations_are_seeded_and_cover_every_kind():
 
 def test_xml_mutations_replace_attribute_values():
     log = (ROOT / "sample_logs" / "fixedwing_survey.log").read_bytes()
-    seen = set()
+    seen, expanded = set(), 0
     for k in range(400):
         out, what = fz.mutate(log, fz.case_rng(0, "log", k), xml=True)
         if not what.startswith("xml"):
             continue
         seen.update(v for v in fz.XML_VALUES if repr(v[:12]) in what)
-        if "&e5;" in out.decode("utf-8", "replace"):
-            # the nested entities are declared, so they expand (expat may refuse 10^5 a's)
+        other_bad = ("&undefined;", "&amp;", "\\x01")
+        if "'&e5;'" in what and not any(x in what for x in other_bad):
+            # the nested entities are declared before the root, so that they expand
             assert out.startswith(b"<!DOCTYPE configuration [")
+            values = [v for el in ET.fromstring(out).iter() for v in el.attrib.values()]
+            assert "a" * 10**6 in values
+            expanded += 1
         if b"&" in out.replace(b"&amp;", b"") or b"\x01" in out:
             continue
         root = ET.fromstring(out)  # still well-formed XML: only values changed
@@ -119,6 +123,7 @@ def test_xml_mutations_replace_attribute_values():
             assert repr(root.get("time_of_day")[:12]) == value.removesuffix("...")
     # every hostile value is drawn: huge, NaN, negative, empty, long, paths, entities
     assert seen >= {"1e308", "nan", "-1", "", "A" * 100_000, "..", "&e5;", "/"}
+    assert expanded > 0
 
 
 # ---------------------------------------------------------- the engine notices each failure
