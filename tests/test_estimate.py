@@ -130,12 +130,14 @@ def test_the_airborne_part_of_a_log_that_ends_in_the_air_keeps_its_end():
     helix = load(SAMPLES / "fixedwing_helix.bin")
     g = helix["gps"]
     assert airborne_segment(helix) == pytest.approx((g.t[0] + 3.0, g.t[-1] - 3.0))
-    hover = load(SAMPLES / "quad_hover.bin")  # on the ground at both ends: both trimmed
+    # on the ground at both ends: the climb to 30 % of the 20 m hover and the descent from it
+    # are trimmed, where the rotor wash and the ground break the hover models
+    hover = load(SAMPLES / "quad_hover.bin")
     a, b = airborne_segment(hover)
     h = -hover["gps"]["pos_d"]
     t = hover["gps"].t
-    up = t[np.flatnonzero(h > 2.0)[[0, -1]]]  # leaves 2 m and comes back below it
-    assert abs(a - 3.0 - up[0]) < 1.0 and abs(b + 3.0 - up[1]) < 1.0
+    up = t[np.flatnonzero(h > 0.3 * np.percentile(h, 98))[[0, -1]]]
+    assert abs(a - 3.0 - up[0]) < 0.5 and abs(b + 3.0 - up[1]) < 0.5
 
 
 def test_unwritable_outputs_are_user_errors_found_before_the_work(tmp_path, monkeypatch):

@@ -281,21 +281,28 @@ def _heights(flight: Flight):
 def airborne_segment(flight: Flight, margin: float = 3.0) -> tuple[float, float] | None:
     """The time range (s) in which the vehicle is airborne, from the GPS height and speed.
 
-    Airborne is from the first GPS sample not on the ground to the last (:func:`_heights`):
-    a log that starts or ends in the air (a descending helix) keeps those parts. Without a
-    GPS velocity: more than max(2 m, 30 % of the height range) above the 2nd percentile of
-    height. ``margin`` s are trimmed at both ends, where take-off and landing (ground
-    contact, spin-up) break the flight models. ``None`` without a usable GPS, or when the
-    vehicle never leaves the ground.
+    Airborne is more than max(2 m, 30 % of the climb) above the ground the vehicle stood on
+    (:func:`_heights`: near the lowest height and at rest; without a GPS velocity, the 2nd
+    percentile of height), from the first such sample to the last. A log that never shows
+    the vehicle at rest near its lowest (a descending helix, a survey started in the air)
+    is airborne throughout. ``margin`` s are trimmed at both ends, where take-off and
+    landing (ground contact, spin-up) break the flight models. ``None`` without a usable
+    GPS, or when the vehicle never leaves the ground.
     """
     got = _heights(flight)
     if got is None:
         return None
     t, h, ground = got
     ok = np.isfinite(h)
-    air = (
-        ok & ~ground if ground is not None else ok & (h > max(2.0, 0.3 * np.percentile(h[ok], 98)))
-    )
+    if ground is not None and not ground.any():
+        air = ok  # never at rest near its lowest: in the air throughout (a helix, a survey)
+    else:
+        # above the ground it stood on (else the 2nd percentile) by max(2 m, 30 % of the
+        # climb): the take-off climb and the landing are trimmed, where the rotor wash and
+        # the ground break the hover models
+        h0 = float(np.median(h[ground])) if ground is not None else 0.0
+        top = np.percentile(h[ok], 98) - h0
+        air = ok & (h - h0 > max(2.0, 0.3 * top))
     if not air.any():
         return None
     idx = np.flatnonzero(air)
