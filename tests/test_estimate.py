@@ -237,3 +237,10 @@ def test_non_finite_imu_rows_are_counted_in_the_summary():
     r = estimate(f, SK8, filters=["iekf"], start=20.0, end=60.0)
     assert r["iekf"].attrs["inputs_dropped_nonfinite"] == 13
     assert "inputs (IMU rows): 13 with a non-finite value dropped" in r["iekf"].attrs["summary"]
+
+
+def test_a_divergence_on_the_ground_says_so():
+    """A multirotor filter run from power-up meets idle rotors and the ground, which its
+    models do not hold: the plausibility stop then names the ground, not the calibration."""
+    with pytest.raises(FilterError, match=r"on the ground \(airborne 10\.2-111\.2 s\)"):
+        estimate(load(SAMPLES / "quad_hover.bin"), SK8, filters=["iekf"], start=0.0)

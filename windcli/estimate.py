@@ -320,6 +320,19 @@ def height_origin(flight: Flight) -> str | None:
     return "ground" if got[2][0] else "air"
 
 
+def _on_the_ground(e: Exception, flight: Flight) -> Exception:
+    """A divergence before take-off or after landing said as such: the vehicle models do
+    not hold on the ground (no ground reaction, idle rotors), the calibration may be fine."""
+    seg = airborne_segment(flight) if isinstance(e, runner.FilterDiverged) else None
+    if seg is None or seg[0] - 3.0 <= e.time <= seg[1] + 3.0:
+        return e
+    return runner.FilterError(
+        f"{e}. That was on the ground (airborne {seg[0]:.1f}-{seg[1]:.1f} s): the models do "
+        "not hold there; run on the airborne part (leave out --start/--end, or give times "
+        "inside it)"
+    )
+
+
 def _plural(line: str) -> str:
     """ "iekf, ekf: not run: needs X" -> "iekf, ekf need X" (one filter: "needs")."""
     names, _, why = line.partition(": not run: ")
@@ -502,8 +515,9 @@ def estimate(
         try:
             est = runner.run(name, flight, cal, configs.get(name), start, end, health)
         except (runner.FilterError, runner.FilterDiverged) as e:
+            e = _on_the_ground(e, flight)
             if not default_set:
-                raise
+                raise e from None
             results.skipped.append(f"{name}: not run: {e}")
             continue
         est.attrs.setdefault("warnings", []).extend(f"{name}: {w}" for w in common)
