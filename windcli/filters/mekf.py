@@ -1324,12 +1324,15 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
     has_pitot = p[P_HASPITOT] != 0.0
     consider = E_S if p[P_CONSIDER] != 0.0 else -1
     vmin, lp_tau, max_step = p[P_VMIN], p[P_LPTAU], p[P_MAXSTEP]
-    est = False
+    # np.int64(0) / np.bool_(False), not 0 / False: a literal first value makes numba compile
+    # every helper they reach twice (for Literal[int](0), then int64); the same for the
+    # constant arguments below
+    est = np.bool_(False)
     lp = math.nan
     t_lp = 0.0
     cur = -1
     tc = t[0]
-    im = 0
+    im = np.int64(0)
     # input sample times (from the schedule; NaN for samples outside it)
     interp = p[P_INTERP] != 0.0
     t_in = np.full(n_in, np.nan)
@@ -1422,7 +1425,6 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
     )
 
 
-@njit(cache=True, error_model="numpy")
 def kernel(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta, x0, P0, params):
     """The whole MEKF-Wind loop (Algorithm 1) over the runner's schedule.
 
@@ -1446,10 +1448,16 @@ def kernel(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, bet
         their std from the error angles), the per-update kind / row / output row / NIS /
         accepted flag / innovation (NaN-padded to 3), and the divergence status.
     """
+    # plain Python: a jitted wrapper would link, re-optimise and re-generate all of the loop's
+    # machine code once more on a cold compile
     o = _loop(
         t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta, x0, P0, params
     )
-    return o[0], o[1], o[2], o[3], o[4], o[5], o[6], o[7], o[8]
+    return o[:9]
+
+
+#: the compiled function behind :func:`kernel` (runner.compile_notice)
+kernel_jit = _loop
 
 
 def execute_with_covariance(prep: Prepared, sched, every: int = 100):

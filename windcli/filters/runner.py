@@ -49,6 +49,11 @@ health settings' limits, position innovations of kilometres:
 :func:`windcli.filters.health.plausibility`) is stopped the same way, at the time of the
 first such value.
 
+**Compilation**: a kernel compiles on its first call on a machine (numba, cached on disk
+after); :func:`execute` says so first on stderr, one line with the usual duration
+(:data:`COMPILE_SECONDS`), when stderr is a terminal and the kernel is neither compiled in
+this process nor in numba's cache (:func:`will_compile`).
+
 **Streams**: a needed stream must have its columns and at least one row where they are all
 finite (an all-NaN GPS): else the filter is refused by name (:func:`lacking`) before
 ``prepare`` runs.
@@ -61,6 +66,7 @@ import hashlib
 import importlib
 import json
 import math
+import sys
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -290,15 +296,68 @@ def flight_sha256(flight: Flight) -> str:
     return h.hexdigest()
 
 
+# ----------------------------------------------------------------------------- compiling
+#: about how long (s) the first compile of each kernel takes (the module that defines it; a
+#: cold cache on a 2-core machine, numba 0.68): the figure of the notice
+COMPILE_SECONDS = {
+    "windcli.filters.quadrotor": 20,  # iekf, ekf
+    "windcli.filters.tekf": 7,
+    "windcli.filters.mekf": 25,
+    "windcli.filters.v_ukf": 60,
+    "windcli.filters.va_ukf": 45,  # after v-ukf (their shared helpers compiled once)
+    "windcli.filters.se3wind": 11,  # fw-iekf, fw-ekf
+    "windcli.filters.fw_ekf_euler": 9,
+}
+
+
+def dispatcher(mod):
+    """The numba dispatcher behind ``mod.kernel`` (``mod.kernel_jit`` where the kernel is a
+    Python function around it)."""
+    return getattr(mod, "kernel_jit", mod.kernel)
+
+
+def will_compile(disp, args) -> bool | None:
+    """Whether calling the numba dispatcher ``disp`` on ``args`` compiles: False when a
+    specialisation is in this process already or numba's on-disk cache has one for these
+    argument types, True when neither; None when it cannot tell (not a cached dispatcher, or a
+    numba whose cache internals differ: :class:`numba.core.caching.Cache` index keys)."""
+    try:
+        if disp.signatures:
+            return False  # compiled (or loaded from the cache) in this process already
+        sig = tuple(disp.typeof_pyval(a) for a in args)
+        cache = disp._cache
+        index = cache._cache_file._load_index()  # {} when absent or stale (source changed)
+        return cache._index_key(sig, disp.targetctx.codegen()) not in index
+    except Exception:  # private numba API: no notice rather than a failure
+        return None
+
+
+def compile_notice(mod, args, stream=None) -> bool:
+    """Print ``windcli: compiling the NAME kernel (once, about N s)`` on ``stream`` (stderr)
+    when it is a terminal and :func:`will_compile` says the call compiles; whether printed."""
+    stream = sys.stderr if stream is None else stream
+    if not getattr(stream, "isatty", lambda: False)():
+        return False
+    disp = dispatcher(mod)
+    if not will_compile(disp, args):
+        return False
+    secs = COMPILE_SECONDS.get(getattr(disp, "__module__", ""), 30)
+    stream.write(f"windcli: compiling the {mod.NAME} kernel (once, about {secs} s)\n")
+    stream.flush()
+    return True
+
+
 # ----------------------------------------------------------------------------- running
 def execute(mod, prep: Prepared, sched: Schedule) -> dict[str, np.ndarray]:
-    """Call the module's kernel on a prepared problem and schedule; dict of KERNEL_OUTPUTS."""
+    """Call the module's kernel on a prepared problem and schedule; dict of KERNEL_OUTPUTS.
+    The arrays go in as C-contiguous float64 (the schedule's as built), so that each kernel
+    compiles one specialisation; :func:`compile_notice` first."""
     ins = [np.ascontiguousarray(prep.inputs[k], dtype=np.float64) for k in mod.INPUTS]
     ms = []
     for k in mod.MEASUREMENTS:
         a = prep.measurements.get(k)
         ms.append(np.zeros((0, 2)) if a is None else np.ascontiguousarray(a, dtype=np.float64))
-    out = mod.kernel(
+    args = (
         sched.t,
         sched.kind,
         sched.index,
@@ -308,6 +367,8 @@ def execute(mod, prep: Prepared, sched: Schedule) -> dict[str, np.ndarray]:
         np.ascontiguousarray(prep.P0, dtype=np.float64),
         np.ascontiguousarray(prep.params, dtype=np.float64),
     )
+    compile_notice(mod, args)
+    out = mod.kernel(*args)
     return dict(zip(KERNEL_OUTPUTS, out, strict=True))
 
 

@@ -136,7 +136,7 @@ def ut_cov_into(P, X, xm, Wc, n, nang, D):
             P[b, a] = s
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _inv_into(S, Si, m):
     """Si = S^-1 for m <= 3 (symmetric positive definite); False when singular."""
     if m == 1:
@@ -165,7 +165,7 @@ def _inv_into(S, Si, m):
     return True
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _gate_and_correct(x, nu, C, S, Si, K, gate, n, m, nang):
     """What the UKF and the linear KF updates share once the innovation ``nu``, its
     covariance ``S`` and the cross covariance ``C`` (= P H^T) are known: invert S, NIS, the
@@ -305,7 +305,7 @@ def kf_select_update(x, P, idx, m, y, Rm, gate, innov_out, n, nang, W):
 
 
 # ----------------------------------------------------------------------------- split transform
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def permute_into(Pp, P, perm, n):
     """Pp = P[perm][:, perm] (n x n): the covariance in the order ``perm``."""
     for r in range(n):
@@ -314,7 +314,7 @@ def permute_into(Pp, P, perm, n):
             Pp[r, c] = P[pr, perm[c]]
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _dot4(L, i, j, k):
     """sum_{q < k} L[i, q] L[j, q] by four interleaved partial sums (independent chains of
     additions that pipeline; the sum rounds differently from the sequential one)."""
@@ -356,7 +356,7 @@ def cholesky_t_into(LT, A, n, L):
     return True
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def chol_block_into(L, P, A, k, na):
     """Lower Cholesky factor of ``P[a][:, a]`` (the states ``a = A[k, :na]``, read in place)
     into L[:na, :na] (upper part zeroed; the dot products as :func:`cholesky_t_into`); False
@@ -391,7 +391,7 @@ def split_work(n):
     )
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _gate_correct_t(x, nu, CT, S, Si, KT, gate, n, m, nang):
     """:func:`_gate_and_correct` with C and K transposed (``CT[r] = C[:, r]``)."""
     if not _inv_into(S, Si, m):
@@ -418,7 +418,7 @@ def _gate_correct_t(x, nu, CT, S, Si, KT, gate, n, m, nang):
     return nis, 1, True
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _downdate_t(P, KT, CT, n, m):
     """P -= K C^T (= C S^-1 C^T, symmetric: the upper triangle formed, then mirrored)."""
     for a in range(n):
@@ -431,7 +431,7 @@ def _downdate_t(P, KT, CT, n, m):
             P[b, a] = P[a, b]
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _split_moments(P, L, A, k, na, Z, m, y, zoff, Rm, mang, Wm, Wc, gamma, n, W):
     """What :func:`split_update` and :func:`split_update_rows` share: from the ``2 na + 1``
     predicted measurements Z, the innovation ``nu`` (W), its covariance ``S`` and the cross
@@ -478,7 +478,7 @@ def _split_moments(P, L, A, k, na, Z, m, y, zoff, Rm, mang, Wm, Wc, gamma, n, W)
                 CT[r, j] += P[ac, j] * uc
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def split_update(x, P, L, A, k, na, Z, m, y, zoff, Rm, mang, Wm, Wc, gamma, gate, innov, im,
                  n, nang, W):  # fmt: skip
     """The UKF update of :func:`ukf_update` from the ``2 na + 1`` sigma points that differ
@@ -506,7 +506,7 @@ def split_update(x, P, L, A, k, na, Z, m, y, zoff, Rm, mang, Wm, Wc, gamma, gate
     return nis, 1, True
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def split_update_rows(x, P, L, A, k, na, Z, m, y, zoff, Rm, mang, Wm, Wc, gamma, gates,
                       innov, im, nis, acc, n, nang, W):  # fmt: skip
     """:func:`split_update` of ``m`` scalar measurements of different kinds taken at one
@@ -521,7 +521,9 @@ def split_update_rows(x, P, L, A, k, na, Z, m, y, zoff, Rm, mang, Wm, Wc, gamma,
     ok (False: a non-positive S_rr or a non-finite NIS, as :func:`ukf_update`)."""
     Dz, zm, S, Si, CT, KT, nu, u = W
     _split_moments(P, L, A, k, na, Z, m, y, zoff, Rm, mang, Wm, Wc, gamma, n, W)
-    ma = 0  # accepted rows, compacted to the front (in order: never overwrites a later one)
+    # accepted rows, compacted to the front (in order: never overwrites a later one); int64,
+    # not the literal 0, or numba compiles the helpers below twice (see v_ukf._loop)
+    ma = np.int64(0)
     for r in range(m):
         innov[im + r, 0] = nu[r]
         srr = S[r, r]
@@ -553,7 +555,7 @@ def split_update_rows(x, P, L, A, k, na, Z, m, y, zoff, Rm, mang, Wm, Wc, gamma,
     return True
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def kf_select_fast(x, P, idx, m, y, Rm, gate, innov, im, n, nang, W):
     """:func:`kf_select_update` with the covariance update ``P -= K C^T`` (formed symmetric)
     instead of the Joseph form: the same to rounding for this (optimal) gain, at a third of

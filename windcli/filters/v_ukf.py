@@ -379,7 +379,7 @@ def hold_work():
     )
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _q2r(S, i):
     """The rotation (row-major, body -> NED) of point i's unit quaternion into its SR rows."""
     w, a, b, c = S[i], S[NP + i], S[2 * NP + i], S[3 * NP + i]
@@ -394,7 +394,7 @@ def _q2r(S, i):
     S[(SR + 8) * NP + i] = 1 - 2 * (a * a + b * b)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _cs_near(d):
     """(cos d, sin d): their series while |d| < 0.1 (to d^11: exact to rounding), else libm."""
     if abs(d) < 0.1:
@@ -407,7 +407,7 @@ def _cs_near(d):
     return math.cos(d), math.sin(d)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def hold_draw(x, P, H, gamma, va):
     """Draw the points from (x, P) along the Cholesky factor of P in :data:`PERM_PRED` order:
     the centre and the 2 NZ points of the nonlinear columns into S; the + point's deviation
@@ -481,25 +481,25 @@ def hold_draw(x, P, H, gamma, va):
 # the exact step's coefficients by their series (terms down to 1e-22 of the value kept while
 # th^2 < 1e-2: the same values to rounding, no transcendental, and they vectorise):
 # c1 = (1 - cos th) / th^2, c2 = (th - sin th) / th^3, cos(th / 2), sin(th / 2) / th
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _c1(t):
     return 0.5 - t * (1 / 24 - t * (1 / 720 - t * (1 / 40320 - t * (1 / 3628800 - t / 479001600))))
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _c2(t):
     return 1 / 6 - t * (
         1 / 120 - t * (1 / 5040 - t * (1 / 362880 - t * (1 / 39916800 - t / 6227020800)))
     )
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _ch(t):
     q = 0.25 * t
     return 1.0 - q * (1 / 2 - q * (1 / 24 - q * (1 / 720 - q * (1 / 40320 - q / 3628800))))
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _sn(t):
     q = 0.25 * t
     return 0.5 * (
@@ -507,7 +507,7 @@ def _sn(t):
     )
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _atan_series(t):
     """atan(t) for |t| < 0.1, by its series to t^19 (exact to rounding)."""
     u = t * t
@@ -515,7 +515,7 @@ def _atan_series(t):
         1 / 11 - u * (1 / 13 - u * (1 / 15 - u * (1 / 17 - u / 19)))))))))  # fmt: skip
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def hold_step(x, H, gyro, accel, p, dt, Wm, va):
     """The held points over dt with the sample (gyro, accel); x <- their unscented mean
     (angles wrapped). The caller adds the step's process noise to Qacc."""
@@ -670,13 +670,13 @@ def hold_step(x, H, gyro, accel, p, dt, Wm, va):
             x[j] = ref + w * s
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _wrap_near(a):
     """:func:`unscented.wrap_angle` for the usual case of an angle already in [-pi, pi)."""
     return a if -math.pi <= a < math.pi else us.wrap_angle(a)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def hold_moments(x, H, Wc, va, full, P, var):
     """The covariance of the held points about their mean x plus the process noise so far:
     into P (``full``) or only its diagonal into var. The 2 NL linear points count as the
@@ -773,7 +773,7 @@ def hold_blocks(dts, params) -> list[tuple[int, int]]:
 
 
 # ----------------------------------------------------------------------------- updates
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _air_h(k, u, v, w, sy, cy, p):
     """The air-data h of kind k (5 pitot, 6 alpha, 7 beta) at the body airspeed (u, v, w):
     :func:`fixedwing.row_into`'s value, ``sy, cy`` the sine and cosine of the measured angle
@@ -788,7 +788,7 @@ def _air_h(k, u, v, w, sy, cy, p):
     return b0 * u * u + b1 * v * v
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _h_a(k, za, R, p, sy, cy, Z, j):
     """h of the nonlinear kind k into Z[j] from the states it depends on, ``za`` in
     :data:`UPD_PERM` order (the angles, then v and w for the air data), R = R(za[0:3])."""
@@ -803,7 +803,7 @@ def _h_a(k, za, R, p, sy, cy, Z, j):
     Z[j, 0] = _air_h(k, u, v, w, sy, cy, p)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def meas_noise(k, x, ya, p, R, Wa, y, zoff, Rm):
     """The noise of the nonlinear kind k into Rm; for the angle pseudo-measurements also
     their noise bias zoff and target y = 0 (module docstring), at the mean x. ``ya`` the
@@ -844,7 +844,7 @@ def update_full(k, x, P, y, zoff, Rm, mang, p, Wm, Wc, gamma, gate, innov_row, L
     return us.ukf_update(x, P, Xs, Z, m, y, zoff, Rm, mang, Wm, Wc, gate, innov_row, N, NANG, uw)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def rot_perturbed_into(R, CS, d0, d1, d2):
     """R (body -> NED) of the ZYX Euler angles ``e + d``, ``CS = [cos e_0, sin e_0, cos e_1,
     sin e_1, cos e_2, sin e_2]`` (the centre's, computed once), by the angle-addition formulas
@@ -860,7 +860,7 @@ def rot_perturbed_into(R, CS, d0, d1, d2):
     R[2, 0], R[2, 1], R[2, 2] = -sp, sr * cp, cr * cp
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def rot_cs_into(R, CS, e0, e1, e2):
     """fixedwing.euler_rot_into(R, e0, e1, e2), keeping the sines and cosines in CS."""
     CS[0], CS[1] = math.cos(e0), math.sin(e0)
@@ -869,7 +869,7 @@ def rot_cs_into(R, CS, e0, e1, e2):
     rot_perturbed_into(R, CS, 0.0, 0.0, 0.0)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def update_split(k, x, P, y, zoff, Rm, mang, p, Wm, Wc, gamma, gate, innov, im, L, za, Z,
                  R, Rc, CS, Wa, sw):  # fmt: skip
     """The same update with the split transform ("interval"): the states it depends on
@@ -886,7 +886,7 @@ def update_split(k, x, P, y, zoff, Rm, mang, p, Wm, Wc, gamma, gate, innov, im, 
     rot_cs_into(Rc, CS, x[0], x[1], x[2])
     for r in range(na):
         za[r] = x[UPD_PERM[k, r]]
-    _h_a(k, za, Rc, p, sy, cy, Z, 0)
+    _h_a(k, za, Rc, p, sy, cy, Z, np.int64(0))
     for c in range(na):
         for sg in range(2):
             g = gamma if sg == 0 else -gamma
@@ -905,7 +905,7 @@ def update_split(k, x, P, y, zoff, Rm, mang, p, Wm, Wc, gamma, gate, innov, im, 
     )  # fmt: skip
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def air_group(e, t, kind, index, n_ev, gvel, gpos, mag, baro, pitot, alpha, beta, y, gk, ym,
               mk, mr, mo, im, row):  # fmt: skip
     """The air-data events (kinds 5 pitot, 6 alpha, 7 beta) from event ``e`` on that share
@@ -918,13 +918,15 @@ def air_group(e, t, kind, index, n_ev, gvel, gpos, mag, baro, pitot, alpha, beta
         g += 1
     for i in range(g):
         gk[i] = kind[e + i]
-        fw.measurement_row(gk[i], index[e + i], gvel, gpos, mag, baro, pitot, alpha, beta, y)
+        fw.measurement_row(
+            np.int8(gk[i]), index[e + i], gvel, gpos, mag, baro, pitot, alpha, beta, y
+        )
         ym[i] = y[0]
         mk[im + i], mr[im + i], mo[im + i] = gk[i], index[e + i], row
     return g
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def update_air(gk, ym, m, x, P, p, Wm, Wc, gamma, innov, im, nis, acc, L, za, Z, R, Rc, CS,
                Wa, aw, y, zoff, Rm, mang, sw):  # fmt: skip
     """The air data of one instant (``m`` kinds ``gk`` in 5 pitot, 6 alpha, 7 beta, measured
@@ -936,14 +938,14 @@ def update_air(gk, ym, m, x, P, p, Wm, Wc, gamma, innov, im, nis, acc, L, za, Z,
     on a re-drawn transform; the same for linear h, as the noises are independent). Returns
     ok."""
     na = UPD_NA[5]
-    if not us.chol_block_into(L, P, UPD_PERM, 5, na):
+    if not us.chol_block_into(L, P, UPD_PERM, np.int8(5), na):
         return False
     for i in range(m):  # sines and cosines of the measured angles, once
         aw[i], aw[3 + i] = (math.sin(ym[i]), math.cos(ym[i])) if gk[i] != 5 else (0.0, 0.0)
     rot_cs_into(Rc, CS, x[0], x[1], x[2])
     for r in range(na):
         za[r] = x[UPD_PERM[5, r]]
-    _h_air(gk, m, za, Rc, p, aw, Z, 0)
+    _h_air(gk, m, za, Rc, p, aw, Z, np.int64(0))
     for c in range(na):
         for sg in range(2):
             g = gamma if sg == 0 else -gamma
@@ -976,12 +978,12 @@ def update_air(gk, ym, m, x, P, p, Wm, Wc, gamma, innov, im, nis, acc, L, za, Z,
             Rm[i, i] = (fw.noise_jacobian_w(Wa, k, ym[i], p) * sig) ** 2
         aw[6 + i] = p[P_GATE + k - 1]
     return us.split_update_rows(
-        x, P, L, UPD_PERM, 5, na, Z, m, y, zoff, Rm, mang, Wm, Wc, gamma, aw[6:9], innov, im,
-        nis, acc, N, NANG, sw,
+        x, P, L, UPD_PERM, np.int8(5), na, Z, m, y, zoff, Rm, mang, Wm, Wc, gamma, aw[6:9],
+        innov, im, nis, acc, N, NANG, sw,
     )  # fmt: skip
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _h_air(gk, m, za, R, p, aw, Z, j):
     """The m air-data rows of kinds gk into Z[j] from ``za`` (:data:`UPD_PERM` order: the
     angles, v, w), R = R(za[0:3]); the body airspeed once for all rows."""
@@ -996,6 +998,26 @@ def _h_air(gk, m, za, R, p, aw, Z, j):
 # ----------------------------------------------------------------------------- kernel
 @njit(cache=True, error_model="numpy")
 def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta, x0, P0, p):
+    """The whole v-UKF loop over the runner's schedule.
+
+    Parameters
+    ----------
+    t, kind, index : ndarray
+        The schedule (s, kind code, row), see :func:`windcli.filters.runner.build_schedule`.
+    gyro, accel : ndarray (n, 3)
+        IMU samples, rad/s and m/s^2 (specific force, body FRD).
+    gvel, gpos, mag, baro, pitot, alpha, beta : ndarray
+        Measurement rows ``[t, values...]`` of each kind ((0, 2) when absent).
+    x0 : ndarray (18,)
+        Initial state. P0 : ndarray (18, 18), its covariance.
+    p : ndarray
+        :func:`params_array` (the runner's ``params``).
+
+    Returns
+    -------
+    tuple
+        runner.KERNEL_OUTPUTS (X and std in :data:`STATES` order).
+    """
     n_in = gyro.shape[0]
     n_ev = t.shape[0]
     X_out, STD, mk, mr, mo, nis, acc_, innov, status = kernel_outputs(kind, n_in, N, 3)
@@ -1041,6 +1063,9 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
     interval = p[P_UKF_SCHEME] == 1.0
     hold_max = p[P_UKF_HOLD] + 1e-9
     H = hold_work()
+    # the hold_* flags as np.bool_, not literal True / False: literal arguments compile one
+    # specialisation per value, these one for both UKFs
+    va, full, part = np.bool_(False), np.bool_(True), np.bool_(False)
     Qacc = H[HQ]
     sw = us.split_work(N)
     var = np.zeros(N)
@@ -1053,12 +1078,15 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
     has_pitot = p[P_HASPITOT] != 0.0
     vmin, lp_tau, max_step = p[P_VMIN], p[P_LPTAU], p[P_MAXSTEP]
     interp = p[P_INTERP] != 0.0
-    est = False
+    # np.int64(0) / np.bool_(False), not 0 / False: a literal first value makes numba compile
+    # every helper they reach twice (for Literal[int](0), then int64); the same for the
+    # constant arguments below
+    est = np.bool_(False)
     lp = math.nan
     t_lp = 0.0
     cur = -1
     tc = t[0]
-    im = 0
+    im = np.int64(0)
     t_in = np.full(n_in, np.nan)
     for e in range(n_ev):
         if kind[e] == 0:
@@ -1089,14 +1117,14 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
                         break
                     continue
                 if active and held + h > hold_max:  # held long enough: re-draw
-                    hold_moments(x, H, Wc, False, True, P, var)
+                    hold_moments(x, H, Wc, va, full, P, var)
                     active = False
                 if not active:
-                    ok = hold_draw(x, P, H, gamma, False)
+                    ok = hold_draw(x, P, H, gamma, va)
                     if not ok:
                         break
                     active, held = True, 0.0
-                hold_step(x, H, gm, am, p, h, Wm, False)
+                hold_step(x, H, gm, am, p, h, Wm, va)
                 add_process_noise(Qacc, x, p, h, est, R)
                 held += h
         tc = t[e]
@@ -1109,7 +1137,7 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
                     s += (x[3 + i] - x[15 + i]) ** 2
                 est = math.sqrt(s) > vmin
             if active:
-                hold_moments(x, H, Wc, False, False, P, var)
+                hold_moments(x, H, Wc, va, part, P, var)
             for i in range(N):
                 X_out[cur, i] = x[i]
                 vi = var[i] if active else P[i, i]
@@ -1125,7 +1153,7 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
             if k >= 5 and not est:
                 continue  # airspeed-related updates only once the flight is established
             if active:  # the points' mean and covariance, for the update
-                hold_moments(x, H, Wc, False, True, P, var)
+                hold_moments(x, H, Wc, va, full, P, var)
                 active = False
             if interval and k >= 5:  # this instant's air data in one update
                 m = air_group(e, t, kind, index, n_ev, gvel, gpos, mag, baro, pitot, alpha,
@@ -1170,31 +1198,9 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
     return X_out, STD, mk[:im], mr[:im], mo[:im], nis[:im], acc_[:im], innov[:im], status
 
 
-@njit(cache=True, error_model="numpy")
-def kernel(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta, x0, P0, params):
-    """The whole v-UKF loop over the runner's schedule.
-
-    Parameters
-    ----------
-    t, kind, index : ndarray
-        The schedule (s, kind code, row), see :func:`windcli.filters.runner.build_schedule`.
-    gyro, accel : ndarray (n, 3)
-        IMU samples, rad/s and m/s^2 (specific force, body FRD).
-    gvel, gpos, mag, baro, pitot, alpha, beta : ndarray
-        Measurement rows ``[t, values...]`` of each kind ((0, 2) when absent).
-    x0 : ndarray (18,)
-        Initial state. P0 : ndarray (18, 18), its covariance.
-    params : ndarray
-        :func:`params_array`.
-
-    Returns
-    -------
-    tuple
-        runner.KERNEL_OUTPUTS (X and std in :data:`STATES` order).
-    """
-    return _loop(
-        t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta, x0, P0, params
-    )
+#: the whole loop is the kernel: a jitted wrapper around it would link, re-optimise and
+#: re-generate all of its machine code once more on a cold compile (~5-10 s)
+kernel = _loop
 
 
 # ----------------------------------------------------------------------------- numpy reference

@@ -239,7 +239,7 @@ def add_process_noise(P, x, p, dt, wind_on, R, Wi):
         P[15 + i, 15 + i] += qw
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def add_process_noise_held(P, x, p, dt, wind_on, R, Wi):
     """:func:`add_process_noise` for the "interval" scheme (at every IMU sample, into the
     interval's Qacc): the same to rounding (``tan = sin / cos``), each sine and cosine of the
@@ -340,7 +340,7 @@ for _k, _a in ((1, (0, 1, 2, 3, 4, 5, 15, 16, 17)), (3, (0, 1, 2)), (6, (3, 4, 5
     UPD_PERM[_k], UPD_NA[_k] = v_ukf._first(_a), len(_a)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _h_a(k, za, R, p, Z, j):
     """h of the nonlinear kind k into Z[j] from the states it depends on, ``za`` in
     :data:`UPD_PERM` order (angles, v_a, w for gps_vel; angles for mag; v_a for the vanes),
@@ -387,7 +387,7 @@ def update_full(k, x, P, y, zoff, Rm, mang, p, Wm, Wc, gamma, gate, innov_row, L
     return us.ukf_update(x, P, Xs, Z, m, y, zoff, Rm, mang, Wm, Wc, gate, innov_row, N, NANG, uw)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def update_split(k, x, P, y, zoff, Rm, mang, p, Wm, Wc, gamma, gate, innov, im, L, za, Z,
                  R, Rc, CS, sw):  # fmt: skip
     """The same update with the split transform ("interval", :func:`v_ukf.update_split`)."""
@@ -400,7 +400,7 @@ def update_split(k, x, P, y, zoff, Rm, mang, p, Wm, Wc, gamma, gate, innov, im, 
         v_ukf.rot_cs_into(Rc, CS, x[0], x[1], x[2])
     for r in range(na):
         za[r] = x[UPD_PERM[k, r]]
-    _h_a(k, za, Rc, p, Z, 0)
+    _h_a(k, za, Rc, p, Z, np.int64(0))
     for c in range(na):
         for sg in range(2):
             g = gamma if sg == 0 else -gamma
@@ -419,7 +419,7 @@ def update_split(k, x, P, y, zoff, Rm, mang, p, Wm, Wc, gamma, gate, innov, im, 
     )  # fmt: skip
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def _h_air(gk, m, za, Z, j):
     """The m air-data rows of kinds gk (5 pitot ``u_a``, 6 alpha, 7 beta) into Z[j] from
     ``za`` = v_a."""
@@ -434,7 +434,7 @@ def _h_air(gk, m, za, Z, j):
             Z[j, i] = math.asin(max(-1.0, min(1.0, v / math.sqrt(u * u + v * v))))
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def update_air(gk, ym, m, x, P, p, Wm, Wc, gamma, innov, im, nis, acc, L, za, Z, aw, zoff,
                Rm, mang, sw):  # fmt: skip
     """The air data of one instant (``m`` kinds ``gk`` in 5 pitot, 6 alpha, 7 beta, measured
@@ -444,11 +444,11 @@ def update_air(gk, ym, m, x, P, p, Wm, Wc, gamma, innov, im, nis, acc, L, za, Z,
     pitot's h is linear: in the transform it is its Kalman update (and one of independent
     noise, so the same whether taken alone or with the vanes). Returns ok."""
     na = UPD_NA[6]
-    if not us.chol_block_into(L, P, UPD_PERM, 6, na):
+    if not us.chol_block_into(L, P, UPD_PERM, np.int8(6), na):
         return False
     for r in range(na):
         za[r] = x[UPD_PERM[6, r]]
-    _h_air(gk, m, za, Z, 0)
+    _h_air(gk, m, za, Z, np.int64(0))
     for c in range(na):
         for sg in range(2):
             g = gamma if sg == 0 else -gamma
@@ -464,14 +464,34 @@ def update_air(gk, ym, m, x, P, p, Wm, Wc, gamma, innov, im, nis, acc, L, za, Z,
         Rm[i, i] = p[P_RP if k == 5 else (P_RAL if k == 6 else P_RBE)] ** 2
         aw[i] = p[P_GATE + k - 1]
     return us.split_update_rows(
-        x, P, L, UPD_PERM, 6, na, Z, m, ym, zoff, Rm, mang, Wm, Wc, gamma, aw, innov, im, nis,
-        acc, N, NANG, sw,
+        x, P, L, UPD_PERM, np.int8(6), na, Z, m, ym, zoff, Rm, mang, Wm, Wc, gamma, aw, innov, im,
+        nis, acc, N, NANG, sw,
     )  # fmt: skip
 
 
 # ----------------------------------------------------------------------------- kernel
 @njit(cache=True, error_model="numpy")
 def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta, x0, P0, p):
+    """The whole va-UKF loop over the runner's schedule.
+
+    Parameters
+    ----------
+    t, kind, index : ndarray
+        The schedule (s, kind code, row), see :func:`windcli.filters.runner.build_schedule`.
+    gyro, accel : ndarray (n, 3)
+        IMU samples, rad/s and m/s^2 (specific force, body FRD).
+    gvel, gpos, mag, baro, pitot, alpha, beta : ndarray
+        Measurement rows ``[t, values...]`` of each kind ((0, 2) when absent).
+    x0 : ndarray (18,)
+        Initial state. P0 : ndarray (18, 18), its covariance.
+    p : ndarray
+        :func:`params_array` (the runner's ``params``).
+
+    Returns
+    -------
+    tuple
+        runner.KERNEL_OUTPUTS (X and std in :data:`STATES` order).
+    """
     n_in = gyro.shape[0]
     n_ev = t.shape[0]
     X_out, STD, mk, mr, mo, nis, acc_, innov, status = kernel_outputs(kind, n_in, N, 3)
@@ -517,6 +537,9 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
     interval = p[P_UKF_SCHEME] == 1.0
     hold_max = p[P_UKF_HOLD] + 1e-9
     H = hold_work()
+    # the hold_* flags as np.bool_, not literal True / False: literal arguments compile one
+    # specialisation per value, these one for both UKFs
+    va, full, part = np.bool_(True), np.bool_(True), np.bool_(False)
     Qacc = H[HQ]
     sw = us.split_work(N)
     var = np.zeros(N)
@@ -529,12 +552,15 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
     has_pitot = p[P_HASPITOT] != 0.0
     vmin, lp_tau, max_step = p[P_VMIN], p[P_LPTAU], p[P_MAXSTEP]
     interp = p[P_INTERP] != 0.0
-    est = False
+    # np.int64(0) / np.bool_(False), not 0 / False: a literal first value makes numba compile
+    # every helper they reach twice (for Literal[int](0), then int64); the same for the
+    # constant arguments below
+    est = np.bool_(False)
     lp = math.nan
     t_lp = 0.0
     cur = -1
     tc = t[0]
-    im = 0
+    im = np.int64(0)
     t_in = np.full(n_in, np.nan)
     for e in range(n_ev):
         if kind[e] == 0:
@@ -565,14 +591,14 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
                         break
                     continue
                 if active and held + h > hold_max:  # held long enough: re-draw
-                    hold_moments(x, H, Wc, True, True, P, var)
+                    hold_moments(x, H, Wc, va, full, P, var)
                     active = False
                 if not active:
-                    ok = hold_draw(x, P, H, gamma, True)
+                    ok = hold_draw(x, P, H, gamma, va)
                     if not ok:
                         break
                     active, held = True, 0.0
-                hold_step(x, H, gm, am, p, h, Wm, True)
+                hold_step(x, H, gm, am, p, h, Wm, va)
                 add_process_noise_held(Qacc, x, p, h, est, R, Wi)
                 held += h
         tc = t[e]
@@ -585,7 +611,7 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
                     s += x[3 + i] ** 2
                 est = math.sqrt(s) > vmin
             if active:
-                hold_moments(x, H, Wc, True, False, P, var)
+                hold_moments(x, H, Wc, va, part, P, var)
             for i in range(N):
                 X_out[cur, i] = x[i]
                 vi = var[i] if active else P[i, i]
@@ -601,7 +627,7 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
             if k >= 5 and not est:
                 continue  # airspeed-related updates only once the flight is established
             if active:  # the points' mean and covariance, for the update
-                hold_moments(x, H, Wc, True, True, P, var)
+                hold_moments(x, H, Wc, va, full, P, var)
                 active = False
             if interval and k >= 5:  # this instant's air data in one update
                 m = v_ukf.air_group(e, t, kind, index, n_ev, gvel, gpos, mag, baro, pitot,
@@ -646,31 +672,9 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
     return X_out, STD, mk[:im], mr[:im], mo[:im], nis[:im], acc_[:im], innov[:im], status
 
 
-@njit(cache=True, error_model="numpy")
-def kernel(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta, x0, P0, params):
-    """The whole va-UKF loop over the runner's schedule.
-
-    Parameters
-    ----------
-    t, kind, index : ndarray
-        The schedule (s, kind code, row), see :func:`windcli.filters.runner.build_schedule`.
-    gyro, accel : ndarray (n, 3)
-        IMU samples, rad/s and m/s^2 (specific force, body FRD).
-    gvel, gpos, mag, baro, pitot, alpha, beta : ndarray
-        Measurement rows ``[t, values...]`` of each kind ((0, 2) when absent).
-    x0 : ndarray (18,)
-        Initial state. P0 : ndarray (18, 18), its covariance.
-    params : ndarray
-        :func:`params_array`.
-
-    Returns
-    -------
-    tuple
-        runner.KERNEL_OUTPUTS (X and std in :data:`STATES` order).
-    """
-    return _loop(
-        t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta, x0, P0, params
-    )
+#: the whole loop is the kernel: a jitted wrapper around it would link, re-optimise and
+#: re-generate all of its machine code once more on a cold compile (~5-10 s)
+kernel = _loop
 
 
 # ----------------------------------------------------------------------------- numpy reference
