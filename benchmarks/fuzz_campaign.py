@@ -57,7 +57,9 @@ from windcli import io  # noqa: E402
 from windcli.errors import LogError, WindcliError  # noqa: E402
 
 TIMEOUT_S = 10.0  #: a read slower than this is a hang
-ESTIMATE_TIMEOUT_S = 60.0  #: an estimate runs several filters over the whole flight
+#: an estimate runs several filters over the whole flight, and the first one of a vehicle kind
+#: compiles their numba kernels when the cache is cold (minutes): a hang only past this
+ESTIMATE_TIMEOUT_S = 900.0
 MEMORY_LIMIT = 1 << 30  #: resident memory growth of one case that fails it (bytes)
 ESTIMATE_EVERY = 10  #: one read in this many is also estimated
 ESTIMATE_CAP = 2  #: at most this many estimates per source, or one per 50 cases if more
