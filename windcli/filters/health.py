@@ -319,7 +319,7 @@ def assess(
             t0, t1 = float(t[s]), float(t[e - 1])
             peak = stat[s:e]
             peak = peak[np.isfinite(peak)]
-            inside = (tm >= t0) & (tm <= t1)
+            a, b = np.searchsorted(tm, t0, "left"), np.searchsorted(tm, t1, "right")
             episodes.append(
                 {
                     "kind": kind,
@@ -329,8 +329,8 @@ def assess(
                     "t_end": t1,
                     "value": _num(value_of(t0, t1)),
                     "peak": _num(peak.max()) if peak.size else None,
-                    "updates": int(inside.sum()),
-                    "accepted": int((inside & acc).sum()),
+                    "updates": int(b - a),
+                    "accepted": int(acc[a:b].sum()),
                 }
             )
 
@@ -364,13 +364,16 @@ def assess(
             enough = cnt >= st.min_updates
             enough_nis = (nfin >= st.min_updates) & (nfin * dim >= st.min_dof)
 
+            # tm is sorted: an episode's updates are one slice (searchsorted, not a mask
+            # over the whole flight per episode, which grew as episodes x updates)
             def rate_in(t0, t1, tm=tm, rej=rej):
-                sel = (tm >= t0) & (tm <= t1)
-                return rej[sel].mean() if sel.any() else math.nan
+                a, b = np.searchsorted(tm, t0, "left"), np.searchsorted(tm, t1, "right")
+                return rej[a:b].mean() if b > a else math.nan
 
             def nis_in(t0, t1, tm=tm, x=x, fin=fin):
-                sel = (tm >= t0) & (tm <= t1) & fin
-                return x[sel].mean() if sel.any() else math.nan
+                a, b = np.searchsorted(tm, t0, "left"), np.searchsorted(tm, t1, "right")
+                sel = x[a:b][fin[a:b]]
+                return sel.mean() if sel.size else math.nan
 
             bad_rate = enough & (rate > st.max_rejected)
             bad_nis = enough_nis & (mean_c > st.max_nis_ratio)
@@ -386,10 +389,11 @@ def assess(
 
             def longest(t0, t1, ta=ta):
                 """The longest interval without an accepted update around [t0, t1]."""
-                before, after = ta[ta <= t0], ta[ta > t1]
-                prev = before[-1] if before.size else t[0]
-                nxt = after[0] if after.size else t1
-                edges = np.concatenate([[prev], ta[(ta > prev) & (ta < nxt)], [nxt]])
+                i = np.searchsorted(ta, t0, "right")  # ta[:i] <= t0
+                j = np.searchsorted(ta, t1, "right")  # ta[j:] > t1
+                prev = ta[i - 1] if i else t[0]
+                nxt = ta[j] if j < ta.size else t1
+                edges = np.concatenate([[prev], ta[i:j][ta[i:j] < nxt], [nxt]])
                 return float(np.max(np.diff(edges)))
 
             episode(kind, NO_POSITION, since > st.max_position_gap, since, longest, tm, acc)
