@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import ROOT
 from windcli import io
 from windcli.errors import LogError
 from windcli.flight import Flight
@@ -297,3 +298,251 @@ def test_seeded_corruptions(tmp_path, which):
         assert np.all(np.diff(f["wind_truth"].t) > 0)
         outcomes["flight"] += 1
     assert outcomes["flight"] > 50 and outcomes["error"] > 5
+
+
+# ---------------------------------------------------------------------------------- streaming
+def same_flight(a: Flight, b: Flight) -> None:
+    """Every stream's columns (NaN where NaN), units and attrs, and the metadata, equal."""
+    assert list(a.streams) == list(b.streams)
+    for k, s in a.streams.items():
+        assert list(s.columns) == list(b[k].columns), k
+        for c in s.columns:
+            np.testing.assert_array_equal(s[c], b[k][c], err_msg=f"{k}.{c}")
+        assert s.units == b[k].units and s.attrs == b[k].attrs, k
+    assert a.meta.warnings == b.meta.warnings
+    assert a.meta.info == b.meta.info
+    assert a.meta.skipped_records == b.meta.skipped_records
+    assert a.meta.utc_epoch == b.meta.utc_epoch or (
+        math.isnan(a.meta.utc_epoch) and math.isnan(b.meta.utc_epoch)
+    )
+
+
+def damaged_tower(n: int = 400) -> tuple[bytes, dict]:
+    """A two-level CSV with every damage the salvage handles, and what it must read as.
+
+    Each row's values are known from its number; the expected columns, counts and skipped
+    lines are worked out here from the damage done to each line, not by any reader code.
+    """
+    out = ["\ufeff# tower export\n", "\n", "time,u_30,v_30,w_30,u_45,v_45,w_45\n"]
+    keep, u30, v45, w30, u45 = [], [], [], [], []
+    stamps: list[float] = []
+    sentinels = unreadable = out_of_range = skipped = 0
+    for i in range(n):
+        t = 1682942400 + i / 10
+        vals = [
+            f"{0.01 * i - 3:.2f}",
+            "1.5",
+            f"{0.001 * i:.3f}",
+            f"{-0.02 * i:.2f}",
+            "-2.5",
+            "0.25",
+        ]
+        ok = True
+        if i % 17 == 6:
+            vals[0] = "-9999"  # a logger's error code
+        if i % 19 == 7:
+            vals[4] = '"NAN"'  # a TOA5-style missing value
+        if i % 23 == 8:
+            vals[2] = "150.0"  # no wind blows vertically at 150 m/s
+        if i % 41 == 12:
+            vals[3] = vals[3][:2] + "\x00" + vals[3][2:]  # a NUL byte: removed, value intact
+        cells = [f'"{t:.1f}"' if i % 47 == 14 else f"{t:.1f}", *vals]
+        if i % 13 == 4:
+            cells = cells[:-1]  # one field short: the line is skipped, and counted
+            ok = False
+        line = ",".join(cells).encode()
+        if i % 43 == 13 and ok:
+            line = line.replace(b",-2.5,", b",-2.\xff5,")  # an undecodable byte: unreadable
+        if i % 29 == 9 and ok:
+            line += b","  # a trailing delimiter is harmless (on a short line: an empty field)
+        line += b"\r\n" if i % 7 == 3 else b"\r" if i % 11 == 5 else b"\n"
+        if i % 31 == 10:
+            line += b"# a comment\n"
+        if i % 37 == 11:
+            line += b"   \n"
+        if i % 53 == 15:
+            line += b"!!garbage\n"
+            skipped += 1
+        out.append(line)
+        if not ok:
+            skipped += 1
+            continue
+        keep.append(i)
+        stamps.append(t)
+        u30.append(math.nan if vals[0] == "-9999" else float(vals[0]))
+        sentinels += vals[0] == "-9999"
+        w = float(vals[2])
+        out_of_range += w > 100
+        w30.append(math.nan if w > 100 else w)
+        bad45 = vals[4] == '"NAN"' or i % 43 == 13
+        unreadable += bad45
+        v45.append(math.nan if bad45 else -2.5)
+        u45.append(float(vals[3].replace("\x00", "")))
+    data = b"".join(x if isinstance(x, bytes) else x.encode() for x in out)
+    expect = {
+        "t": np.round(np.array(stamps) - stamps[0], 1),
+        "u30": np.array(u30),
+        "w30": np.array(w30),
+        "u45": np.array(u45),
+        "v45": np.array(v45),
+        "counts": {
+            "sentinels": {"u_30": sentinels},
+            "unreadable": {"v_45": unreadable},
+            "out_of_range": {"w_30": out_of_range},
+        },
+        "skipped": skipped,
+        "rows": len(keep),
+    }
+    return data, expect
+
+
+@pytest.mark.parametrize("chunk", [150, 1000, 1 << 18])
+def test_damaged_file_reads_the_same_in_any_chunks(tmp_path, monkeypatch, chunk):
+    """The file is read a chunk of lines at a time (memory bounded); every damage is salvaged
+    as before whatever the chunk boundaries cut (lines, CRLF pairs, a multibyte character's
+    neighbours): values, NaN and their counts, the skipped lines, the warnings."""
+    data, ex = damaged_tower()
+    p = tmp_path / "tower.csv"
+    p.write_bytes(data)
+    monkeypatch.setattr(truth_common, "CHUNK_BYTES", chunk)
+    f = read(p)
+    lo, hi = f["wind_truth"], f["wind_truth_1"]
+    assert len(lo) == len(hi) == ex["rows"]
+    np.testing.assert_array_equal(lo.t, ex["t"])
+    np.testing.assert_array_equal(lo["raw_u"], ex["u30"])  # NaN where the code -9999 was
+    np.testing.assert_array_equal(lo["wind_e"], ex["u30"])
+    np.testing.assert_array_equal(lo["wind_d"], -ex["w30"])
+    np.testing.assert_array_equal(hi["wind_e"], ex["u45"])
+    np.testing.assert_array_equal(hi["wind_n"], ex["v45"])
+    assert f.meta.utc_epoch == 1682942400.0
+    for kind, counts in ex["counts"].items():
+        assert f.meta.info[kind] == counts, kind
+    assert f.meta.skipped_records == ex["skipped"]
+    assert f.meta.warnings[0] == f"{ex['skipped']} lines skipped (not 7 fields as the header)"
+    n = ex["counts"]["sentinels"]["u_30"]
+    assert f"{n} error values (-99.x, -9999 ...) set to NaN (per column: u_30 {n})" in (
+        f.meta.warnings
+    )
+
+
+def test_line_chunks_are_the_lines_of_the_whole_text(tmp_path, monkeypatch):
+    """Chunks of 1 to 9 bytes end inside lines, between the CR and LF of a pair, beside NUL
+    bytes and multibyte or undecodable characters: the lines are those of the whole text."""
+    data, _ = damaged_tower(120)
+    data = data.replace(b"1.5,", "1.5\u00e9,".encode(), 5) + b"\r\x00\n\xe2\x82\nlast"
+    p = tmp_path / "x.csv"
+    p.write_bytes(data)
+    want = truth_common.split_lines(truth_common.read_text(p))
+    for size in range(1, 10):
+        monkeypatch.setattr(truth_common, "CHUNK_BYTES", size)
+        chunks = truth_common.LineChunks(p)
+        assert [ln for c in chunks for ln in c] == want, size
+        assert not chunks.ended
+    p.write_bytes(data + b"\r\n \t")
+    chunks = truth_common.LineChunks(p)
+    assert [ln for c in chunks for ln in c][-2:] == ["last", " \t"] and chunks.ended
+
+
+BLANKS = "# logger\nDate Time u_10 v_10 w_10\n" + "".join(
+    f"2023-05-01 14:{i // 600:02d}:{i // 10 % 60:02d}.{i % 10} {i % 9 - 4} 2.{i} "
+    f"{'-99.9' if i % 31 == 3 else '0.5'}\n"
+    for i in range(900)
+)
+EPOCHS = "time;speed_2p5;dir_2p5\n" + "".join(
+    f"{1682942400 + i * 0.25};{i % 7};{(i * 37) % 360}\n" for i in range(700)
+)
+
+
+@pytest.mark.parametrize(
+    "name, text, mapping",
+    [
+        ("toa5", None, None),
+        ("survey", None, None),
+        ("blanks", BLANKS, 'time = ["Date", "Time"]\nutc_offset = 2.0\n'),
+        ("epochs", EPOCHS, None),
+    ],
+)
+def test_chunking_changes_nothing(tmp_path, monkeypatch, name, text, mapping):
+    """Small chunks (some 40, each ending inside a line) read exactly as the whole file in
+    one chunk (what the reader did before it streamed): stamps of every kind against one
+    reference stamp (TOA5 ISO on a clock 2 h ahead, epoch seconds of 1 and 2 decimals), TOA5
+    headers, blank-separated fields, Date + Time columns."""
+    p = {"toa5": TOA5, "survey": ROOT / "sample_logs" / "fixedwing_survey_tower.csv"}.get(name)
+    p = p or write(tmp_path, text)
+    opts = {"columns": TOML} if name == "toa5" else {}
+    if mapping:
+        opts["columns"] = write(tmp_path, mapping, "m.toml")
+    monkeypatch.setattr(truth_common, "CHUNK_BYTES", 1 << 30)
+    whole = read(p, **opts)
+    monkeypatch.setattr(truth_common, "CHUNK_BYTES", p.stat().st_size // 40)  # some 40 chunks
+    same_flight(read(p, **opts), whole)
+    if name == "blanks":  # 14:00 on a clock 2 h ahead of UTC
+        assert whole.meta.utc_epoch == 1682942400.0
+        np.testing.assert_array_equal(whole["wind_truth"].t[:3], [0.0, 0.1, 0.2])
+        assert whole.meta.info["sentinels"] == {"w_10": len(range(3, 900, 31))}
+    if name == "epochs":
+        np.testing.assert_array_equal(whole["wind_truth"].t, 0.25 * np.arange(700))
+
+
+def big_tower(path: Path, n: int, toa5: bool) -> Path:
+    """``n`` 10 Hz records: two levels with epoch stamps, or a TOA5 CSAT3 table."""
+    rng = np.random.default_rng(3)
+    v = rng.normal(0.0, 3.0, (n, 6)).round(3)
+    if toa5:
+        head = (
+            '"TOA5","CR3000","CR3000","1","Std.11","CPU:x.CR3","1","ts"\n'
+            '"TIMESTAMP","RECORD","Ux","Uy","Uz","Ts","diag_csat"\n'
+            '"TS","RN","m/s","m/s","m/s","C","unitless"\n'
+            '"","","Smp","Smp","Smp","Smp","Smp"\n'
+        )
+        base = np.datetime64("2023-05-01T12:00:00.0")
+        ts = (base + np.arange(n) * np.timedelta64(100, "ms")).astype(str)
+        rows = [
+            f'"{ts[i].replace("T", " ")}",{i},{r[0]},{r[1]},{r[2]},{20 + r[3]:.2f},0'
+            for i, r in enumerate(v)
+        ]
+    else:
+        head = "time,u_30,v_30,w_30,u_45,v_45,w_45\n"
+        rows = [
+            f"{1682942400 + i / 10:.1f},{r[0]},{r[1]},{r[2]},{r[3]},{r[4]},{r[5]}"
+            for i, r in enumerate(v)
+        ]
+    path.write_text(head + "\n".join(rows) + "\n")
+    return path
+
+
+CSAT3 = """time = "TIMESTAMP"
+[[level]]
+x = "Ux"
+y = "Uy"
+z = "Uz"
+bearing = 270.0
+temperature = "Ts"
+keep = ["diag_csat"]
+"""
+
+
+@pytest.mark.parametrize("toa5", [False, True])
+def test_memory_is_bounded_by_three_times_the_file(tmp_path, toa5):
+    """Issue 17: peak traced memory <= 3 x the file size (a 300k-line, 15.6 MB two-level
+    CSV took 10-12 x when the whole text and a Python string per line were held; now 2.7 x,
+    of which the Flight's own 13 columns are 2 x)."""
+    import tracemalloc
+
+    n = 60_000
+    p = big_tower(tmp_path / "big.csv", n, toa5)
+    size = p.stat().st_size
+    kw = {"columns": write(tmp_path, CSAT3, "csat3.toml")} if toa5 else {}
+    small = big_tower(tmp_path / "small.csv", 50, toa5)
+    tower.read(small, **kw)  # imports (pandas ...) are not the reader's memory
+    tracemalloc.start()
+    try:
+        f = tower.read(p, **kw)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    s = f["wind_truth"]
+    assert len(s) == n and f.meta.skipped_records == 0
+    np.testing.assert_allclose(s.t, 0.1 * np.arange(n), atol=1e-6)
+    assert f.meta.utc_epoch == 1682942400.0
+    assert peak <= 3 * size, f"peak {peak / 1e6:.1f} MB for a {size / 1e6:.1f} MB file"

@@ -57,6 +57,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -187,6 +188,26 @@ def detect(path: Path, head: bytes) -> int:
 
 
 # ---------------------------------------------------------------------------------- levels
+def _wanted(names: list[str], mapping: dict) -> set[int]:
+    """The columns a level may read (roles, ``keep``), to be kept as numbers: those the
+    mapping's ``[[level]]`` tables name, else every column named by the default naming.
+    Names the file lacks are left for :func:`_levels_from_mapping` to report."""
+    raw = mapping.get("level")
+    if raw is None:
+        return {i for i, n in enumerate(names) if _parse_name(n) is not None}
+    low = [n.lower() for n in names]
+    wanted: set[int] = set()
+    for lv in raw if isinstance(raw, list) else []:
+        if not isinstance(lv, dict):
+            continue
+        keep = lv.get("keep")
+        cols = [lv[r] for r in ROLES if r in lv] + (keep if isinstance(keep, list) else [])
+        for c in cols:
+            if isinstance(c, str) and (c in names or c.lower() in low):
+                wanted.add(names.index(c) if c in names else low.index(c.lower()))
+    return wanted
+
+
 def _levels_from_mapping(path: Path, table: tc.Table, mapping: dict) -> list[dict[str, Any]]:
     mpath = mapping["_path"]
     raw = mapping.get("level", [])
@@ -316,35 +337,27 @@ def read(
     if punit is not None and punit.lower() not in PRESSURE_UNITS:
         raise LogError(mapping["_path"], "pressure_unit must be hPa, Pa or kPa")
 
-    text = tc.read_text(path)
-    lines = tc.split_lines(text)
-    if progress is not None:
-        progress(0.1)
-    table = tc.read_table(
+    # the file is read a chunk at a time into the numbers of the columns a level may use
+    table = tc.read_columns(
         path,
-        lines,
-        header_line=mapping.get("header_line"),
-        data_line=mapping.get("data_line"),
-        delimiter=mapping.get("delimiter"),
-        text_columns=lambda names: tc.time_indices(path, names, mapping),
+        mapping,
+        lambda names: _wanted(names, mapping),
+        None if progress is None else (lambda x: progress(0.8 * x)),
     )
-    if progress is not None:
-        progress(0.5)
     flight = Flight()
     info = flight.meta.info
     info["instrument"] = "tower sonic anemometer"
     info["delimiter"] = table.delimiter
-    first = next((ln for ln in lines if tc.is_data_line(ln)), "")
-    if tc.is_toa5(first):
-        info["toa5"] = tc.split_fields(first, table.delimiter)
+    if tc.is_toa5(table.first_line):
+        info["toa5"] = tc.split_fields(table.first_line, table.delimiter)
     if table.skipped:
         flight.meta.skipped_records += table.skipped
         flight.warn(f"{table.skipped} lines skipped (not {len(table.names)} fields as the header)")
     if len(table) == 0:
         raise LogError(path, "has a header but no complete data line")
 
-    stamps, tidx = tc.time_column_cells(path, table, mapping)
-    if stamps is None and rate is None:
+    tidx = tc.time_indices(path, table.names, mapping)
+    if table.times is None and rate is None:
         raise LogError(
             path,
             'has no time column; name it with time = "<column>" in a --columns TOML file '
@@ -386,15 +399,19 @@ def read(
         flight,
         path,
         len(table),
-        stamps=stamps,
+        stamps=None,
+        times=table.times,
         mapping=mapping,
         rate=rate,
         time_offset=time_offset,
         row_index=table.row_index,
     )
     tally = tc.Tally(mapping.get("missing", []))
+    # a column's numbers leave the table at their last use: never held both as read and
+    # as cleaned (the memory of a large file)
+    uses = Counter(i for _, lv in levels for i in (*lv["roles"].values(), *lv["keep"]))
     for name, lv in levels:
-        cols, units = _level_columns(flight, table, lv, tally, bearing, punit)
+        cols, units = _level_columns(flight, table, lv, tally, bearing, punit, uses)
         attrs = {
             "height": lv["height"],
             "instance": lv["instance"],
@@ -461,14 +478,15 @@ def _select(path: Path, flight: Flight, levels: list[dict], height: float | None
     return out
 
 
-def _level_columns(flight, table, lv, tally, bearing, punit):
-    """Wind columns and units of one level."""
+def _level_columns(flight, table, lv, tally, bearing, punit, uses):
+    """Wind columns and units of one level (``uses``: how many more times each column of
+    the table is read; at 0 it is dropped from the table)."""
     names = table.names
     r = lv["roles"]
     suffix = f"@{lv['height']:g}m" if lv["height"] is not None else ""
     raw: dict[str, np.ndarray] = {}
     for role, i in r.items():
-        x, nbad = tc.to_float(table.cells[i])
+        x, nbad = _take(table, i, uses)
         tally.count_unreadable(names[i], nbad)
         unit, lo, hi = ROLES[role]
         raw[role] = tally.clean(names[i], x, lo, hi)
@@ -522,11 +540,21 @@ def _level_columns(flight, table, lv, tally, bearing, punit):
         key = "raw_" + re.sub(r"\W", "_", names[i].lower())
         if key in cols:
             continue
-        x, nbad = tc.to_float(table.cells[i])
+        x, nbad = _take(table, i, uses)
         tally.count_unreadable(names[i], nbad)
         cols[key] = tally.clean(names[i], x)
         units[key] = table.units[i] if table.units else ""
     return cols, units
+
+
+def _take(table: tc.Table, i: int, uses: Counter) -> tuple[np.ndarray, int]:
+    """Column ``i`` as float64 and its number of unreadable cells (:func:`tc.to_float`),
+    dropped from the table after its last use."""
+    x = tc.to_float(table.cells[i])
+    uses[i] -= 1
+    if uses[i] <= 0:
+        table.cells[i] = None
+    return x
 
 
 def _guess_pressure_unit(p: np.ndarray) -> str:

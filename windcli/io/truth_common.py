@@ -2,8 +2,10 @@
 
 What both readers need, written once:
 
-* reading a text file whatever its bytes (:func:`read_text`) and splitting a delimited table
-  with salvage of bad lines (:func:`read_table`);
+* reading a text file whatever its bytes (:func:`read_text`, or :class:`LineChunks` a
+  chunk of lines at a time) and splitting a delimited table with salvage of bad lines
+  (:func:`read_table`; :func:`read_columns` streams a large file into numbers, with a
+  :class:`Clock` for its time stamps);
 * time columns: ISO 8601 (UTC when the stamp carries no offset; ``Z`` and ``+hh:mm`` offsets
   honoured), Unix epoch seconds (or milliseconds), or seconds since an arbitrary start
   (:func:`parse_times`, :func:`time_base`);
@@ -29,11 +31,13 @@ from __future__ import annotations
 
 import csv
 import io as _io
+import itertools
 import math
 import os
 import re
 import tomllib
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from operator import methodcaller
 from pathlib import Path
 from typing import Any
 
@@ -157,15 +161,24 @@ class Table:
     units : list of str or None
         The units line of a Campbell TOA5 file.
     delimiter : str
+    times : tuple or None
+        :func:`read_columns` only: ``(rel, t0, kind)`` of the time column (see
+        :func:`parse_times`), None without one.
+    first_line : str
+        :func:`read_columns` only: the file's first data line (a TOA5 environment line).
     """
 
-    def __init__(self, names, cells, row_index, skipped, units, delimiter):
+    def __init__(
+        self, names, cells, row_index, skipped, units, delimiter, times=None, first_line=""
+    ):
         self.names: list[str] = names
         self.cells: list[np.ndarray] = cells
         self.row_index: np.ndarray = row_index
         self.skipped: int = skipped
         self.units: list[str] | None = units
         self.delimiter: str = delimiter
+        self.times: tuple[np.ndarray, float, str] | None = times
+        self.first_line: str = first_line
 
     def __len__(self) -> int:
         return len(self.row_index)
@@ -179,39 +192,17 @@ def is_toa5(line: str) -> bool:
     return line.strip().lstrip('"').startswith("TOA5")
 
 
-def read_table(
+def _layout(
     path: Path,
     lines: Sequence[str],
-    *,
-    header_line: int | None = None,
-    data_line: int | None = None,
-    delimiter: str | None = None,
-    with_header: bool = True,
-    ncols: int | None = None,
-    text_columns: Callable[[list[str]], Sequence[int]] | None = None,
-) -> Table:
-    """Parse the lines of a delimited file into a :class:`Table`.
-
-    Parameters
-    ----------
-    path
-        The file (for error messages).
-    lines
-        Its lines (:func:`split_lines`).
-    header_line, data_line
-        1-based line numbers of the column names and of the first data line (default: the
-        first data line holds the names, data follows; TOA5: line 2 names, line 3 units,
-        data from line 5).
-    delimiter
-        ``,`` ``;`` ``\\t`` or ``whitespace``; guessed from the header line when ``None``.
-    with_header
-        False for files without a header line (``ncols`` then gives the width).
-    text_columns
-        Function of the column names giving the columns to keep as text (time stamps:
-        epoch seconds re-read by the float parser would lose their last digit).
-    """
-    import pandas as pd
-
+    header_line: int | None,
+    data_line: int | None,
+    delimiter: str | None,
+    with_header: bool,
+    ncols: int | None,
+) -> tuple[list[str], list[str] | None, str, int]:
+    """Column names, TOA5 units (or None), delimiter and the index of the first line that
+    may hold data, from a file's first lines (see :func:`read_table`)."""
     units = None
     if header_line is not None:
         h = header_line - 1
@@ -246,68 +237,321 @@ def read_table(
         units = split_fields(units, delimiter)
         if len(units) != n:
             units = None
+    return names, units, delimiter, max(start, 0)
 
-    good: list[str] = []
-    index: list[int] = []
-    skipped = 0
-    k = 0
-    for ln in lines[max(start, 0) :]:
-        s = ln.strip()
-        if not s or s.startswith("#"):
-            continue
-        # quotes only wrap whole fields in these files (TOA5 "NAN", time stamps); a stray
-        # one left to the CSV parser would swallow the lines that follow it
-        s = s.replace('"', "")
-        if delimiter == "whitespace":
-            parts = s.split()
-            ok = len(parts) == n
-            s = ",".join(parts)
-        else:
-            if s.endswith(delimiter) and s.count(delimiter) == n:
-                s = s[:-1]  # a trailing delimiter is common and harmless
-            ok = s.count(delimiter) == n - 1
-        if ok:
-            good.append(s)
-            index.append(k)
-        else:
-            skipped += 1
-        k += 1
-    sep = "," if delimiter == "whitespace" else delimiter
-    as_text = {i: str for i in (text_columns(names) if text_columns else [])}
-    if good:
-        try:
-            # numbers are typed by the C parser itself (a float64 column costs nothing more);
-            # a column with any unreadable cell stays text and is coerced in to_float
-            df = pd.read_csv(
-                _io.StringIO("\n".join(good)),
-                sep=sep,
-                header=None,
-                names=list(range(n)),
-                dtype=as_text or None,
-                na_values=NA_STRINGS,
-                keep_default_na=True,
-                quoting=csv.QUOTE_NONE,
-                skip_blank_lines=False,
-                low_memory=False,
-                engine="c",
-            )
-        except Exception as e:  # the C parser's errors are many; all mean "not this table"
-            raise LogError(path, f"cannot be parsed as a delimited table ({e})") from None
-        cells = []
-        for i in range(n):
-            col = df[i]
-            if col.dtype.kind in "fiub":
-                cells.append(np.array(col.to_numpy(dtype=np.float64, na_value=np.nan)))
-            else:
-                cells.append(np.asarray(col.to_numpy(dtype=object, na_value=""), dtype=object))
-        if len(df) != len(good):  # never expected after the width check; stay honest
-            m = min(len(df), len(good))
-            cells = [c[:m] for c in cells]
-            skipped += len(good) - m
-            index = index[:m]
+
+def _parse_lines(
+    path: Path, lines: Sequence[str], n: int, delimiter: str, text: Sequence[int], k0: int = 0
+) -> tuple[list[np.ndarray], np.ndarray, int, int]:
+    """The rows of ``n`` fields among ``lines`` (data lines only; the header is elsewhere).
+
+    Returns the cells (one array per column, see :class:`Table`), the ordinal of each kept
+    row among the data lines counted from ``k0``, the number of lines of the wrong width and
+    the number of data lines (blank and ``#`` lines are not data). Each step runs over all
+    the lines in one C call (str methods mapped, one ``read_csv``), not a Python loop per line.
+    """
+    import pandas as pd
+
+    kept = [s for s in map(str.strip, lines) if s and s[0] != "#"]
+    if not kept:
+        return [np.array([], dtype=object) for _ in range(n)], np.zeros(0, np.int64), 0, 0
+    # quotes only wrap whole fields in these files (TOA5 "NAN", time stamps); a stray one
+    # left to the CSV parser would swallow the lines that follow it. No line holds a "\n".
+    rows = "\n".join(kept).replace('"', "").split("\n")
+    del kept
+    if delimiter == "whitespace":
+        parts = [r.split() for r in rows]
+        ok = np.fromiter(map(len, parts), np.int64, len(parts)) == n
+        rows = [",".join(p) for p in itertools.compress(parts, ok)]
+        del parts
     else:
-        cells = [np.array([], dtype=object) for _ in range(n)]
-    return Table(names, cells, np.asarray(index, dtype=np.int64), skipped, units, delimiter)
+        count = np.fromiter(map(methodcaller("count", delimiter), rows), np.int64, len(rows))
+        ends = np.fromiter(map(methodcaller("endswith", delimiter), rows), bool, len(rows))
+        for i in np.flatnonzero(ends & (count == n)):
+            rows[i] = rows[i][:-1]  # a trailing delimiter is common and harmless
+            count[i] = rows[i].count(delimiter)
+        ok = count == n - 1
+        if not ok.all():
+            rows = list(itertools.compress(rows, ok))
+    index = k0 + np.flatnonzero(ok)
+    skipped, n_data = len(ok) - len(rows), len(ok)
+    if not rows:
+        return [np.array([], dtype=object) for _ in range(n)], index, skipped, n_data
+    try:
+        # numbers are typed by the C parser itself (a float64 column costs nothing more);
+        # a column with any unreadable cell stays text and is coerced in to_float
+        df = pd.read_csv(
+            _io.StringIO("\n".join(rows)),
+            sep="," if delimiter == "whitespace" else delimiter,
+            header=None,
+            names=list(range(n)),
+            dtype={i: str for i in text} or None,
+            na_values=NA_STRINGS,
+            keep_default_na=True,
+            quoting=csv.QUOTE_NONE,
+            skip_blank_lines=False,
+            low_memory=False,
+            engine="c",
+        )
+    except Exception as e:  # the C parser's errors are many; all mean "not this table"
+        raise LogError(path, f"cannot be parsed as a delimited table ({e})") from None
+    cells = []
+    for i in range(n):
+        col = df[i]
+        if col.dtype.kind in "fiub":
+            cells.append(np.array(col.to_numpy(dtype=np.float64, na_value=np.nan)))
+        else:
+            cells.append(np.asarray(col.to_numpy(dtype=object, na_value=""), dtype=object))
+    if len(df) != len(rows):  # never expected after the width check; stay honest
+        m = min(len(df), len(rows))
+        cells = [c[:m] for c in cells]
+        skipped += len(rows) - m
+        index = index[:m]
+    return cells, index, skipped, n_data
+
+
+def read_table(
+    path: Path,
+    lines: Sequence[str],
+    *,
+    header_line: int | None = None,
+    data_line: int | None = None,
+    delimiter: str | None = None,
+    with_header: bool = True,
+    ncols: int | None = None,
+    text_columns: Callable[[list[str]], Sequence[int]] | None = None,
+) -> Table:
+    """Parse the lines of a delimited file into a :class:`Table`.
+
+    Parameters
+    ----------
+    path
+        The file (for error messages).
+    lines
+        Its lines (:func:`split_lines`).
+    header_line, data_line
+        1-based line numbers of the column names and of the first data line (default: the
+        first data line holds the names, data follows; TOA5: line 2 names, line 3 units,
+        data from line 5).
+    delimiter
+        ``,`` ``;`` ``\\t`` or ``whitespace``; guessed from the header line when ``None``.
+    with_header
+        False for files without a header line (``ncols`` then gives the width).
+    text_columns
+        Function of the column names giving the columns to keep as text (time stamps:
+        epoch seconds re-read by the float parser would lose their last digit).
+
+    See :func:`read_columns` for a large file: this one holds every cell.
+    """
+    names, units, delimiter, start = _layout(
+        path, lines, header_line, data_line, delimiter, with_header, ncols
+    )
+    text = text_columns(names) if text_columns else []
+    cells, index, skipped, _ = _parse_lines(path, lines[start:], len(names), delimiter, text)
+    return Table(names, cells, index, skipped, units, delimiter)
+
+
+# ---------------------------------------------------------------------------------- streaming
+#: Bytes of text read per step by :class:`LineChunks` (a module attribute, so that a test can
+#: make chunks tiny): the per-line temporaries of one step take some 30 times that.
+CHUNK_BYTES = 1 << 18
+
+
+class LineChunks:
+    """A file's lines, about :data:`CHUNK_BYTES` at a time (an iterator of lists of str).
+
+    The lines are exactly those of ``split_lines(read_text(path))``, chunk after chunk,
+    whatever the chunk size: bytes are decoded only up to a line break (never inside a UTF-8
+    character, nor between a ``\\r`` and the ``\\n`` after it), undecodable bytes replaced,
+    NUL bytes removed, a leading BOM dropped. Once exhausted, ``ended`` says whether the file
+    ends with a line break (blanks after it aside): if not, its last line may be cut.
+
+    Parameters
+    ----------
+    path
+        The file.
+    progress
+        None or a callable taking the fraction of the file read (0..1).
+    """
+
+    def __init__(self, path: Path, progress: Callable[[float], None] | None = None):
+        self.path = Path(path)
+        self.progress = progress
+        self.ended = False
+        self._it = self._chunks()
+
+    def __iter__(self) -> LineChunks:
+        return self
+
+    def __next__(self) -> list[str]:
+        return next(self._it)
+
+    def _chunks(self) -> Iterator[list[str]]:
+        path = self.path
+        try:
+            f = open(path, "rb")
+        except OSError as e:
+            raise LogError(path, f"cannot be opened: {e.strerror or e}") from None
+        with f:
+            size = max(os.fstat(f.fileno()).st_size, 1)
+            rest, carry, start, broken = b"", "", True, False
+            while True:
+                try:
+                    block = f.read(CHUNK_BYTES)
+                except OSError as e:
+                    raise LogError(path, f"cannot be read: {e.strerror or e}") from None
+                if not block:
+                    break
+                buf = rest + block
+                cut = max(buf.rfind(b"\n"), buf.rfind(b"\r")) + 1
+                buf, rest = buf[:cut], buf[cut:]
+                if buf:
+                    broken = True
+                    text = carry + _decode(buf, start)
+                    start = False
+                    # a "\r" at the end may be the first half of a "\r\n" cut by the chunking
+                    cr = "\r" if text.endswith("\r") else ""
+                    lines = split_lines(text[: len(text) - len(cr)])
+                    carry = lines.pop() + cr  # what follows the last line break
+                    if lines:
+                        yield lines
+                if self.progress is not None:
+                    self.progress(min(f.tell() / size, 1.0))
+        lines = split_lines(carry + _decode(rest, start))
+        self.ended = broken and not lines[-1].strip(" \t")
+        yield lines
+
+
+def _decode(buf: bytes, start: bool) -> str:
+    """Bytes -> text as :func:`read_text` does (``start``: the file's first bytes)."""
+    text = buf.decode("utf-8", errors="replace")
+    if start and text.startswith("\ufeff"):
+        text = text[1:]
+    return text.replace("\x00", "")
+
+
+def _first_lines(chunks: Iterator[list[str]], header_line: int | None) -> list[str]:
+    """The first chunks of lines, enough of them for :func:`_layout` to find what it would
+    in the whole file: the header line (``header_line``, else the first data line) and the
+    TOA5 lines after it."""
+    first: list[str] = []
+    h = None
+    for lines in chunks:
+        seen = len(first)
+        first += lines
+        if header_line is not None:
+            if len(first) >= header_line:
+                break
+            continue
+        if h is None:
+            h = next((seen + i for i, ln in enumerate(lines) if is_data_line(ln)), None)
+        if h is not None and len(first) >= h + 3:
+            break
+    return first
+
+
+class Clock:
+    """Time stamps -> seconds (:func:`parse_times`), chunk by chunk, on one clock.
+
+    The first chunk with a readable stamp fixes the stamp kind (``auto`` resolved from that
+    chunk's stamps), the first stamp ``t0`` and the reference stamp; each later chunk is
+    parsed with the reference in front, so that its seconds count from the same stamp as
+    the whole column's would.
+    """
+
+    def __init__(self, time_format: str = "auto", utc_offset: float = 0.0):
+        self.fmt = time_format
+        self.utc_offset = utc_offset
+        self.ref: str | None = None
+        self.t0 = math.nan
+        self.kind = time_format
+
+    def seconds(self, stamps: np.ndarray) -> np.ndarray:
+        """Seconds since the reference stamp (NaN: unreadable) of one chunk's stamps."""
+        if self.ref is None:
+            rel, t0, kind = parse_times(stamps, self.fmt, self.utc_offset)
+            ok = np.flatnonzero(np.isfinite(rel))
+            if len(ok):
+                self.ref, self.t0, self.kind = str(stamps[ok[0]]), t0, kind
+            return rel
+        both = np.concatenate([np.array([self.ref], dtype=object), stamps])
+        return parse_times(both, self.kind, self.utc_offset)[0][1:]
+
+
+def read_columns(
+    path: Path,
+    mapping: Mapping[str, Any],
+    value_columns: Callable[[list[str]], Iterable[int]],
+    progress: Callable[[float], None] | None = None,
+) -> Table:
+    """A delimited file read :data:`CHUNK_BYTES` at a time, keeping numbers only.
+
+    What :func:`read_table` then :func:`to_float` and :func:`parse_times` give for the
+    whole file, in memory of the order of the values kept: each chunk's cells are turned
+    into float64 (the ``value_columns``: a function of the column names) and time seconds
+    (the time column(s) of :func:`time_indices`, through a :class:`Clock`) before the next
+    chunk is read.
+
+    Parameters
+    ----------
+    path
+        The file.
+    mapping
+        The ``--columns`` keys (``header_line``, ``data_line``, ``delimiter``, ``time``,
+        ``time_format``, ``utc_offset``).
+    value_columns
+        The indices of the columns to keep as numbers.
+    progress
+        None or a callable taking the fraction of the file read (0..1).
+
+    Returns
+    -------
+    Table
+        ``cells[i]`` is float64 for the value columns (NaN where a cell was empty,
+        unreadable or infinite, as :func:`to_float` makes it), None for the others;
+        ``times`` is ``(rel, t0, kind)`` as :func:`parse_times` returns them for the time
+        column (or None when there is none); ``first_line`` is the first data line (a
+        TOA5 environment line, say). The stamp kind of ``time_format = "auto"`` is decided
+        from the first chunk holding a readable stamp (the whole column decided it before).
+    """
+    chunks = LineChunks(path, progress)
+    header_line = mapping.get("header_line")
+    first = _first_lines(chunks, header_line)
+    names, units, delim, start = _layout(
+        path, first, header_line, mapping.get("data_line"), mapping.get("delimiter"), True, None
+    )
+    tidx = time_indices(path, names, mapping)
+    vidx = sorted(set(value_columns(names)))
+    clock = Clock(mapping.get("time_format", "auto"), mapping.get("utc_offset", 0.0))
+    values: dict[int, list[np.ndarray]] = {i: [] for i in vidx}
+    secs: list[np.ndarray] = []
+    index: list[np.ndarray] = []
+    skipped = k = 0
+    pos = 0  # file line number of the chunk's first line
+    first_line = next((ln for ln in first if is_data_line(ln)), "")
+    skipped = k = 0  # lines of the wrong width; data lines so far
+    pos = len(first)  # file line number of the next chunk's first line
+    lines: list[str] | None = first[start:]
+    del first
+    while lines is not None:
+        cells, idx, bad, n_data = _parse_lines(path, lines, len(names), delim, tidx, k)
+        k += n_data
+        skipped += bad
+        index.append(idx)
+        for i in vidx:
+            values[i].append(to_float(cells[i])[0])
+        if tidx:
+            secs.append(clock.seconds(_stamps(cells, tidx)))
+        del cells
+        lines = next(chunks, None)
+        if lines is not None:
+            pos += len(lines)
+            lines = lines[max(start - (pos - len(lines)), 0) :]
+    out: list[np.ndarray | None] = [None] * len(names)
+    for i in vidx:
+        out[i] = np.concatenate(values.pop(i))  # one column at a time: never all twice
+    times = (np.concatenate(secs), clock.t0, clock.kind) if tidx else None
+    return Table(names, out, np.concatenate(index), skipped, units, delim, times, first_line)
 
 
 def to_float(cells: np.ndarray) -> tuple[np.ndarray, int]:
@@ -436,18 +680,19 @@ def time_base(
     time_offset: float | None,
     row_index: np.ndarray | None = None,
     rate_hint: str = "--rate",
+    times: tuple[np.ndarray, float, str] | None = None,
 ) -> np.ndarray:
     """The ``t`` column (s since the first record) and ``flight.meta.utc_epoch``.
 
     ``stamps`` are the file's time-stamp strings or ``None``; ``mapping`` gives their
-    ``time_format`` and ``utc_offset`` (the ``--columns`` TOML keys).
+    ``time_format`` and ``utc_offset`` (the ``--columns`` TOML keys). ``times`` instead of
+    ``stamps``: what :func:`parse_times` made of them (:attr:`Table.times`).
     With time stamps (:func:`parse_times`): ``t = stamp - first readable stamp``;
     ``utc_epoch`` is that first stamp
     plus ``time_offset`` when the stamps are absolute. Without: ``t = row / rate`` (row
     ordinals keep gaps for dropped lines) and no ``utc_epoch``; no rate is a LogError.
     """
     info = flight.meta.info
-    times = None
     if stamps is not None:
         times = parse_times(
             stamps, mapping.get("time_format", "auto"), mapping.get("utc_offset", 0.0)
@@ -594,10 +839,15 @@ def time_column_cells(
     idx = time_indices(path, table.names, mapping)
     if not idx:
         return None, []
-    cells = table.cells[idx[0]].astype(str)
+    return _stamps(table.cells, idx), idx
+
+
+def _stamps(cells: Sequence[np.ndarray], idx: Sequence[int]) -> np.ndarray:
+    """The time-stamp strings of columns ``idx`` (several are joined with a space)."""
+    out = cells[idx[0]].astype(str)
     for i in idx[1:]:
-        cells = np.char.add(np.char.add(cells, " "), table.cells[i].astype(str))
-    return cells.astype(object), idx
+        out = np.char.add(np.char.add(out, " "), cells[i].astype(str))
+    return out.astype(object)
 
 
 # ---------------------------------------------------------------------------------- values
@@ -679,14 +929,20 @@ def wind_columns(
     component is NaN or the horizontal wind is exactly zero).
     """
     cols = {"wind_n": n, "wind_e": e}
+    # in place where it can be: a large file's columns are not copied more than needed
     if d is not None:
         cols["wind_d"] = d
-        cols["speed"] = np.sqrt(n * n + e * e + d * d)
+        speed = n * n
+        speed += e * e
+        speed += d * d
+        cols["speed"] = np.sqrt(speed, out=speed)
     else:
         cols["speed"] = np.hypot(n, e)
     with np.errstate(invalid="ignore"):
-        # no direction for a calm (exactly zero horizontal wind): atan2 would say south
-        cols["direction_from"] = np.where(np.hypot(n, e) > 0, direction_from(n, e), np.nan)
+        calm = ~(np.hypot(n, e) > 0)
+    # no direction for a calm (exactly zero horizontal wind): atan2 would say south
+    cols["direction_from"] = direction_from(n, e)
+    cols["direction_from"][calm] = np.nan
     return cols
 
 
