@@ -462,7 +462,8 @@ def _position_figures(est: Estimates, truth_meta: FlightMeta, ts: Stream, t_est,
     if all(f"pos_{c}" in ts for c in "ned"):
         b = np.stack([ts[f"pos_{c}"][idx] for c in "ned"], -1)
         fo, to = est.flight.meta.origin, truth_meta.origin
-        if fo is not None and to is not None:
+        same = fo is not None and to is not None and all(fo[k] == to[k] for k in fo)
+        if fo is not None and to is not None and not same:  # one origin: no round trip
             from windcli.geometry import geodetic_to_ned
 
             lat, lon, alt = _geodetic(truth_meta, b[:, 0], b[:, 1], b[:, 2])
