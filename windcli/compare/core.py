@@ -462,7 +462,7 @@ def _position_figures(est: Estimates, truth_meta: FlightMeta, ts: Stream, t_est,
     if all(f"pos_{c}" in ts for c in "ned"):
         b = np.stack([ts[f"pos_{c}"][idx] for c in "ned"], -1)
         fo, to = est.flight.meta.origin, truth_meta.origin
-        same = fo is not None and to is not None and all(fo[k] == to[k] for k in fo)
+        same = fo is not None and fo == to
         if fo is not None and to is not None and not same:  # one origin: no round trip
             from windcli.geometry import geodetic_to_ned
 
