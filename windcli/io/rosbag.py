@@ -856,7 +856,8 @@ class _Builder:
                     lat[ok], lon[ok], alt[ok], o["lat"], o["lon"], o["alt"]
                 )
             cols.update(pos_n=pn, pos_e=pe, pos_d=pd)
-        cols["nav_status"] = c["status"].astype(np.int64)
+        # a status the export could not read stays missing (NaN), not int64's minimum
+        cols["nav_status"] = np.asarray(c["status"], np.float64)
         units = {"nav_status": "1"}
         known = c["cov_type"] > 0
         if known.any():
