@@ -860,3 +860,115 @@ def test_a_corrupted_time_of_day_falls_back_to_the_gps_time(tmp_path):
     assert f.meta.utc_epoch == pytest.approx(good, abs=1.0)
     assert f.meta.info["utc_epoch_source"] == "GPS week and time of week"
     assert any("time_of_day" in w and "not between 1980 and 2100" in w for w in f.meta.warnings)
+
+
+# ---------------------------------------------------------------- streaming the .data (issue 17)
+SURVEY = ROOT / "sample_logs" / "fixedwing_survey.data"
+
+
+def damaged_data(tmp_path: Path) -> tuple[Path, dict]:
+    """The survey's first 4000 lines, damaged; what a line-by-line reading makes of them.
+
+    The expected gyro and counts are worked out here, one line at a time (a line counts iff
+    its time and each of its 4 values are numbers), not by the reader's code.
+    """
+    src = SURVEY.read_bytes().split(b"\n")[:4000]
+    out: list[bytes] = []
+    gyro: list[tuple[float, float]] = []
+    names: Counter = Counter()
+    bad = 0
+    for i, line in enumerate(src):
+        if i % 97 == 5:
+            out.append(b"garbage\n")  # no aircraft, no name
+            bad += 1
+        if i % 89 == 7:
+            out.append(b"1.0 1\n")
+            bad += 1
+        if b" IMU_GYRO_SCALED " in line:
+            if i % 61 == 3:
+                line = line[: line.rindex(b" ")] + b" x"  # a value that is no number
+            elif i % 67 == 9:
+                line = line.replace(b"D 0 ", b"D 0  ")  # a double space: still 4 values
+        out.append(line + (b"\r\n" if i % 5 == 0 else b"\n"))
+        parts = line.split(b" ", 3)
+        names[parts[2].decode()] += 1
+        if parts[2] == b"IMU_GYRO_SCALED":
+            try:
+                t, v = float(parts[0]), [float(x) for x in parts[3].split()]
+            except ValueError:
+                bad += 1
+                continue
+            assert len(v) == 4
+            gyro.append((t, v[1] * 2.0**-12))  # gp, in units of 2^-12 rad/s
+    p = tmp_path / "damaged.data"
+    p.write_bytes(b"".join(out))
+    return p, {"gyro": np.array(gyro), "names": dict(names), "bad": bad}
+
+
+@pytest.mark.parametrize("chunk", [100, 4096, 1 << 18])
+def test_damaged_data_reads_the_same_in_any_chunks(tmp_path, monkeypatch, chunk):
+    """The .data is read a chunk at a time (memory bounded); whatever lines the chunks cut,
+    the garbage lines and unreadable values are skipped and counted as a line-by-line
+    reading says, CRLF endings and a double space cost nothing, and the values are right."""
+    p, ex = damaged_data(tmp_path)
+    monkeypatch.setattr(paparazzi, "CHUNK_BYTES", chunk)
+    f = read_data(p)
+    imu = f["imu"]
+    np.testing.assert_array_equal(imu.t, ex["gyro"][:, 0])
+    np.testing.assert_array_equal(imu["gyro_x"], ex["gyro"][:, 1])
+    assert f.meta.info["message_counts"] == dict(sorted(ex["names"].items()))
+    assert f.meta.skipped_records == ex["bad"]
+    assert f"skipped {ex['bad']} malformed lines" in " ".join(f.meta.warnings)
+
+
+def test_chunking_changes_nothing_on_the_real_logs(monkeypatch):
+    """Each real .data read in some 30 chunks is the flight read in one chunk (what the
+    reader did before it streamed): every stream, count and warning."""
+    for rel in (MURET + ".data", LYR + ".data", DELFT):
+        p = real_log(rel)
+        monkeypatch.setattr(paparazzi, "CHUNK_BYTES", 1 << 30)
+        whole = io.read(p, format="paparazzi")
+        monkeypatch.setattr(paparazzi, "CHUNK_BYTES", p.stat().st_size // 30 + 1)
+        assert same_flight(io.read(p, format="paparazzi"), whole), rel
+
+
+def test_a_blank_inside_a_field_never_shifts_values(tmp_path):
+    """One line with a tab inside a field (a value too many) next to one with a blank field
+    (a value short): each has 4 single-space tokens and together 8 values, which a block
+    conversion of both took as two rows of 4, shifting values across lines. Both are
+    skipped, as each would be alone, and whatever chunk they fall in."""
+    lines = [f"{0.01 * i:.2f} 1 IMU_GYRO_SCALED 0 {i} {2 * i} {3 * i}" for i in range(40)]
+    lines[20] = "0.20 1 IMU_GYRO_SCALED 0 20\t40 60 80"
+    lines[21] = "0.21 1 IMU_GYRO_SCALED 0 21 \t 63"
+    f = read_data(write_data(tmp_path / "tab.data", lines))
+    keep = [i for i in range(40) if i not in (20, 21)]
+    np.testing.assert_array_equal(f["imu"]["gyro_y"], np.array(keep) * 2 * 2.0**-12)
+    assert f.meta.skipped_records == 2
+
+
+def test_data_memory_is_bounded_by_three_times_the_file(tmp_path):
+    """Issue 17: peak traced memory <= 3 x the size of a .data (the survey's lines repeated,
+    their time shifted: 100k lines, 5.3 MB); the whole file and two bytes objects per line
+    were held before (4.2 x)."""
+    import tracemalloc
+
+    src = [ln for ln in SURVEY.read_bytes().split(b"\n") if ln]
+    span = float(src[-1].split(b" ", 1)[0]) + 0.05
+    reps = 2
+    with open(tmp_path / "long.data", "wb") as out:
+        for k in range(reps):
+            for ln in src:
+                t, rest = ln.split(b" ", 1)
+                out.write(b"%.3f %s\n" % (float(t) + k * span, rest))
+    p = tmp_path / "long.data"
+    size = p.stat().st_size
+    read_data(SURVEY)  # imports and the bundled definitions are not the reader's memory
+    tracemalloc.start()
+    try:
+        f = read_data(p)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    gyro = sum(1 for ln in src if b" IMU_GYRO_SCALED " in ln)
+    assert len(f["imu"]) == reps * gyro and f.meta.skipped_records == 0
+    assert peak <= 3 * size, f"peak {peak / 1e6:.1f} MB for a {size / 1e6:.1f} MB file"

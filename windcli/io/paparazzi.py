@@ -21,10 +21,11 @@ guessed, but for one known change: the leading sensor ``id`` field pprzlink adde
 A ``.log`` that stays invalid XML after repair is read for its protocol section alone, by
 linear-time scanning, up to :data:`REPAIR_LIMIT` bytes.
 
-Parsing is column-wise: one pass splits every line into its time, aircraft, message name and
-the rest; then the lines of each message are joined and converted to numbers by numpy in one
-call, so no Python object is made per value. Lines that do not convert are found by bisection
-and skipped.
+Parsing is column-wise and bounded in memory: the ``.data`` is read :data:`CHUNK_BYTES` at a
+time, each chunk's lines split into time, aircraft, message name and the rest, and kept per
+message as two joined blobs (the times, the rests: about the file's size in all, no object per
+line); then each message's blobs are converted to numbers by numpy, a call per blob, so no
+Python object is made per value. Lines that do not convert are found by bisection and skipped.
 
 The message -> stream mapping (:func:`build_streams`) is shared with the log-plotter CSV reader
 (:mod:`windcli.io.paparazzi_csv`).
@@ -35,6 +36,7 @@ from __future__ import annotations
 import functools
 import importlib.resources
 import math
+import os
 import re
 import warnings
 import xml.etree.ElementTree as ET
@@ -543,16 +545,37 @@ def _floats(blob: bytes, count: int) -> np.ndarray | None:
     return a if a.size == count else None
 
 
+def _field_counts(lines: list[bytes]) -> np.ndarray:
+    """Number of fields on each line (none holds a ``\n``) separated by the blanks that
+    ``np.fromstring(sep=" ")`` takes: space, tab, CR, VT, FF."""
+    u8 = np.frombuffer(b"\n".join(lines), dtype=np.uint8)
+    blank = (u8 == 32) | ((u8 >= 9) & (u8 <= 13))
+    first = np.flatnonzero(blank[:-1] & ~blank[1:]) + 1  # where a field starts...
+    if len(u8) and not blank[0]:
+        first = np.concatenate([[0], first])  # ... or at the start
+    ends = np.concatenate([[0], np.flatnonzero(u8 == 10) + 1, [len(u8) + 1]])
+    return np.diff(np.searchsorted(first, ends))
+
+
 def _parse_rows(lines: list[bytes], ncols: int) -> tuple[np.ndarray, np.ndarray]:
     """Rows of ``ncols`` numbers, one per line; bad lines are found by bisection.
 
-    Returns the values (n, ncols) and a mask of the lines that converted. A whole block is
-    converted in one numpy call; only a block that fails is split, so a clean file costs one
-    call per message and a corrupt line costs about log2(n) calls.
+    Returns the values (n, ncols) and a mask of the lines that converted: exactly those
+    that :func:`_floats` converts alone. A whole block is converted in one numpy call; only
+    a block that fails is split, so a clean file costs one call per message and a corrupt
+    line costs about log2(n) calls. Only lines of ``ncols`` fields enter a block: a line
+    one value short beside one a value long (a tab in a field) would pass a block's count.
     """
     n = len(lines)
     out = np.full((n, ncols), np.nan)
     ok = np.zeros(n, dtype=bool)
+    if n == 0:
+        return out, ok
+    fit = np.flatnonzero(_field_counts(lines) == ncols)
+    if len(fit) < n:
+        v, vok = _parse_rows([lines[i] for i in fit], ncols)
+        out[fit], ok[fit] = v, vok
+        return out, ok
     stack = [(0, n)]
     while stack:
         lo, hi = stack.pop()
@@ -576,11 +599,9 @@ def _parse_rows(lines: list[bytes], ncols: int) -> tuple[np.ndarray, np.ndarray]
     return out, ok
 
 
-def _token_counts(rests: list[bytes]) -> np.ndarray:
-    """Number of single-space-separated tokens on each line (0 for an empty line)."""
-    if not rests:
-        return np.zeros(0, dtype=np.int64)
-    blob = b"\n".join(rests)
+def _token_counts(blob: bytes) -> np.ndarray:
+    """Number of single-space-separated tokens on each ``\n``-separated line of ``blob``
+    (0 for an empty line)."""
     u8 = np.frombuffer(blob, dtype=np.uint8)
     nl = np.flatnonzero(u8 == 10)
     starts = np.concatenate([[0], nl + 1])
@@ -602,6 +623,27 @@ class MessageData:
 
     def __len__(self) -> int:
         return len(self.t)
+
+
+def _concat(pieces: list[MessageData]) -> MessageData:
+    """The pieces of one message (decoded a blob at a time) as one, in file order; array
+    fields padded with NaN to the widest row of all."""
+    if len(pieces) == 1:
+        return pieces[0]
+    values: dict[str, Any] = {}
+    for name in list(pieces[0].values):
+        cols = [p.values.pop(name) for p in pieces]  # emptied as copied: never held twice
+        if isinstance(cols[0], list):
+            values[name] = [x for c in cols for x in c]
+        elif cols[0].ndim == 2:
+            width = max(c.shape[1] for c in cols)
+            pad = [
+                np.pad(c, ((0, 0), (0, width - c.shape[1])), constant_values=np.nan) for c in cols
+            ]
+            values[name] = np.concatenate(pad)
+        else:
+            values[name] = np.concatenate(cols)
+    return MessageData(np.concatenate([p.t for p in pieces]), values)
 
 
 def _decode_message(ts: list[bytes], rests: list[bytes], mdef: MessageDef, counts: np.ndarray):
@@ -1565,36 +1607,82 @@ def detect(path: Path, head: bytes) -> int:
         return 0
 
 
-def _scan(data: bytes, progress: Callable[[float], None] | None):
-    """Split lines into (ac_id, name) -> (time tokens, rest of the line); count bad lines."""
-    groups: dict[tuple[bytes, bytes], tuple[list[bytes], list[bytes]]] = {}
+#: Bytes of a ``.data`` read per step (a module attribute, so that a test can make it tiny).
+CHUNK_BYTES = 1 << 18
+
+
+@dataclass
+class _Lines:
+    """The lines of one (ac_id, message name): per chunk of the file, their time tokens and
+    the rest of each line joined by ``\n`` (blobs, not an object per line), and how many."""
+
+    n: int = 0
+    ts: list[bytes] = field(default_factory=list)
+    rests: list[bytes] = field(default_factory=list)
+
+    def blobs(self):
+        """(time tokens, rests) of each chunk, as lists of bytes."""
+        for ts, rests in zip(self.ts, self.rests, strict=True):
+            yield ts.split(b"\n"), rests.split(b"\n")
+
+
+def _scan(path: Path, progress: Callable[[float], None] | None):
+    """Read a ``.data`` a chunk at a time, its lines sorted by (ac_id, name) into
+    :class:`_Lines`. Returns them, the number of lines without a name and whether the file
+    holds anything but blanks."""
+    groups: dict[tuple[bytes, bytes], _Lines] = {}
     bad = 0
-    n = len(data)
-    pos = 0
-    chunk = 8 << 20
-    while pos < n:
-        end = data.find(b"\n", min(pos + chunk, n))
-        end = n if end < 0 else end + 1
-        for line in data[pos:end].split(b"\n"):
-            parts = line.split(b" ", 3)
-            if len(parts) < 3:
-                if line.strip():
-                    bad += 1
-                continue
-            key = (parts[1], parts[2])
-            g = groups.get(key)
-            if g is None:
-                g = groups[key] = ([], [])
-            g[0].append(parts[0])
-            g[1].append(parts[3] if len(parts) == 4 else b"")
-        pos = end
-        if progress is not None:
-            progress(0.6 * pos / n)
-    return groups, bad
+    filled = False
+    try:
+        f = open(path, "rb")
+    except OSError as e:
+        raise LogError(path, f"cannot be read: {e.strerror or e}") from None
+    with f:
+        size = max(os.fstat(f.fileno()).st_size, 1)
+        rest = b""
+        while True:
+            try:
+                block = f.read(CHUNK_BYTES)
+            except OSError as e:
+                raise LogError(path, f"cannot be read: {e.strerror or e}") from None
+            buf = rest + block
+            cut = buf.rfind(b"\n") + 1 if block else len(buf)  # a chunk ends with a line
+            data, rest = buf[:cut], buf[cut:]
+            del buf
+            filled = filled or bool(data.strip())
+            if b"\r" in data:
+                data = data.replace(b"\r\n", b"\n")
+            chunk: dict[tuple[bytes, bytes], tuple[list[bytes], list[bytes]]] = {}
+            for line in data.split(b"\n"):
+                parts = line.split(b" ", 3)
+                if len(parts) < 3:
+                    if line.strip():
+                        bad += 1
+                    continue
+                key = (parts[1], parts[2])
+                g = chunk.get(key)
+                if g is None:
+                    g = chunk[key] = ([], [])
+                g[0].append(parts[0])
+                g[1].append(parts[3] if len(parts) == 4 else b"")
+            del data
+            for key, (ts, rests) in chunk.items():
+                g = groups.get(key)
+                if g is None:
+                    g = groups[key] = _Lines()
+                g.n += len(ts)
+                g.ts.append(b"\n".join(ts))
+                g.rests.append(b"\n".join(rests))
+            del chunk
+            if progress is not None:
+                progress(0.6 * min(f.tell() / size, 1.0))
+            if not block:
+                break
+    return groups, bad, filled
 
 
 def _id_fitted(
-    mdef: MessageDef, n_log: int, rests: list[bytes], counts: np.ndarray
+    mdef: MessageDef, n_log: int, lines: _Lines, counts: list[np.ndarray]
 ) -> tuple[MessageDef, str] | None:
     """The definition fitted to lines that differ from it by a leading ``id`` field, or None.
 
@@ -1603,7 +1691,8 @@ def _id_fitted(
     definition starting with ``id`` are read without it; lines one field longer than a
     definition without ``id`` are read with one, when that first value is an integer 0..255
     on every line of the right length (else it is not an id, and nothing is guessed).
-    Returns the fitted definition and what was done, for the warning.
+    Returns the fitted definition and what was done, for the warning. ``counts``: the token
+    counts of each blob of ``lines``.
     """
     fields = mdef.fields
     if n_log == len(fields) - 1 and fields and fields[0].name == "id":
@@ -1613,11 +1702,15 @@ def _id_fitted(
         )
     if n_log != len(fields) + 1 or mdef.field("id") is not None:
         return None
-    firsts = [r.split(b" ", 1)[0] for r, c in zip(rests, counts, strict=True) if c == n_log]
-    ids = _floats(b" ".join(firsts), len(firsts))
-    if ids is None or not np.all((ids >= 0) & (ids <= 255) & (ids == np.round(ids))):
-        return None
-    uniq = ", ".join(str(int(v)) for v in np.unique(ids)[:8])
+    seen: set[float] = set()
+    for (_, rests), cnt in zip(lines.blobs(), counts, strict=True):
+        firsts = [r.split(b" ", 1)[0] for r, c in zip(rests, cnt, strict=True) if c == n_log]
+        ids, ok = _parse_rows(firsts, 1)
+        ids = ids[:, 0]
+        if not ok.all() or not np.all((ids >= 0) & (ids <= 255) & (ids == np.round(ids))):
+            return None
+        seen.update(np.unique(ids).tolist())
+    uniq = ", ".join(str(int(v)) for v in sorted(seen)[:8])
     return (
         MessageDef(mdef.name, mdef.msg_class, (FieldDef("id", "uint8"), *fields)),
         f"their first value read as a leading sensor id field (the layout since 2022; ids {uniq})",
@@ -1627,12 +1720,12 @@ def _id_fitted(
 def _pick_aircraft(path, groups, aircraft, flight, log: LogInfo | None):
     per_ac: dict[int, int] = {}
     bad = 0
-    for (ac, name), (ts, _) in groups.items():
+    for (ac, name), lines in groups.items():
         # only the canonical spelling ("04" is a corrupted line, not aircraft 4)
         if ac.isdigit() and len(ac) < 10 and ac == b"%d" % int(ac) and _NAME_RE.match(name):
-            per_ac[int(ac)] = per_ac.get(int(ac), 0) + len(ts)
+            per_ac[int(ac)] = per_ac.get(int(ac), 0) + lines.n
         else:
-            bad += len(ts)
+            bad += lines.n
     if not per_ac:
         raise LogError(path, "holds no Paparazzi telemetry line ('time ac_id MESSAGE values...')")
     flight.meta.info["aircraft_ids"] = {str(k): v for k, v in sorted(per_ac.items())}
@@ -1746,16 +1839,9 @@ def _read(path: Path, progress, aircraft, definitions) -> Flight:
         flight.meta.info["log_file"] = log.path.name
     flight.meta.info["data_file"] = data_path.name
 
-    try:
-        data = data_path.read_bytes()
-    except OSError as e:
-        raise LogError(data_path, f"cannot be read: {e.strerror or e}") from None
-    if not data.strip():
+    groups, bad, filled = _scan(data_path, progress)
+    if not filled:
         raise LogError(data_path, "is empty: no telemetry lines")
-    if b"\r" in data:
-        data = data.replace(b"\r\n", b"\n")
-    groups, bad = _scan(data, progress)
-    del data
     ac, bad_keys = _pick_aircraft(data_path, groups, aircraft, flight, log)
     bad += bad_keys
     flight.meta.info["aircraft_id"] = ac
@@ -1771,7 +1857,7 @@ def _read(path: Path, progress, aircraft, definitions) -> Flight:
         k[1].decode("ascii"): v for k, v in groups.items() if k[0] == acb and _NAME_RE.match(k[1])
     }
     del groups
-    counts = {name: len(v[0]) for name, v in sorted(mine.items())}
+    counts = {name: v.n for name, v in sorted(mine.items())}
     flight.meta.info["message_counts"] = counts
 
     msgs: dict[str, MessageData] = {}
@@ -1779,30 +1865,35 @@ def _read(path: Path, progress, aircraft, definitions) -> Flight:
     mismatch: dict[str, dict[str, int]] = {}
     id_fitted: dict[str, dict[str, int]] = {}
     n_bad_lines = 0
-    for k, (name, (ts, rests)) in enumerate(sorted(mine.items())):
+    names = sorted(mine)
+    for k, name in enumerate(names):
+        lines = mine.pop(name)  # each message's lines freed once decoded
         mdef = defs.get(name)
         if mdef is None:
-            undefined[name] = len(ts)
+            undefined[name] = lines.n
             continue
-        tok = _token_counts(rests)
+        tok = [_token_counts(r) for r in lines.rests]
         nf = len(mdef.fields)
-        mode = int(np.bincount(tok).argmax()) if len(tok) else nf
+        mode = int(np.bincount(np.concatenate(tok)).argmax())
         if mode != nf:
-            fitted = _id_fitted(mdef, mode, rests, tok)
+            fitted = _id_fitted(mdef, mode, lines, tok)
             if fitted is None:
-                mismatch[name] = {"definition": nf, "log": mode, "lines": len(ts)}
+                mismatch[name] = {"definition": nf, "log": mode, "lines": lines.n}
                 continue
             mdef, how = fitted
-            id_fitted[name] = {"definition": nf, "log": mode, "lines": len(ts)}
+            id_fitted[name] = {"definition": nf, "log": mode, "lines": lines.n}
             flight.warn(
                 f"{name}: the definitions have {nf} fields, the log's lines have {mode}: {how}"
             )
         if name in MAPPED_MESSAGES:
-            m, nbad = _decode_message(ts, rests, mdef, tok)
-            msgs[name] = m
-            n_bad_lines += nbad
+            pieces = []
+            for (ts, rests), cnt in zip(lines.blobs(), tok, strict=True):
+                m, nbad = _decode_message(ts, rests, mdef, cnt)
+                pieces.append(m)
+                n_bad_lines += nbad
+            msgs[name] = _concat(pieces)
         if progress is not None:
-            progress(0.6 + 0.35 * (k + 1) / len(mine))
+            progress(0.6 + 0.35 * (k + 1) / len(names))
     if bad or n_bad_lines:
         flight.warn(
             f"skipped {bad + n_bad_lines} malformed lines (too few fields, non-numeric values "
