@@ -293,7 +293,9 @@ def quat_mul_exp(q, th0, th1, th2, left):
     q[0], q[1], q[2], q[3] = r0 / n, r1 / n, r2 / n, r3 / n
 
 
-@njit(cache=True, error_model="numpy")
+# inlined (numba IR): its callers pass literal offsets, and a call would compile one
+# specialisation per (r0, c0) pair, 11 in all, where the nine stores cost nothing inline
+@njit(cache=True, error_model="numpy", inline="always")
 def skew_into(F, r0, c0, u0, u1, u2, s):
     """F[r0:r0+3, c0:c0+3] = s S(u)."""
     F[r0, c0], F[r0 + 1, c0 + 1], F[r0 + 2, c0 + 2] = 0.0, 0.0, 0.0
