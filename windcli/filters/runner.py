@@ -298,15 +298,15 @@ def flight_sha256(flight: Flight) -> str:
 
 # ----------------------------------------------------------------------------- compiling
 #: about how long (s) the first compile of each kernel takes (the module that defines it; a
-#: cold cache on a 2-core machine, numba 0.68): the figure of the notice
+#: cold cache, one core of a 2-core machine, numba 0.68): the figure of the notice
 COMPILE_SECONDS = {
     "windcli.filters.quadrotor": 20,  # iekf, ekf
     "windcli.filters.tekf": 7,
-    "windcli.filters.mekf": 25,
-    "windcli.filters.v_ukf": 60,
-    "windcli.filters.va_ukf": 45,  # after v-ukf (their shared helpers compiled once)
+    "windcli.filters.mekf": 15,
+    "windcli.filters.v_ukf": 35,
+    "windcli.filters.va_ukf": 20,  # 15 after v-ukf (the helpers they share compiled once)
     "windcli.filters.se3wind": 11,  # fw-iekf, fw-ekf
-    "windcli.filters.fw_ekf_euler": 9,
+    "windcli.filters.fw_ekf_euler": 8,
 }
 
 
