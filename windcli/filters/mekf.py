@@ -1325,8 +1325,7 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
     consider = E_S if p[P_CONSIDER] != 0.0 else -1
     vmin, lp_tau, max_step = p[P_VMIN], p[P_LPTAU], p[P_MAXSTEP]
     # np.int64(0) / np.bool_(False), not 0 / False: a literal first value makes numba compile
-    # every helper they reach twice (for Literal[int](0), then int64); the same for the
-    # constant arguments below
+    # every helper they reach twice (for Literal[int](0), then int64)
     est = np.bool_(False)
     lp = math.nan
     t_lp = 0.0

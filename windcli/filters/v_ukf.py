@@ -1079,8 +1079,8 @@ def _loop(t, kind, index, gyro, accel, gvel, gpos, mag, baro, pitot, alpha, beta
     vmin, lp_tau, max_step = p[P_VMIN], p[P_LPTAU], p[P_MAXSTEP]
     interp = p[P_INTERP] != 0.0
     # np.int64(0) / np.bool_(False), not 0 / False: a literal first value makes numba compile
-    # every helper they reach twice (for Literal[int](0), then int64); the same for the
-    # constant arguments below
+    # every helper they reach twice (for Literal[int](0), then int64); hence also the
+    # np.int64(0) / np.int8(k) constant arguments in the update helpers above
     est = np.bool_(False)
     lp = math.nan
     t_lp = 0.0
