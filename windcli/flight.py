@@ -33,7 +33,7 @@ import json
 import math
 import os
 import shutil
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -588,8 +588,9 @@ class Flight:
         return folder
 
     @classmethod
-    def read(cls, folder: str | os.PathLike) -> Flight:
-        """Read a flight folder written by :meth:`write`.
+    def read(cls, folder: str | os.PathLike, columns: Sequence[str] | None = None) -> Flight:
+        """Read a flight folder written by :meth:`write` (``columns``: only these, of every
+        stream that has them, and ``t``).
 
         The folder may come from anywhere and is data, never trusted: ``streams.json`` must
         list plain stream names whose files lie inside the folder; the metadata is parsed
@@ -599,17 +600,22 @@ class Flight:
         counted). A folder that cannot be read is a LogError naming the file at fault.
         """
         folder = Path(folder)
-        return cls._from_files({n: folder / f"{n}.parquet" for n in _stream_names(folder)})
+        files = {n: folder / f"{n}.parquet" for n in _stream_names(folder)}
+        return cls._from_files(files, columns)
 
     @classmethod
-    def read_file(cls, path: str | os.PathLike) -> Flight:
+    def read_file(cls, path: str | os.PathLike, columns: Sequence[str] | None = None) -> Flight:
         """One stream file (a flight folder's ``NAME.parquet``, a ``*_truth.parquet`` of
         ``windcli simulate``, an estimates file) as a one-stream Flight, with the checks of
-        :meth:`read`; the stream keeps the name it was written with (else the file stem)."""
-        return cls._from_files({None: Path(path)})
+        :meth:`read`; the stream keeps the name it was written with (else the file stem).
+        ``columns``: read only these (those the file has, and ``t``), e.g. the few of a
+        simulator's truth that compare needs out of its forty."""
+        return cls._from_files({None: Path(path)}, columns)
 
     @classmethod
-    def _from_files(cls, files: dict[str | None, Path]) -> Flight:
+    def _from_files(
+        cls, files: dict[str | None, Path], columns: Sequence[str] | None = None
+    ) -> Flight:
         """The Flight of stream files ``name -> path`` (name None: the one in the file)."""
         import pyarrow as pa
         import pyarrow.parquet as pq
@@ -618,7 +624,11 @@ class Flight:
         paths = {}
         for name, path in files.items():
             try:
-                table = pq.read_table(path)
+                want = None
+                if columns is not None:
+                    have = pq.read_schema(path).names
+                    want = [c for c in dict.fromkeys(["t", *columns]) if c in have]
+                table = pq.read_table(path, columns=want)
             except (OSError, pa.ArrowException, ValueError) as e:
                 problem = f"is not a readable stream file ({shorten(str(e), 200)})"
                 raise LogError(path, problem) from None

@@ -83,9 +83,18 @@ class Estimates:
     source: str
 
 
-def _read_stream_file(path: Path) -> tuple[Stream, FlightMeta]:
+#: what compare reads of a truth Parquet file (a simulator's holds some forty columns)
+TRUTH_COLUMNS = ("wind_n", "wind_e", "wind_d", "pos_n", "pos_e", "pos_d")
+#: what compare reads of estimates files (a filter writes all its states, stds and NIS)
+ESTIMATE_COLUMNS = (
+    *TRUTH_COLUMNS, "wind_n_std", "wind_e_std", "wind_d_std", "health", "vel_n", "vel_e",
+    "vel_d",
+)  # fmt: skip
+
+
+def _read_stream_file(path: Path, columns=None) -> tuple[Stream, FlightMeta]:
     """One Parquet stream file (:meth:`Flight.read_file`): the stream and its flight's meta."""
-    f = Flight.read_file(path)
+    f = Flight.read_file(path, columns)
     return next(iter(f.streams.values())), f.meta
 
 
@@ -116,9 +125,9 @@ def read_estimates(paths: Sequence[str | os.PathLike | Flight]) -> list[Estimate
                         raise LogError(
                             path, "holds no estimates (*.parquet); write them with windcli estimate"
                         )
-                    flight = Flight.read(path)
+                    flight = Flight.read(path, ESTIMATE_COLUMNS)
                 else:
-                    s, meta = _read_stream_file(path)
+                    s, meta = _read_stream_file(path, ESTIMATE_COLUMNS)
                     flight = Flight({s.name: s}, meta)
             except WindcliError:
                 raise
@@ -145,7 +154,7 @@ def read_estimates(paths: Sequence[str | os.PathLike | Flight]) -> list[Estimate
 
 
 def _read_truth_parquet(path: Path) -> Flight:
-    s, meta = _read_stream_file(path)
+    s, meta = _read_stream_file(path, TRUTH_COLUMNS)
     if not _is_wind(s):
         raise LogError(path, "has no wind_n and wind_e columns (not a windcli truth file)")
     s.name = "wind_truth"
