@@ -57,7 +57,8 @@ def record(tmp_path_factory):
 
     d = tmp_path_factory.mktemp("dji")
     f = load(SAMPLES / "quad_calibration.bin")
-    tr = read_truth(SAMPLES / "quad_calibration_truth.parquet")["wind_truth"]
+    # the simulator's whole truth (attitude, v_r): compare's read_truth keeps the wind only
+    tr = next(iter(Flight.read_file(SAMPLES / "quad_calibration_truth.parquet").streams.values()))
     t = np.arange(tr.t[0], tr.t[-1], 0.2)
     g = f["gps"]
     cols = {"time": t}
