@@ -953,3 +953,19 @@ def test_csv_time_stamps_and_a_single_export(written, sample):
     _close(f["imu"]["gyro_y"], sample["imu"]["gyro_y"], atol=1e-12)
     assert f.meta.source_sha256 == io.sha256_file(one)
     assert any("/mavros/imu/mag (mag)" in w for w in f.meta.warnings)
+
+
+def test_csv_an_unreadable_fix_status_stays_missing(tmp_path):
+    """The fuzz campaign (rostopic-csv case 741): a NaN NavSatFix status was cast to int64's
+    minimum, -9223372036854775808, as if the receiver had said so."""
+    folder = write_csv(tmp_path / "csv", _known_frames())
+    p = next(folder.glob("*global_position-global.csv"))
+    lines = p.read_text().splitlines()
+    head = lines[0].split(",")
+    k = head.index("field.status.status")
+    row = lines[2].split(",")
+    row[k] = "nan"
+    lines[2] = ",".join(row)
+    p.write_text("\n".join(lines) + "\n")
+    g = io.read(folder)["gps"]
+    assert np.isnan(g["nav_status"][1]) and np.all(g["nav_status"][[0, 2, 3]] == 0)
