@@ -45,6 +45,7 @@ import hashlib
 import json
 import math
 import os
+import sys
 import time
 import tomllib
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -402,8 +403,17 @@ def map_tasks(
             ) from None
         cluster = None
         if scheduler is None:
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                   memory_limit=memory_limit, dashboard_address=None)  # fmt: skip
+            import dask
+
+            # forked workers inherit the imported modules and the loaded kernels, as the
+            # process pool's do; spawned ones (Dask's default) import windcli and load every
+            # kernel anew, seconds per worker
+            method = "fork" if sys.platform.startswith("linux") else "spawn"  # macOS: spawn
+            with dask.config.set({"distributed.worker.multiprocessing-method": method}):
+                cluster = LocalCluster(
+                    n_workers=workers, threads_per_worker=1, processes=True,
+                    memory_limit=memory_limit, dashboard_address=None,
+                )  # fmt: skip
         try:
             client = Client(scheduler or cluster, timeout="30s")
         except OSError as e:
