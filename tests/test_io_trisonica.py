@@ -14,6 +14,7 @@ from windcli import io
 from windcli.errors import LogError
 from windcli.flight import Flight
 from windcli.io import trisonica
+from windcli.io import truth_common as tc
 
 DATA = Path(__file__).parent / "data"
 CAPTURE = DATA / "trisonica_capture_iso.txt"
@@ -494,12 +495,12 @@ def test_chunk_boundaries_change_nothing(tmp_path, monkeypatch):
     p = tmp_path / "chunky.txt"
     p.write_bytes(CHUNKY.encode("utf-8"))
 
-    monkeypatch.setattr(trisonica, "_CHUNK_BYTES", 1 << 30)
+    monkeypatch.setattr(tc, "CHUNK_BYTES", 1 << 30)
     whole = read(p)
     cols = whole["wind_truth"].columns
     assert len(cols["t"]) > 300 and any("truncated" in w for w in whole.meta.warnings)
     for size in (7, 64, 1000):
-        monkeypatch.setattr(trisonica, "_CHUNK_BYTES", size)
+        monkeypatch.setattr(tc, "CHUNK_BYTES", size)
         f = read(p)
         assert f.meta.warnings == whole.meta.warnings and f.meta.info == whole.meta.info
         got = f["wind_truth"].columns

@@ -35,9 +35,10 @@ counted in ``meta.info["sentinels"]``; impossible values (``|W| > 100 m/s``, a t
 error code has no valid wind (the instrument writes placeholder zeros for ``U``/``V``): its
 wind columns are NaN, the row is kept.
 
-Long files are read in chunks of lines (:class:`_Chunks`), each turned into numbers before
-the next is read, so that the peak memory stays under about twice the file's size for the
-instrument's usual lines (a dense CSV of short numbers: about three times).
+Long files are read in chunks of lines (:class:`windcli.io.truth_common.LineChunks`), each
+turned into numbers before the next is read, so that the peak memory stays under about twice
+the file's size for the instrument's usual lines (a dense CSV of short numbers: about three
+times).
 
 Streams: ``wind_truth`` (t, wind_n, wind_e, wind_d, speed 3-D, direction_from, temperature,
 pressure, humidity, raw_<tag> in the instrument's units), or with ``on_vehicle`` the
@@ -50,7 +51,6 @@ from __future__ import annotations
 
 import itertools
 import math
-import os
 import re
 from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
@@ -261,7 +261,7 @@ def read(
 
     # the file is read a quarter MiB at a time: the whole text as Python strings (and the
     # tokens of every line) would take some 25 times the file's size
-    chunks = _Chunks(path, progress)
+    chunks = tc.LineChunks(path, None if progress is None else (lambda frac: progress(0.65 * frac)))
     first = _first_lines(chunks, mapping)
     data = [ln for ln in first if tc.is_data_line(ln)]
     if not data:
@@ -380,68 +380,6 @@ def _form(data: list[str], mapping: dict, order) -> str:
     if n_val * 2 >= len(sample) or order is not None:
         return "untagged"
     return "unknown"
-
-
-_CHUNK_BYTES = 1 << 18  # text read per step: its per-line temporaries take some 30 times that
-
-
-class _Chunks:
-    """The file's lines about ``_CHUNK_BYTES`` at a time (an iterator of lists), decoded as
-    :func:`tc.read_text` does (UTF-8, undecodable bytes replaced, NUL bytes removed, the BOM
-    dropped) and split as :func:`tc.split_lines`. A chunk ends at a line break, never inside
-    a line (nor inside a UTF-8 character); a ``\\r\\n`` cut between two chunks only adds an
-    empty line. Once exhausted, ``ended`` says whether the file ends with a line break
-    (blanks after it aside): if not, its last line may be cut.
-    """
-
-    def __init__(self, path: Path, progress):
-        self.path = path
-        self.progress = progress
-        self.ended = False
-        self._it = self._lines()
-
-    def __iter__(self):
-        return self
-
-    def __next__(self) -> list[str]:
-        return next(self._it)
-
-    def _lines(self) -> Iterator[list[str]]:
-        path = self.path
-        try:
-            f = open(path, "rb")
-        except OSError as e:
-            raise LogError(path, f"cannot be opened: {e.strerror or e}") from None
-        with f:
-            size = max(os.fstat(f.fileno()).st_size, 1)
-            rest, start, broken = b"", True, False
-            while True:
-                try:
-                    block = f.read(_CHUNK_BYTES)
-                except OSError as e:
-                    raise LogError(path, f"cannot be read: {e.strerror or e}") from None
-                if not block:
-                    break
-                buf = rest + block
-                cut = max(buf.rfind(b"\n"), buf.rfind(b"\r")) + 1
-                buf, rest = buf[:cut], buf[cut:]
-                if buf:
-                    broken = True
-                    yield _decode(buf, start)
-                    start = False
-                if self.progress is not None:
-                    self.progress(0.65 * min(f.tell() / size, 1.0))
-        self.ended = broken and not rest.replace(b"\x00", b"").strip(b" \t")
-        if rest:
-            yield _decode(rest, start)
-
-
-def _decode(buf: bytes, start: bool) -> list[str]:
-    text = buf.decode("utf-8", errors="replace").replace("\x00", "")
-    if start and text.startswith("\ufeff"):
-        text = text[1:]
-    lines = tc.split_lines(text)
-    return lines[:-1] if buf.endswith((b"\n", b"\r")) else lines  # no line after the break
 
 
 def _first_lines(chunks: Iterator[list[str]], mapping: dict) -> list[str]:
