@@ -894,6 +894,25 @@ def simulate(
     click.echo(scenarios.describe(result, files))
 
 
+def engine_options(f):
+    """--workers, --scheduler, --dask, --memory-limit: where batch and campaign run
+    (:func:`windcli.batch.map_tasks`)."""
+    for opt in reversed((
+        click.option("--workers", type=click.IntRange(min=1),
+                     help="Processes (default: all cores)."),
+        click.option("--scheduler", metavar="tcp://HOST:PORT",
+                     help="Run on this Dask cluster's scheduler."),
+        click.option("--dask", type=click.Choice(["local"]),
+                     help="Start a Dask LocalCluster of --workers processes (pip install "
+                     "'windcli[distributed]')."),
+        click.option("--memory-limit", default="auto", show_default=True,
+                     help="Memory per Dask worker (e.g. 4GB); a task that needs more fails "
+                     "alone."),
+    )):  # fmt: skip
+        f = opt(f)
+    return f
+
+
 @main.command()
 @click.argument("source", type=click.Path(path_type=Path))
 @click.option(
@@ -901,18 +920,7 @@ def simulate(
     default=Path("batch"), show_default=True,
     help="Folder receiving a folder per flight and batch.parquet / batch.csv.",
 )  # fmt: skip
-@click.option("--workers", type=click.IntRange(min=1), help="Processes (default: all cores).")
-@click.option(
-    "--scheduler", metavar="tcp://HOST:PORT", help="Run on this Dask cluster's scheduler."
-)
-@click.option(
-    "--dask", type=click.Choice(["local"]),
-    help="Start a Dask LocalCluster of --workers processes (pip install 'windcli[distributed]').",
-)  # fmt: skip
-@click.option(
-    "--memory-limit", default="auto", show_default=True,
-    help="Memory per Dask worker (e.g. 4GB); a flight that needs more fails alone.",
-)  # fmt: skip
+@engine_options
 @click.option("--force", is_flag=True, help="Rerun the flights whose inputs are unchanged too.")
 @click.option(
     "--max-rmse", type=click.FloatRange(min=0, min_open=True),
@@ -973,17 +981,7 @@ def batch(source, out_dir, workers, scheduler, dask, memory_limit, force, max_rm
     help="Flight duration (s); default 90 / 150 / 60.",
 )  # fmt: skip
 @click.option("--tables", help="quad-hover: the tables, e.g. VI or VI,VIII (default all).")
-@click.option("--workers", type=click.IntRange(min=1), help="Processes (default: all cores).")
-@click.option(
-    "--scheduler", metavar="tcp://HOST:PORT", help="Run on this Dask cluster's scheduler."
-)
-@click.option(
-    "--dask", type=click.Choice(["local"]),
-    help="Start a Dask LocalCluster of --workers processes (pip install 'windcli[distributed]').",
-)  # fmt: skip
-@click.option(
-    "--memory-limit", default="auto", show_default=True, help="Memory per Dask worker (e.g. 4GB)."
-)
+@engine_options
 @click.option(
     "-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
     default=Path("campaign"), show_default=True,
