@@ -543,17 +543,22 @@ def write_table(records: list[dict], out: Path) -> list[Path]:
     """``batch.parquet`` and ``batch.csv`` of the records (tags as ``tag_*`` columns)."""
     import pandas as pd
 
-    from windcli.atomic import atomic_write
-
     cols = list(COLUMNS) + sorted({k for r in records for k in r if k.startswith("tag_")})
     df = pd.DataFrame([{c: r.get(c) for c in cols} for r in records], columns=cols)
-    for c in ("resumed",):
-        df[c] = df[c].astype(bool)
-    paths = [out / "batch.parquet", out / "batch.csv"]
-    import io as _io
+    df["resumed"] = df["resumed"].astype(bool)
+    return write_frame(df, out / "batch")
 
-    buf = _io.BytesIO()
+
+def write_frame(df, stem: Path) -> list[Path]:
+    """A pandas table as ``STEM.parquet`` and ``STEM.csv``, each written atomically (the
+    results tables of batch and campaign)."""
+    import io
+
+    from windcli.atomic import atomic_write
+
+    buf = io.BytesIO()
     df.to_parquet(buf, index=False)
+    paths = [stem.with_name(stem.name + ".parquet"), stem.with_name(stem.name + ".csv")]
     atomic_write(paths[0], buf.getvalue())
     atomic_write(paths[1], df.to_csv(index=False))
     return paths

@@ -292,20 +292,14 @@ def run(
 def write_outputs(result: CampaignResult, out: Path) -> list[Path]:
     """``SCENARIO.parquet`` and ``SCENARIO.csv`` (the per-run records) and ``SCENARIO.txt``
     (the printed report) in ``out``."""
-    import io
-
     import pandas as pd
 
     from windcli.atomic import atomic_write
+    from windcli.batch import write_frame
 
     out.mkdir(parents=True, exist_ok=True)
-    df = pd.DataFrame(result.records)
-    paths = [out / f"{result.scenario}.{ext}" for ext in ("parquet", "csv", "txt")]
-    buf = io.BytesIO()
-    df.to_parquet(buf, index=False)
-    atomic_write(paths[0], buf.getvalue())
-    atomic_write(paths[1], df.to_csv(index=False))
-    atomic_write(paths[2], result.text + "\n")
+    paths = write_frame(pd.DataFrame(result.records), out / result.scenario)
+    paths.append(atomic_write(out / f"{result.scenario}.txt", result.text + "\n"))
     return paths
 
 
