@@ -509,6 +509,7 @@ def estimate(
         else:
             segment = "whole log (no GPS height to find the airborne part)"
     results = Results(skipped=not_run)
+    origin = height_origin(flight)  # the flight's, once: the same for every filter
     common = [w for w in (_at_rest(flight),) if w]
     for k, name in enumerate(filters):
         say(f"running {name} ({k + 1} of {len(filters)})")
@@ -536,7 +537,6 @@ def estimate(
                 est.attrs.setdefault("warnings", []).append(f"{name}: {w}")
         est.name = name
         est.attrs["segment"] = segment
-        origin = height_origin(flight)
         if origin is not None:
             est.attrs["height_origin"] = origin
         est.attrs["summary"] = summarise(est)
