@@ -416,7 +416,8 @@ def main(argv=None) -> int:
     g = _child(_INGEST_CHILD, str(path))
     rss_mb = max(rss_mb, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0)
     print(
-        f"windcli ingest (read + Parquet flight folder): {g['ingest_s']:.2f} s, "
+        f"windcli ingest (read + Parquet flight folder, first log of a fresh process): "
+        f"{g['ingest_s']:.2f} s ({mb / g['ingest_s']:.0f} MB/s), "
         f"peak RSS of either run {rss_mb:.0f} MB"
     )
     if args.no_pymavlink:
@@ -444,7 +445,7 @@ def main(argv=None) -> int:
         return 0
     print(
         f"targets: >= 20x: {'ok' if psec / wsec >= 20 else 'MISSED'}; "
-        f"< 10 s per 100 MB ingested: {'ok' if g['ingest_s'] * 100 / mb < 10 else 'MISSED'}; "
+        f"ingest >= 100 MB/s: {'ok' if mb / g['ingest_s'] >= 100 else 'MISSED'}; "
         f"< 2 GB peak: {'ok' if rss_mb < 2048 else 'MISSED'}"
     )
     return 0

@@ -92,10 +92,17 @@ def test_units_in_schema_and_readable_by_pandas_and_pyarrow(tmp_path):
 def test_readable_by_polars_and_duckdb(tmp_path):
     out = make_flight().write(tmp_path / "flight")
     pl = pytest.importorskip("polars", reason="polars not installed (optional)")
-    assert pl.read_parquet(out / "imu.parquet").height == 500
+    # the float columns are byte-stream-split encoded (Flight.write): the values, not only
+    # the row counts, must come back in both
+    f = make_flight()
+    df = pl.read_parquet(out / "imu.parquet")
+    assert df.height == 500
+    np.testing.assert_array_equal(df["gyro_x"].to_numpy(), f["imu"]["gyro_x"])
     duckdb = pytest.importorskip("duckdb", reason="duckdb not installed (optional)")
     n = duckdb.sql(f"select count(*) from '{out / 'gps.parquet'}'").fetchall()[0][0]
-    assert n == len(make_flight()["gps"])
+    assert n == len(f["gps"])
+    got = duckdb.sql(f"select gyro_x from '{out / 'imu.parquet'}'").fetchnumpy()["gyro_x"]
+    np.testing.assert_array_equal(got, f["imu"]["gyro_x"])
 
 
 def test_write_refuses_existing_folder_without_force(tmp_path):

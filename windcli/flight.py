@@ -579,10 +579,20 @@ class Flight:
                 table = pa.Table.from_arrays(
                     [pa.array(v) for v in s.columns.values()], schema=schema
                 )
-                # zstd level 1: the size of the default level 3 on flight data (39 MB of a
-                # 100 MB log both) in two thirds of the time
-                pq.write_table(table, tmp / f"{name}.parquet", compression="zstd",
-                               compression_level=1)  # fmt: skip
+                # Float columns (sensor samples: nearly every value distinct) without the
+                # dictionary pyarrow tries first and drops, byte-stream-split so that zstd
+                # finds the repeated sign/exponent bytes; level 1. On the 100 MB benchmark
+                # log: 0.26 s and 31 MB, against 0.62 s and 39 MB with the defaults.
+                floats = [k for k, v in s.columns.items() if v.dtype.kind == "f"]
+                others = [k for k in s.columns if k not in floats]
+                pq.write_table(
+                    table,
+                    tmp / f"{name}.parquet",
+                    compression="zstd",
+                    compression_level=1,
+                    use_dictionary=others,
+                    use_byte_stream_split=floats or False,
+                )
 
             # the stream files in threads: pyarrow encodes and compresses without the GIL
             # (100 MB log: 0.94 s one by one at level 3, 0.3-0.6 s now on 2 cores)
