@@ -223,3 +223,44 @@ class _nothing:
 
     def __exit__(self, *exc):
         return False
+
+
+def _reference_interpolate(t, v, tq, max_gap=None):
+    """interpolate before issue 16: np.interp per column, each query's bracketing samples
+    searched among all of them and the query dropped where that step is longer than
+    ``max_gap`` (default 3x the median step), unless it hits a sample."""
+    one = v.ndim == 1
+    v2 = v[:, None] if one else v
+    out = np.full((tq.size, v2.shape[1]), np.nan)
+    if max_gap is None:
+        max_gap = 3.0 * float(np.median(np.diff(t)))
+    for j in range(v2.shape[1]):
+        ok = np.isfinite(v2[:, j]) & np.isfinite(t)
+        ts, vs = t[ok], v2[ok, j]
+        if ts.size < 2:
+            continue
+        col = np.interp(tq, ts, vs)
+        i = np.searchsorted(ts, tq, side="right")
+        lo, hi = np.clip(i - 1, 0, ts.size - 1), np.clip(i, 0, ts.size - 1)
+        inside = (tq >= ts[0]) & (tq <= ts[-1])
+        col[~inside | ((ts[hi] - ts[lo] > max_gap) & (ts[lo] != tq))] = np.nan
+        out[:, j] = col
+    return out[:, 0] if one else out
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_interpolate_equals_the_bracket_search(seed):
+    """The gap test searched among the long steps only: bit-identical to the full search,
+    on random clocks with gaps, NaN samples, queries outside and on the samples."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 300))
+    dt = rng.exponential(0.1, n)
+    dt[rng.random(n) < 0.05] *= 30  # gaps
+    t = np.cumsum(dt)
+    v = rng.normal(size=(n, 3)) * 10.0 ** rng.uniform(-3, 3)
+    v[rng.random(v.shape) < 0.1] = np.nan
+    tq = np.sort(np.r_[rng.uniform(t[0] - 1, t[-1] + 1, 300), t[rng.integers(0, n, 20)]])
+    for max_gap in (None, 0.05, 0.3):
+        for vv in (v, v[:, 1]):
+            got = interpolate(t, vv, tq, max_gap)
+            np.testing.assert_array_equal(got, _reference_interpolate(t, vv, tq, max_gap))

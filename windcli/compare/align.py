@@ -127,13 +127,14 @@ def interpolate(t_src, values, t_query, max_gap: float | None = None) -> np.ndar
         if ts.size < 2:
             continue
         col = np.interp(tq, ts, vs)
-        i = np.searchsorted(ts, tq, side="right")  # ts[i-1] <= tq < ts[i]
-        inside = (tq >= ts[0]) & (tq <= ts[-1])
-        lo = np.clip(i - 1, 0, ts.size - 1)
-        hi = np.clip(i, 0, ts.size - 1)
-        gap = ts[hi] - ts[lo]
-        exact = ts[lo] == tq
-        bad = ~inside | ((gap > max_gap) & ~exact)
+        bad = (tq < ts[0]) | (tq > ts[-1])
+        # inside a gap: strictly between the ends of a source step longer than max_gap;
+        # searched among those steps alone (few or none), not among all the samples
+        step = np.flatnonzero(np.diff(ts) > max_gap)
+        if step.size:
+            k = np.searchsorted(ts[step], tq, side="right") - 1
+            kk = np.clip(k, 0, step.size - 1)
+            bad |= (k >= 0) & (tq > ts[step[kk]]) & (tq < ts[step[kk] + 1])
         col[bad] = np.nan
         out[:, j] = col
     return out[:, 0] if one else out

@@ -461,25 +461,39 @@ def _geodetic(meta: FlightMeta, n, e, d):
     return ned_to_geodetic(n, e, d, o["lat"], o["lon"], o["alt"])
 
 
-def _position_figures(est: Estimates, truth_meta: FlightMeta, ts: Stream, t_est, idx, notes):
-    """(distance, height difference) at the paired rows, or None where not known."""
+def _position_figures(
+    est: Estimates, truth_meta: FlightMeta, ts: Stream, t_est, idx, notes, memo=None
+):
+    """(distance, height difference) at the paired rows, or None where not known.
+
+    ``memo``: a dict kept over one :func:`compare` call, holding the truth positions in the
+    flight's NED frame per truth level and flight origin (the geodetic round trip of an
+    hour of 200 Hz truth is 0.3 s, once, not once per estimator)."""
     pos = _positions(est)
     if pos is None:
         notes.append("aircraft position unknown (no filter position): distance not computed")
         return None, None
     a = np.stack([interpolate(pos.t, pos[f"pos_{c}"], t_est) for c in "ned"], -1)
     if all(f"pos_{c}" in ts for c in "ned"):
-        b = np.stack([ts[f"pos_{c}"][idx] for c in "ned"], -1)
         fo, to = est.flight.meta.origin, truth_meta.origin
         same = fo is not None and fo == to
         if fo is not None and to is not None and not same:  # one origin: no round trip
             from windcli.geometry import geodetic_to_ned
 
-            lat, lon, alt = _geodetic(truth_meta, b[:, 0], b[:, 1], b[:, 2])
-            b = np.stack(geodetic_to_ned(lat, lon, alt, fo["lat"], fo["lon"], fo["alt"]), -1)
+            key = (id(ts), tuple(sorted(fo.items())))
+            memo = {} if memo is None else memo
+            if key not in memo:
+                b = [np.asarray(ts[f"pos_{c}"], np.float64) for c in "ned"]
+                lat, lon, alt = _geodetic(truth_meta, *b)
+                # the stream is held beside its positions so that its id stays its own
+                memo[key] = (ts, np.stack(geodetic_to_ned(lat, lon, alt, fo["lat"], fo["lon"],
+                                                          fo["alt"]), -1))  # fmt: skip
+            b = memo[key][1][idx]
         elif fo is not None or to is not None:
             notes.append("one side has no origin: positions not related, distance not computed")
             return None, None
+        else:
+            b = np.stack([ts[f"pos_{c}"][idx] for c in "ned"], -1)
         dist = np.hypot(a[:, 0] - b[:, 0], a[:, 1] - b[:, 1])
         dh = -(a[:, 2] - b[:, 2])
         ok = np.isfinite(dist) & np.isfinite(dh)
@@ -557,8 +571,10 @@ def compare_one(
     min_speed: float = DIRECTION_MIN_SPEED,
     max_lag: float = 5.0,
     healthy_only: bool = False,
+    _memo: dict | None = None,
 ) -> Row:
-    """One estimator against the truth; the arguments are those of :func:`compare`."""
+    """One estimator against the truth; the arguments are those of :func:`compare`
+    (``_memo``: what :func:`compare` keeps over its estimators, :func:`_position_figures`)."""
     notes: list[str] = []
     levels = truth_levels(truth)
     ts = _choose_level(est, levels, height, notes, truth_name)
@@ -666,7 +682,7 @@ def compare_one(
     win = windowed_metrics(t_est, e_at, w_at, window, min_speed) if window else None
     if win is not None and win["windows"] < 2:
         notes.append(f"only {win['windows']} window(s) of {window:g} s in the comparison")
-    dist, dh = _position_figures(est, truth.meta, ts, t_est, idx, notes)
+    dist, dh = _position_figures(est, truth.meta, ts, t_est, idx, notes, _memo)
 
     nan = np.full(len(idx), np.nan)
     if vertical:
@@ -910,6 +926,7 @@ def compare(
             raise LogError(tname, f"{s.name} has no finite wind values (all NaN)")
     warnings = [w for w in tr.meta.warnings if not w.startswith(_TOWER_LEVEL_WARNING)]
     rows = []
+    memo: dict = {}
     for k, e in enumerate(ests):
         say(f"comparing {e.label} ({k + 1} of {len(ests)})")
         rows.append(
@@ -928,6 +945,7 @@ def compare(
                 min_speed=min_speed,
                 max_lag=max_lag,
                 healthy_only=healthy_only,
+                _memo=memo,
             )
         )
     options = {
