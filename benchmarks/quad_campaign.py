@@ -48,13 +48,17 @@ def main(argv=None) -> int:
         help="gate false-alarm probability of every filter (0: no gate, as Algorithm 1; "
         "default: the filters' own)",
     )  # fmt: skip
+    ap.add_argument(
+        "--yaw-sweep", default="0,0", metavar="CAL,TEST",
+        help="yaw rates (deg/s) of the calibration and test hovers (e.g. 1,6; default 0,0)",
+    )  # fmt: skip
     a = ap.parse_args(argv)
     try:
         r = run(
             "quad-hover", seeds=range(a.seed0, a.seed0 + a.n), duration=a.duration,
             workers=a.workers, sensor_errors=a.sensor_errors, calibration=a.calibration,
             tables=a.tables, attitude_init=a.attitude_init, attitude_std=a.attitude_std,
-            gate=a.gate, progress=print_progress,
+            gate=a.gate, yaw_sweep=a.yaw_sweep, progress=print_progress,
         )  # fmt: skip
     except WindcliError as e:
         ap.error(str(e))

@@ -161,6 +161,17 @@ class Calibration:
                 f"{a['horizontal_p5_p95'][1]:.1f} m/s (5-95 %, max {a['horizontal_max']:.1f}), "
                 f"|vertical| <= {a['vertical_abs_p95']:.1f} m/s (95 %)"
             )
+        span = val.get("heading_span_deg")
+        if span is not None:
+            lines.append(
+                f"heading covered: {span:.0f} deg"
+                + (
+                    " (one heading: d0 takes in the anemometer's north-mark error; a hover "
+                    "turning at ~1 deg/s avoids it)"
+                    if span < HEADING_SPAN
+                    else ""
+                )
+            )
         sb = val.get("accel_bias_sensitivity")
         if sb:
             dv = sb["dv_r_per_axis"]
@@ -668,6 +679,9 @@ def calibrate(
     lo, hi = np.percentile(vh, [5, 95])
     validation = _validation(fits, cv_sets, v_r[use], thrust_target if pwm is not None else None)
     validation["accel_bias_sensitivity"] = _bias_sensitivity(drag_model, mass, v_r[use])
+    hy = yaw[use]
+    hy = hy[np.isfinite(hy)]
+    validation["heading_span_deg"] = float(np.degrees(np.ptp(hy))) if hy.size else 0.0
     spans = validation["airspeed"]["span_xy"]
     if min(spans) < MIN_SEPARABLE_RANGE and not allow_narrow:
         ax = "xy"[int(np.argmin(spans))]
@@ -955,6 +969,12 @@ def _physical(cal: Calibration, path: str) -> None:
 #: the accelerometer bias change of :func:`_bias_sensitivity`, m/s^2: a MEMS accelerometer's
 #: repeatability from one power-up (and temperature) to the next, after its calibration
 BIAS_REFERENCE = 0.05
+
+
+#: deg of heading a calibration hover should cover (:meth:`Calibration.table`'s advice):
+#: on realistic simulated vehicles (tuning seeds 0-15) a calibration turning at 1 deg/s
+#: took the IEKF's north error on one-heading test hovers from 0.757 to 0.604 m/s
+HEADING_SPAN = 180.0
 
 
 def _bias_sensitivity(drag: DragModel, mass: float, v_r: np.ndarray) -> dict:

@@ -981,6 +981,11 @@ def batch(source, out_dir, workers, scheduler, dask, memory_limit, force, max_rm
     help="Flight duration (s); default 90 / 150 / 60.",
 )  # fmt: skip
 @click.option("--tables", help="quad-hover: the tables, e.g. VI or VI,VIII (default all).")
+@click.option(
+    "--yaw-sweep", metavar="CAL,TEST",
+    help="quad-hover: the vehicle turns through its calibration and test hovers at these "
+    "yaw rates (deg/s, e.g. 1,6; default 0,0: one heading).",
+)  # fmt: skip
 @engine_options
 @click.option(
     "-o", "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
@@ -990,8 +995,8 @@ def batch(source, out_dir, workers, scheduler, dask, memory_limit, force, max_rm
 )  # fmt: skip
 @click.option("--json", "as_json", is_flag=True, help="Print the summary and records as JSON.")
 @guarded
-def campaign(scenario, n, filters, sensor_errors, seeds, duration, tables, workers, scheduler,
-             dask, memory_limit, out_dir, as_json):  # fmt: skip
+def campaign(scenario, n, filters, sensor_errors, seeds, duration, tables, yaw_sweep, workers,
+             scheduler, dask, memory_limit, out_dir, as_json):  # fmt: skip
     """Run a paper's Monte-Carlo campaign on simulated flights and print its tables.
 
     SCENARIO: quad-hover (paper 001 Tables VI-VIII), fixedwing-survey (paper 000 Table 3)
@@ -1009,6 +1014,8 @@ def campaign(scenario, n, filters, sensor_errors, seeds, duration, tables, worke
     from windcli.campaign import print_progress, result_json, run
 
     options = {} if tables is None else {"tables": tables}
+    if yaw_sweep is not None:
+        options["yaw_sweep"] = yaw_sweep
     result = run(
         scenario, n=n, filters=filters, sensor_errors=sensor_errors, seeds=seeds,
         duration=duration, workers=workers, scheduler=scheduler, dask=dask,

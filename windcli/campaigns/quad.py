@@ -122,7 +122,7 @@ FILTERS = ("ekf", "iekf", "iekf-paper", "tekf")
 CHOICES = DEFAULT_FILTERS = FILTERS  #: the filters it can run, and runs by default
 DEFAULT_N, DEFAULT_DURATION = 50, 90.0
 #: the campaign's own settings (:func:`execute`); sensor errors of the quad kind
-OPTIONS = ("tables", "calibration", "attitude_init", "attitude_std", "gate")
+OPTIONS = ("tables", "calibration", "attitude_init", "attitude_std", "gate", "yaw_sweep")
 ERRORS_KIND = "quad"
 BATCH = 5  # seeds simulated in one vectorised loop (one task)
 #: campaign names that are a registered filter with other settings: the paper's IEKF (no
@@ -300,21 +300,39 @@ def run_flight(flight, truth, cals, seed, attitude_init="identity", attitude_std
 def _job(args):
     """One task: the flights of a batch of seeds. A list of (seed, errors dict, trusted,
     healthy fractions) per seed."""
-    seeds, duration, attitude_init, attitude_std, gate, cals, errs, tables, filters = args
+    seeds, duration, attitude_init, attitude_std, gate, cals, errs, tables, filters, yaw = args
     from windcli.sim.scenarios import run, run_many
 
-    flights = run_many("quad-hover", seeds, duration=duration, sensor_errors=errs)
+    cal_rate, test_rate = yaw
+    turn = {"yaw_rate_deg_s": test_rate} if test_rate else {}
+    flights = run_many("quad-hover", seeds, duration=duration, sensor_errors=errs, **turn)
     out = []
     for s, r in zip(seeds, flights, strict=True):
         c, trusted = cals, True  # bundled: one calibration for every run, nothing to select
         if c is None:  # per seed: the same true vehicle's calibration flight
-            c = seed_calibrations(run("quad-calibration", s, sensor_errors=errs), tables)
+            turn = {"yaw_rate_deg_s": cal_rate} if cal_rate else {}
+            c = seed_calibrations(run("quad-calibration", s, sensor_errors=errs, **turn), tables)
             trusted = all(_trusted(cal) for cal in c.values())
         health = {}
         res = run_flight(r.to_flight(), r.truth_stream(), c, s, attitude_init, attitude_std,
                          gate, filters, health)  # fmt: skip
         out.append((s, res, trusted, health))
     return out
+
+
+def _yaw_sweep(value) -> tuple[float, float]:
+    """(calibration, test) yaw rates, deg/s, from a pair or a text ``"CAL,TEST"``."""
+    from windcli.errors import WindcliError
+
+    try:
+        if isinstance(value, str):
+            value = [float(x) for x in value.split(",")]
+        cal, test = (float(x) for x in value)
+    except (TypeError, ValueError):
+        raise WindcliError(f"--yaw-sweep takes CAL,TEST (deg/s, e.g. 1,6), not {value!r}") from None
+    if not all(np.isfinite([cal, test])) or max(abs(cal), abs(test)) > 90:
+        raise WindcliError(f"--yaw-sweep rates must be finite, within +-90 deg/s: {value!r}")
+    return cal, test
 
 
 def _trusted(cal) -> bool:
@@ -354,7 +372,7 @@ def _tables(tables) -> dict:
 def campaign(n=50, duration=90.0, workers=None, attitude_init="identity", attitude_std=0.6,
              gate=None, progress=None, seed0=0, sensor_errors="ideal", calibration="auto",
              tables=None, return_info=False, filters=FILTERS, seeds=None,
-             engine=None):  # fmt: skip
+             engine=None, yaw_sweep=(0.0, 0.0)):  # fmt: skip
     """Run the campaign; dict (table, filter) -> (n, n_grid, 6) array (runs stacked, in the
     order of the seeds).
 
@@ -363,16 +381,20 @@ def campaign(n=50, duration=90.0, workers=None, attitude_init="identity", attitu
     all. ``engine``: where the tasks run (:class:`windcli.campaign.Engine`; default a
     process pool of ``workers``). ``return_info``: also return {"seeds": [...], "trusted":
     [bool per run], "health": [{(table, filter): healthy fraction} per run]} (trusted False
-    where a per-seed calibration's eq. 34 fit collapsed, :func:`_trusted`).
+    where a per-seed calibration's eq. 34 fit collapsed, :func:`_trusted`). ``yaw_sweep``:
+    (calibration, test) yaw rates in deg/s, the vehicle turning through its hovers
+    (:func:`windcli.sim.quad.simulate`'s ``yaw_rate_deg_s``; the bundled calibration is the
+    sample one, at one heading, whatever the first).
     """
     engine = engine or Engine(workers)
+    yaw = _yaw_sweep(yaw_sweep)
     tabs = _tables(tables)
     mode = _calibration_mode(calibration, sensor_errors)
     cals = calibrations(tabs) if mode == "bundled" else None
     seeds = list(seeds) if seeds is not None else list(range(seed0, seed0 + n))
     jobs = [
         (b, duration, attitude_init, attitude_std, gate, cals, sensor_errors, tabs,
-         tuple(filters))
+         tuple(filters), yaw)
         for b in seed_batches(seeds, BATCH, engine.workers)
     ]  # fmt: skip
     per_run = engine.map(_job, jobs, len(seeds), progress)  # in the order of the seeds
@@ -520,7 +542,7 @@ def report(res: dict, info: dict) -> tuple[dict, str]:
 
 def execute(seeds, filters, sensor_errors, duration, engine, progress=None, tables=None,
             calibration="auto", attitude_init="identity", attitude_std=0.6,
-            gate=None) -> Outcome:  # fmt: skip
+            gate=None, yaw_sweep=(0.0, 0.0)) -> Outcome:  # fmt: skip
     """The campaign for :func:`windcli.campaign.run`: its summary, tables and records."""
     from windcli.errors import WindcliError
 
@@ -531,7 +553,7 @@ def execute(seeds, filters, sensor_errors, duration, engine, progress=None, tabl
     res, info = campaign(
         duration=duration, attitude_init=attitude_init, attitude_std=attitude_std, gate=gate,
         progress=progress, sensor_errors=sensor_errors, calibration=calibration, tables=tables,
-        return_info=True, filters=filters, seeds=seeds, engine=engine,
+        return_info=True, filters=filters, seeds=seeds, engine=engine, yaw_sweep=yaw_sweep,
     )  # fmt: skip
     summary, text = report(res, info)
     settings = (
@@ -539,4 +561,7 @@ def execute(seeds, filters, sensor_errors, duration, engine, progress=None, tabl
         f"{_calibration_mode(calibration, sensor_errors)}, attitude init {attitude_init}, "
         f"gate {'default' if gate is None else gate}"
     )
+    cal_rate, test_rate = _yaw_sweep(yaw_sweep)
+    if cal_rate or test_rate:
+        settings += f", yaw sweep {cal_rate:g} deg/s calibrating, {test_rate:g} deg/s testing"
     return Outcome(summary, text, records(res, info), settings)

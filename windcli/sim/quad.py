@@ -278,6 +278,12 @@ def _gauss_markov(rng, n, dt, tau, sigma):
 
 
 # ------------------------------------------------------------------------- the loop
+def _yaw_steps(yaw_d):
+    """The commanded yaw per step as a list of floats, or None when it is one constant
+    (``yaw_d`` a float: the plain simulator, whose arithmetic stays as it was)."""
+    return None if np.ndim(yaw_d) == 0 else np.asarray(yaw_d, np.float64).tolist()
+
+
 def _integrate(t, dt, ref, idle, wind, drag_d, quadratic, yaw_d, battery, mixed=None, m=MASS):
     """Closed-loop rigid-body integration at the IMU rate (scalar floats: ~10 us a step).
 
@@ -314,8 +320,10 @@ def _integrate(t, dt, ref, idle, wind, drag_d, quadratic, yaw_d, battery, mixed=
     v_oc0, sag_per_ah, r_int = battery["v_full"], battery["sag_per_ah"], battery["r_int"]
     tan_max = math.tan(tilt_max)
     c0, c1 = battery["i_idle"], battery["i_coeff"]
-    cy, sy = math.cos(yaw_d), math.sin(yaw_d)
-    qw, qx, qy, qz = math.cos(yaw_d / 2), 0.0, 0.0, math.sin(yaw_d / 2)
+    yaws = _yaw_steps(yaw_d)
+    y0 = yaw_d if yaws is None else yaws[0]
+    cy, sy = math.cos(y0), math.sin(y0)
+    qw, qx, qy, qz = math.cos(y0 / 2), 0.0, 0.0, math.sin(y0 / 2)
     pn = pe = pd = 0.0
     vn = ve = vd = 0.0
     ox = oy = oz = 0.0
@@ -387,6 +395,8 @@ def _integrate(t, dt, ref, idle, wind, drag_d, quadratic, yaw_d, battery, mixed=
         if not flying and idle[k] >= 0.0:
             f_des = idle[k]  # on the ground before take-off or after landing: motors idle
         # b2 = b3 x b1c / |.|, b1 = b2 x b3 with b1c = (cos yaw, sin yaw, 0)
+        if yaws is not None:
+            cy, sy = math.cos(yaws[k]), math.sin(yaws[k])
         y1, y2, y3 = -z3 * sy, z3 * cy, z1 * sy - z2 * cy
         ny = sqrt(y1 * y1 + y2 * y2 + y3 * y3)
         y1, y2, y3 = y1 / ny, y2 / ny, y3 / ny
@@ -480,10 +490,12 @@ def _integrate_many(t, dt, ref, idle, wind, drag_d, quadratic, yaw_d, battery, m
     v_oc0, sag_per_ah, r_int = battery["v_full"], battery["sag_per_ah"], battery["r_int"]
     tan_max = math.tan(tilt_max)
     c0, c1 = battery["i_idle"], battery["i_coeff"]
-    cy, sy = math.cos(yaw_d), math.sin(yaw_d)
+    yaws = _yaw_steps(yaw_d)
+    y0 = yaw_d if yaws is None else yaws[0]
+    cy, sy = math.cos(y0), math.sin(y0)
     td_min = 0.2 * m * G
     zero = np.zeros(nf)
-    qw, qx, qy, qz = zero + math.cos(yaw_d / 2), zero, zero, zero + math.sin(yaw_d / 2)
+    qw, qx, qy, qz = zero + math.cos(y0 / 2), zero, zero, zero + math.sin(y0 / 2)
     pn = pe = pd = vn = ve = vd = ox = oy = oz = xin = xie = xid = f = q_ah = zero
     sqrt, where, sin, cos, clip = np.sqrt, np.where, np.sin, np.cos, np.clip
     # 0/0 in the masked-out lanes (h = 0 on the ground, th = 0 at rest) is discarded by where
@@ -539,6 +551,8 @@ def _integrate_many(t, dt, ref, idle, wind, drag_d, quadratic, yaw_d, battery, m
             z1, z2, z3 = tn / f_des, te / f_des, td / f_des
             if not flying and idle[k] >= 0.0:
                 f_des = idle[k]
+            if yaws is not None:
+                cy, sy = math.cos(yaws[k]), math.sin(yaws[k])
             y1, y2, y3 = -z3 * sy, z3 * cy, z1 * sy - z2 * cy
             ny = sqrt(y1 * y1 + y2 * y2 + y3 * y3)
             y1, y2, y3 = y1 / ny, y2 / ny, y3 / ny
@@ -610,6 +624,7 @@ def simulate(
     wind_levels=(3.0, 5.0, 7.0, 9.0),
     imu_noise: bool = True,
     errors=None,
+    yaw_rate_deg_s: float = 0.0,
 ) -> SimResult:
     """Simulate an SK8-like quadcopter taking off, holding position in wind, and landing.
 
@@ -638,6 +653,11 @@ def simulate(
         UTC of boot (t = 0); default 2026-06-15T10:00:00Z.
     heading_deg : float
         Yaw held during the flight, deg.
+    yaw_rate_deg_s : float
+        A yaw sweep: from the end of the climb to the start of the descent the commanded yaw
+        turns from ``heading_deg`` at this rate (deg/s; 0: held). A vehicle that turns
+        shows a body-fixed accelerometer bias and the earth-fixed wind in different axes,
+        which a hover at one heading cannot tell apart.
     imu_noise : bool
         Add sensor noise and biases (False: the exact specific force and rates).
     errors : windcli.sim.errors.QuadErrors, optional
@@ -665,6 +685,7 @@ def simulate(
         heading_deg=heading_deg,
         wind_levels=wind_levels,
         imu_noise=imu_noise,
+        yaw_rate_deg_s=yaw_rate_deg_s,
     )
     w_obj = _flight_wind(wind, seed, s)
     w = np.asarray(w_obj.advected(s["t"], s["ref"][0]), dtype=np.float64)  # along the reference
@@ -766,6 +787,7 @@ def _setup(
     heading_deg,
     wind_levels,
     imu_noise,
+    yaw_rate_deg_s=0.0,
 ) -> dict[str, Any]:
     """What the flights of one set of options share: clock, reference path, battery."""
     if calibration:
@@ -829,8 +851,18 @@ def _setup(
         "quadratic": quadratic,
         "drag_d": DRAG_QUADRATIC if quadratic else DRAG_LINEAR,
         "battery": battery,
-        "yaw_d": math.radians(heading_deg),
+        "yaw_d": _yaw_command(tr, heading_deg, yaw_rate_deg_s, t_up + t_climb, t_land),
     }
+
+
+def _yaw_command(tr, heading_deg, rate_deg_s, t_start, t_end):
+    """The commanded yaw (rad): ``heading_deg``, turning at ``rate_deg_s`` between the end
+    of the climb and the start of the descent (a yaw sweep), as an (n,) array; a float
+    when the rate is 0."""
+    if not rate_deg_s:
+        return math.radians(heading_deg)
+    turned = rate_deg_s * (np.clip(tr, t_start, t_end) - t_start)
+    return np.radians(heading_deg + turned)
 
 
 def _loop_args(s: dict[str, Any]) -> tuple:
