@@ -396,43 +396,29 @@ def _first_lines(chunks: Iterator[list[str]], mapping: dict) -> list[str]:
     return first
 
 
-class _Clock:
-    """Host time stamps -> seconds, chunk by chunk, all against one reference stamp.
-
-    The reference is the first readable stamp in file order; each chunk's stamps are parsed
-    with it in front (:func:`tc.parse_times` gives times relative to the first readable
-    stamp), so every chunk is on the clock the whole column would have had.
-    """
+class _Clock(tc.Clock):
+    """:class:`truth_common.Clock` over the pieces of one chunk: their stamps are parsed
+    together in file order, so the reference is the first readable stamp of the file and
+    every chunk is on the clock the whole column would have had."""
 
     def __init__(self, mapping: dict):
-        self.fmt = mapping.get("time_format", "auto")
-        self.utc_offset = mapping.get("utc_offset", 0.0)
-        self.ref: str | None = None
-        self.kind: str | None = None  # the format the reference resolved "auto" to
+        super().__init__(mapping.get("time_format", "auto"), mapping.get("utc_offset", 0.0))
 
     def convert(self, pieces: list[_Piece]) -> None:
         """Replace the stamps of one chunk's pieces by their seconds (NaN: unreadable)."""
-        if self.ref is None:
-            best = None
-            for p in pieces:
-                if p.stamps is None or not len(p.stamps):
-                    continue
-                rel, _, kind = tc.parse_times(p.stamps, self.fmt, self.utc_offset)
-                ok = np.flatnonzero(np.isfinite(rel))
-                if len(ok) and (best is None or p.rows[ok[0]] < best[0]):
-                    best = (p.rows[ok[0]], str(p.stamps[ok[0]]), kind)
-            if best is not None:
-                _, self.ref, self.kind = best
-        for p in pieces:
-            if p.stamps is None:
-                continue
-            p.stamped = p.stamps != ""
-            if self.ref is None:
-                p.secs = np.full(len(p.rows), np.nan)
-            else:
-                both = np.concatenate([np.array([self.ref], dtype=object), p.stamps])
-                p.secs = tc.parse_times(both, self.kind, self.utc_offset)[0][1:]
-            p.stamps = None
+        timed = [p for p in pieces if p.stamps is not None]
+        if not timed:
+            return
+        rows = np.concatenate([p.rows for p in timed])
+        order = np.argsort(rows, kind="stable")
+        stamps = np.concatenate([p.stamps for p in timed])
+        secs = np.empty(len(rows))
+        secs[order] = self.seconds(stamps[order])
+        k = 0
+        for p in timed:
+            n = len(p.rows)
+            p.secs, p.stamped, p.stamps = secs[k : k + n], p.stamps != "", None
+            k += n
 
 
 @dataclass
