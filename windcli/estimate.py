@@ -347,12 +347,10 @@ def _at_rest(flight: Flight, max_height: float = 1.0, max_speed: float = 0.3) ->
     ``max_speed`` m/s (98th percentiles), and roll and pitch stay within 0.5 deg (std; a
     hover held in place still rocks in the gusts). The wind is not observable from a vehicle
     that never moves through the air; its estimates would be read as a measured calm."""
-    if "gps" not in flight or airborne_segment(flight) is not None:
+    got = _heights(flight)  # the GPS height as airborne_segment reads it
+    if got is None or airborne_segment(flight) is not None:
         return None
-    g = flight["gps"]
-    if "pos_d" not in g and "alt" not in g:
-        return None
-    h = -np.asarray(g["pos_d"], float) if "pos_d" in g else np.asarray(g["alt"], float)
+    g, h = flight["gps"], got[1]
     if "vel_n" in g and "vel_e" in g:
         v = np.hypot(np.asarray(g["vel_n"], float), np.asarray(g["vel_e"], float))
     elif "pos_n" in g and "pos_e" in g and len(g) > 1:
