@@ -13,6 +13,7 @@ tests here check that the engine itself notices each kind of failure.
 
 from __future__ import annotations
 
+import gc
 import struct
 import sys
 import time
@@ -223,10 +224,13 @@ def test_memory_held_by_one_long_call_is_still_counted(monkeypatch, tmp_path):
     keep = []
 
     def one_block(path):
-        keep.append(np.ones(48 << 20 >> 3))  # one 48 MiB allocation
+        keep.append(np.ones(96 << 20 >> 3))  # one 96 MiB allocation
         return Flight({"imu": Stream("imu", {"t": [0.0, 1.0]})})
 
     _fake_reader(monkeypatch, one_block)
+    # earlier tests' garbage freed now, not by a collection the allocation triggers inside
+    # the case (which lowered the RSS growth below the limit in a full run)
+    gc.collect()
     o = _one_case(tmp_path, dog=fz.Watchdog(memory_limit=32 << 20))
     assert o.result == "failure" and o.problem.startswith("memory")
     keep.clear()
