@@ -114,3 +114,34 @@ def test_calibration_reports_the_heading_it_covered(tmp_path):
     assert "heading covered" in turned.table() and "turning at" not in turned.table()
     back = read_toml(write_toml(turned, tmp_path / "c.toml"))
     assert back.validation["heading_span_deg"] == turned.validation["heading_span_deg"]
+
+
+def test_turning_flight_after_a_one_heading_calibration_is_warned():
+    """estimate warns when the flight turns through 180 deg or more and its calibration kept
+    one heading; not after a turning calibration, nor at one heading, nor for a calibration
+    written before the heading span was recorded."""
+    import dataclasses
+
+    from windcli.calibrate import calibrate
+    from windcli.estimate import estimate
+
+    one = calibrate(
+        ROOT / "sample_logs" / "quad_calibration.bin",
+        ROOT / "sample_logs" / "quad_calibration_trisonica.txt",
+        7.91,
+        clock_offset=0.8,
+    )
+    turning = quad.simulate(5, duration=60.0, imu_hz=50.0, yaw_rate_deg_s=10.0).to_flight()
+    still = quad.simulate(5, duration=60.0, imu_hz=50.0).to_flight()
+
+    def warned(flight, cal):
+        w = estimate(flight, cal, filters=["iekf"])["iekf"].attrs.get("warnings", [])
+        return any("calibration hover kept one heading" in x for x in w)
+
+    assert warned(turning, one)
+    assert not warned(still, one)
+    spun = dataclasses.replace(one, validation={**one.validation, "heading_span_deg": 400.0})
+    assert not warned(turning, spun)
+    old = dataclasses.replace(one, validation={k: v for k, v in one.validation.items()
+                                               if k != "heading_span_deg"})  # fmt: skip
+    assert not warned(turning, old)

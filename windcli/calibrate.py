@@ -971,9 +971,11 @@ def _physical(cal: Calibration, path: str) -> None:
 BIAS_REFERENCE = 0.05
 
 
-#: deg of heading a calibration hover should cover (:meth:`Calibration.table`'s advice):
-#: on realistic simulated vehicles (tuning seeds 0-15) a calibration turning at 1 deg/s
-#: took the IEKF's north error on one-heading test hovers from 0.757 to 0.604 m/s
+#: deg of heading a calibration hover should cover (:meth:`Calibration.table`'s advice,
+#: :func:`heading_warning`): on realistic simulated vehicles (tuning seeds 0-15, IEKF north /
+#: east m/s) a calibration turning at 1 deg/s took one-heading test hovers from 0.757 / 0.431
+#: to 0.604 / 0.375, and test hovers turning at 6 deg/s reach 0.435 / 0.384 after it but
+#: 0.900 / 0.742 after a one-heading calibration
 HEADING_SPAN = 180.0
 
 
@@ -1053,6 +1055,25 @@ def extrapolation_warning(cal: Calibration, est) -> str | None:
         f"the flight's air-relative speed reaches {top:.1f} m/s (95th percentile), "
         f"{100 * (top / cal_top - 1):.0f} % beyond the calibration hover's {cal_top:.1f} m/s: "
         f"the drag model extrapolates (calibrate in a stronger wind or faster flight)"
+    )
+
+
+def heading_warning(cal: Calibration, est) -> str | None:
+    """A warning when a flight turns through :data:`HEADING_SPAN` deg or more (the
+    estimates' ``yaw``) but its calibration hover kept one heading (its ``[validation]``
+    ``heading_span_deg``; older calibrations do not have it: None)."""
+    span = (getattr(cal, "validation", None) or {}).get("heading_span_deg")
+    if span is None or span >= HEADING_SPAN or "yaw" not in est:
+        return None
+    yaw = np.asarray(est["yaw"], float)
+    yaw = yaw[np.isfinite(yaw)]
+    turned = float(np.degrees(np.ptp(np.unwrap(yaw)))) if yaw.size else 0.0
+    if turned < HEADING_SPAN:
+        return None
+    return (
+        f"the flight turns through {turned:.0f} deg, its calibration hover kept one heading "
+        f"({span:.0f} deg): that calibration's d0 holds the anemometer's north-mark error along "
+        "one body axis, which a turning flight sees rotate; calibrate on a turning hover too"
     )
 
 

@@ -528,11 +528,11 @@ def estimate(
                     "aircraft (choose a filter with --filter; windcli info shows the type)"
                 )
         if cal is not None:
-            from windcli.calibrate import extrapolation_warning
+            from windcli.calibrate import extrapolation_warning, heading_warning
 
-            w = extrapolation_warning(cal, est)
-            if w:
-                est.attrs.setdefault("warnings", []).append(f"{name}: {w}")
+            for w in (extrapolation_warning(cal, est), heading_warning(cal, est)):
+                if w:
+                    est.attrs.setdefault("warnings", []).append(f"{name}: {w}")
         est.name = name
         est.attrs["segment"] = segment
         if origin is not None:
