@@ -145,3 +145,24 @@ def test_turning_flight_after_a_one_heading_calibration_is_warned():
     old = dataclasses.replace(one, validation={k: v for k, v in one.validation.items()
                                                if k != "heading_span_deg"})  # fmt: skip
     assert not warned(turning, old)
+
+
+def test_simulate_and_estimate_commands(tmp_path):
+    """``simulate --yaw-rate`` writes a turning hover (said in its description), refuses a
+    fixed-wing scenario with exit 2, and ``estimate`` prints that the bias was estimated."""
+    from click.testing import CliRunner
+
+    from windcli.cli import main
+
+    run = CliRunner().invoke
+    r = run(main, ["simulate", "quad-hover", "--seed", "3", "--duration", "60", "--yaw-rate",
+                   "6", "-o", str(tmp_path)])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    assert "turning at 6 deg/s through the hover" in r.output
+    bad = run(main, ["simulate", "fixedwing-survey", "--yaw-rate", "6", "-o", str(tmp_path)])
+    assert bad.exit_code == 2 and "for the quad scenarios" in bad.output
+    cal = str(ROOT / "calibration" / "sk8_paper.toml")
+    r = run(main, ["estimate", str(tmp_path / "quad_hover.bin"), "--calibration", cal,
+                   "--filter", "iekf", "-o", str(tmp_path / "est")])  # fmt: skip
+    assert r.exit_code == 0, r.output
+    assert "accelerometer bias estimated: the heading spans" in r.output

@@ -823,6 +823,11 @@ def _wind_mean(value: str | None):
     show_default=True,
     help="Quad scenarios: the TriSonica on a mast at the hover point, or riding on the vehicle.",
 )
+@click.option(
+    "--yaw-rate", type=click.FloatRange(-90, 90), default=0.0, metavar="DEG_S",
+    help="Quad scenarios: turn through the hover at this yaw rate (deg/s; 0: hold the heading). "
+    "A turning hover lets the filters estimate the accelerometer bias (README).",
+)  # fmt: skip
 @guarded
 def simulate(
     scenario,
@@ -838,6 +843,7 @@ def simulate(
     plot,
     force,
     anemometer,
+    yaw_rate,
 ):
     """Simulate a flight with known truth and write it in the real log formats.
 
@@ -853,6 +859,7 @@ def simulate(
     Examples:
       windcli simulate quad-hover --seed 3 -o sim/ --plot
       windcli simulate quad-hover --wind-from 9 270 --turbulence 1.5 --duration 300
+      windcli simulate quad-calibration --seed 3 --sensor-errors realistic --yaw-rate 1
       windcli simulate fixedwing-survey --seed 1 -o sim/ && windcli ingest sim/fixedwing_survey.log
       windcli simulate fixedwing-survey --seed 1000 --sensor-errors realistic -o sim/
     """
@@ -871,6 +878,13 @@ def simulate(
         if mean is not None:
             raise click.BadParameter("give --wind-mean or --wind-from, not both")
         mean = scenarios._from(*wind_from)
+    turn = {}
+    if yaw_rate:
+        if not scenario.startswith("quad-"):
+            raise click.BadParameter(
+                f"--yaw-rate is for the quad scenarios, not {scenario}", param_hint="--yaw-rate"
+            )
+        turn["yaw_rate_deg_s"] = yaw_rate
     say = Stages("simulate")
     say(f"simulating {scenario} (seed {seed})")
     result = scenarios.run(
@@ -881,6 +895,7 @@ def simulate(
         turbulence=turbulence,
         length=length,
         sensor_errors=sensor_errors,
+        **turn,
     )
     for p in old:  # an earlier seed's plot or tower file must not stay beside the new one
         p.unlink()

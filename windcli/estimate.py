@@ -180,6 +180,16 @@ def summarise(est: Stream) -> str:
         lines.append("  measurements: none (no filter loop)")
     elif not any(m["used"] for m in meas.values()):
         lines.append("  no measurement was used: the wind is the filter's prior, not an estimate")
+    if est.attrs.get("accel_bias"):  # a turning flight: the bias left the consider states
+        bias = [est[f"accel_bias_{a}"][-1] for a in "xyz" if f"accel_bias_{a}" in est]
+        lines.append(
+            f"  accelerometer bias {est.attrs['accel_bias']}"
+            + (
+                f"; at the end {', '.join(f'{b:+.3f}' for b in bias)} m/s^2 (x, y, z)"
+                if bias
+                else ""
+            )
+        )
     n_in = est.attrs.get("inputs_dropped_nonfinite", 0)
     if n_in:
         lines.append(f"  inputs (IMU rows): {n_in} with a non-finite value dropped")

@@ -852,6 +852,7 @@ def _setup(
         "drag_d": DRAG_QUADRATIC if quadratic else DRAG_LINEAR,
         "battery": battery,
         "yaw_d": _yaw_command(tr, heading_deg, yaw_rate_deg_s, t_up + t_climb, t_land),
+        "yaw_rate_deg_s": float(yaw_rate_deg_s),
     }
 
 
@@ -941,6 +942,7 @@ def _assemble(
     drag, drag_d, hover_alt = s["drag"], s["drag_d"], s["hover_alt"]
     calibration, wind_levels, imu_noise = s["calibration"], s["wind_levels"], s["imu_noise"]
     origin, utc_epoch = s["origin"], s["utc_epoch"]
+    rate = s.get("yaw_rate_deg_s", 0.0)
     hover_pt = np.array([0.0, 0.0, -hover_alt])
     pos, vel, quat = out[0:3], out[3:6], out[6:10].T.copy()
     omega, acc, v_r, f_d, thrust = out[10:13], out[13:16], out[16:19], out[19:22], out[22]
@@ -1098,10 +1100,13 @@ def _assemble(
             f"quad-hover: SK8-like quadcopter ({MASS} kg), {duration:.0f} s, hover at "
             f"{hover_alt:g} m, {drag} drag, eq. 34 thrust"
             + (f", calibration wind levels {list(wind_levels)} m/s" if calibration else "")
+            + (f", turning at {rate:g} deg/s through the hover" if rate else "")
         ),
     }
     if calibration:
         meta["wind_levels"] = list(wind_levels)
+    if rate:
+        meta["yaw_rate_deg_s"] = rate
     result = SimResult("quad-hover", streams, truth, params, anemometer, meta)
     if errors is not None:
         from windcli.sim import errors as _errors
