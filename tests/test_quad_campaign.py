@@ -75,17 +75,18 @@ def test_campaign_realistic_50_runs():
 
 @pytest.mark.slow
 def test_campaign_realistic_turning_hovers_50_runs():
-    """The same held-out seeds with the calibration hover turning at 1 deg/s and the test
-    hover at 6 deg/s (measured: IEKF 0.473 / 0.385 m/s, NEES 1.61 / 1.11): the estimated
-    accelerometer bias takes the north error well below its one-heading 0.625 (bound 0.55),
-    with the NEES still inside 0.5-2 and the ordering kept."""
+    """Issue 12's bars on the same held-out seeds with the calibration hover turning at
+    1 deg/s and the test hover at 6 deg/s (measured: IEKF 0.266 / 0.291 m/s, NEES 0.52 /
+    0.64; EKF 0.364 / 0.357): the accelerometer bias estimated, the calibration's d0 read as
+    the accelerometer's offset; RMSE <= 0.45 per component, NEES inside 0.5-2, the ordering
+    IEKF <= EKF < TEKF, vertical NEES <= 3."""
     s = qc.summarise(qc.campaign(n=50, duration=90.0, workers=2, seed0=1000,
                                  sensor_errors="realistic", tables=["VI"],
                                  yaw_sweep=(1.0, 6.0)))  # fmt: skip
     i, e, t = (s[("VI", f)] for f in ("iekf", "ekf", "tekf"))
     assert i["diverged"] == 0 and i["runs_over_2"] == 0
     assert np.all((i["nees"] > 0.5) & (i["nees"] < 2.0)), i["nees"]
-    assert i["rmse_steady"][1] <= 0.45 and i["rmse_steady"][0] < 0.55, i["rmse_steady"]
+    assert np.all(i["rmse_steady"] <= 0.45), i["rmse_steady"]
     assert np.all(i["rmse_steady"] <= e["rmse_steady"] * 1.03), (i, e)
     assert np.all(e["rmse_steady"] < t["rmse_steady"]), (e, t)
     assert i["nees_d"] <= 3.0

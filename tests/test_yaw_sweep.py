@@ -166,3 +166,40 @@ def test_simulate_and_estimate_commands(tmp_path):
                    "--filter", "iekf", "-o", str(tmp_path / "est")])  # fmt: skip
     assert r.exit_code == 0, r.output
     assert "accelerometer bias estimated: the heading spans" in r.output
+
+
+def test_drag_offset_read_as_the_accelerometer_offset_after_a_turning_calibration():
+    """``drag_offset = "auto"``: after a calibration hover that turned, d0 starts the bias
+    state (d0 / m) and leaves the dynamics; after a one-heading one it stays a force; the
+    paper preset keeps the force."""
+    import dataclasses
+
+    from windcli.calibrate import calibrate
+
+    one = calibrate(
+        ROOT / "sample_logs" / "quad_calibration.bin",
+        ROOT / "sample_logs" / "quad_calibration_trisonica.txt",
+        7.91,
+        clock_offset=0.8,
+    )
+    turned = dataclasses.replace(one, validation={**one.validation, "heading_span_deg": 400.0})
+    flight = quad.simulate(5, duration=40.0, imu_hz=50.0).to_flight()
+    d0 = np.asarray(one.drag.d0, float)
+    assert np.abs(d0[:2]).max() > 0.05  # the check below could not fail with d0 = 0
+    for cal, cfg, as_accel in (
+        (one, quadrotor.Config(), False),
+        (turned, quadrotor.Config(), True),
+        (turned, quadrotor.Config(model="paper"), False),
+        (one, quadrotor.Config(drag_offset="accel"), True),
+    ):
+        prep = quadrotor.prepare(flight, cal, cfg, quadrotor.MODE_INVARIANT)
+        p_d0 = prep.params[quadrotor.P_D0 : quadrotor.P_D0 + 3]
+        b0 = prep.x0[16:19] - np.asarray(cfg.accel_bias)
+        if as_accel:
+            np.testing.assert_array_equal(p_d0, 0.0)
+            np.testing.assert_allclose(b0, d0 / cal.mass)
+        else:
+            np.testing.assert_array_equal(p_d0, d0)
+            np.testing.assert_array_equal(b0, 0.0)
+    with pytest.raises(ValueError, match="drag_offset"):
+        quadrotor.prepare(flight, one, quadrotor.Config(drag_offset="x"), quadrotor.MODE_INVARIANT)

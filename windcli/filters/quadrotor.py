@@ -238,6 +238,20 @@ class Config:
         simulated hovers (tuning seeds 0-15, the calibration hover turning at 1 deg/s):
         estimated at 6 deg/s, IEKF north / east 0.435 / 0.384 m/s against 0.539 / 0.405
         considered; estimated at one heading 0.514 / 0.557 against 0.604 / 0.375.
+    drag_offset : str
+        How the calibration's drag offset ``d0`` (eq. 7) is read. ``force``: a body-fixed
+        force, in the dynamics and the accelerometer alike (paper 001). ``accel``: the
+        accelerometer's offset, which it is on a hovering vehicle (a constant body force
+        would be flown out by the position controller and seen as tilt): the bias state
+        starts at ``d0 / m``, the dynamics get none. ``auto`` (the realistic preset; the paper's
+        is ``force``): ``accel`` when the
+        calibration hover turned through 180 deg or more (``[validation] heading_span_deg``),
+        where ``d0`` is the body-fixed offset alone; at one heading it also holds the
+        anemometer's north-mark error along the wind, and ``force`` does better. On realistic
+        simulated turning hovers (tuning seeds 16-47, ``--yaw-sweep 1,6``), IEKF north / east
+        0.479 / 0.389 m/s with ``force``, 0.240 / 0.292 with ``accel``; at one heading after
+        a one-heading calibration (ideal vehicles, seeds 16-47) 0.264 / 0.204 against
+        0.313 / 0.202.
     extra_states_start : float
         The biases and scales carry no covariance for the first seconds of the run (s);
         then they get their P0 variance. They are nearly unobservable at hover, and the
@@ -273,6 +287,7 @@ class Config:
     extra_states_start: float = 10.0
     consider: tuple[str, ...] | None = None
     accel_bias_yaw_span: float = 180.0
+    drag_offset: str | None = None
     thrust_scale_std: float | None = None
     q_drag_scale: float = 0.0
     q_thrust_scale: float = 0.0
@@ -302,13 +317,13 @@ QUAD_PRESETS: dict[str, dict] = {
     "paper": {
         "freeze_biases": True, "p0_std": (1.0, 1.0, 0.05, 1.0, 0.01, 0.1),
         "q_gyro_bias": 1e-4, "q_accel_bias": 1e-3, "consider": (),
-        "drag_scale_std": 0.0, "thrust_scale_std": 0.0,
+        "drag_scale_std": 0.0, "thrust_scale_std": 0.0, "drag_offset": "force",
     },
     "realistic": {
         "freeze_biases": False, "p0_std": (1.0, 1.0, 0.05, 1.0, 0.003, 0.09),
         "q_gyro_bias": 1e-4, "q_accel_bias": 2e-3,
         "consider": ("accel_bias", "drag_scale", "thrust_scale"),
-        "drag_scale_std": 0.05, "thrust_scale_std": 0.03,
+        "drag_scale_std": 0.05, "thrust_scale_std": 0.03, "drag_offset": "auto",
     },
 }  # fmt: skip
 
@@ -356,6 +371,22 @@ def _bias_estimated(config: Config, span: float) -> bool:
     return "accel_bias" in config.consider and s > 0 and span >= s
 
 
+def offset_is_accel(config: Config, calibration) -> bool:
+    """Whether the calibration's drag offset ``d0`` is read as the accelerometer's offset
+    (:attr:`Config.drag_offset`): the bias state starts at ``d0 / m`` and the dynamics get
+    no such force. ``auto``: when the calibration hover turned through
+    :data:`windcli.calibrate.HEADING_SPAN` deg or more (its ``heading_span_deg``)."""
+    mode = config.drag_offset
+    if mode == "auto":
+        from windcli.calibrate import HEADING_SPAN
+
+        span = (getattr(calibration, "validation", None) or {}).get("heading_span_deg")
+        return span is not None and span >= HEADING_SPAN
+    if mode not in ("accel", "force"):
+        raise ValueError(f"drag_offset must be auto, accel or force, not {mode!r}")
+    return mode == "accel"
+
+
 def effective_config(config: Config, info: dict) -> Config:
     """``config`` with the accelerometer bias estimated where :func:`_bias_estimated`."""
     if not _bias_estimated(config, info.get("heading_span_deg", 0.0)):
@@ -367,6 +398,8 @@ def effective_config(config: Config, info: dict) -> Config:
 def params_array(calibration, config: Config, b_ref=(0.0, 0.0, 1.0), mode=MODE_INVARIANT):
     p = np.zeros(N_PARAMS)
     fill_model_params(p, calibration, config.A)
+    if offset_is_accel(config, calibration):  # d0 read as the accelerometer's offset
+        p[P_D0 : P_D0 + 3] = 0.0
     p[P_QPOS], p[P_QVEL], p[P_QGYRO], p[P_QWIND] = (
         config.q_pos,
         config.q_vel,
@@ -517,6 +550,9 @@ def initial_state(prep: Prepared, t0: float, config: Config) -> np.ndarray:
     x0[10:13] = config.wind0
     x0[13:16] = config.gyro_bias
     x0[16:19] = config.accel_bias
+    cal = info["calibration"]
+    if offset_is_accel(config, cal):  # ... which the bias state then starts from
+        x0[16:19] += np.asarray(cal.drag.d0, dtype=np.float64) / cal.mass
     x0[19] = x0[20] = 1.0  # drag and thrust scales: the calibration as it is
     if config.mag_reference is not None:
         b = np.asarray(config.mag_reference, float)
