@@ -69,18 +69,22 @@ Measured (Table VI: polynomial thrust, quadratic drag; seeds 1000-1049, held out
       EKF                         0.634 / 0.418       0.502 / 0.350    1.40 / 0.83    1.12, 0.77
       IEKF-PAPER                  0.637 / 0.378       0.487 / 0.274    3.42 / 1.53    1.19, 10.9
       TEKF                        0.870 / 0.675       0.802 / 0.635    1.16 / 0.91    1.01, 1.09
-    realistic, turning hovers (--yaw-sweep 1,6: calibration 1 deg/s, test 6 deg/s; 72 s)
-      IEKF                        0.473 / 0.385       0.432 / 0.353    1.61 / 1.11    1.28, 1.01
-      EKF                         0.549 / 0.446       0.429 / 0.370    2.14 / 1.42    1.29, 1.03
+    realistic, turning hovers (--yaw-sweep 1,6: calibration 1 deg/s, test 6 deg/s; 115 s)
+      IEKF                        0.266 / 0.291       0.268 / 0.277    0.52 / 0.64    1.28, 1.00
+      EKF                         0.364 / 0.357       0.276 / 0.284    1.04 / 0.97    1.29, 1.01
       IEKF-PAPER                  0.524 / 0.389       0.432 / 0.390    2.46 / 2.04    1.27, 11.9
       TEKF                        0.797 / 0.638       0.763 / 0.617    1.04 / 0.94    1.03, 1.13
 
 A turning hover makes the per-flight accelerometer bias observable (the IEKF and EKF then
 estimate it: ``Config.accel_bias_yaw_span``) and keeps the anemometer's north-mark error out
-of the calibration's ``d0``: north 0.625 -> 0.473 m/s. Its error budget (tuning seeds 16-63,
-``--yaw-sweep 1,6`` unless said; IEKF N / E): all 0.478 / 0.394; no per-flight accelerometer
-bias 0.445 / 0.382; mast at the hover point 0.454 / 0.352; rates 1,3 0.470 / 0.415 and 2,6
-0.472 / 0.390: no one source is left that dominates. On realistic vehicles at one heading the
+of the calibration's ``d0``, which is then the accelerometer's offset alone and is read as
+such (``Config.drag_offset``: the bias state starts at ``d0 / m``; a force ``d0`` in the
+dynamics pushed the tilt and the wind). North 0.625 -> 0.473 m/s with the bias estimated,
+0.266 with ``d0`` read as the offset. The error budget before that last step (tuning seeds
+16-63, ``--yaw-sweep 1,6``; IEKF N / E): all 0.478 / 0.394; no per-flight accelerometer
+bias 0.445 / 0.382; mast at the hover point 0.454 / 0.352; no vehicle accelerometer offset
+0.346 / 0.341 (the lead to ``drag_offset``); rates 1,3 0.470 / 0.415 and 2,6 0.472 / 0.390.
+On realistic vehicles at one heading the
 ordering IEKF <= EKF < TEKF holds (north and east), no run is over 2 m/s and no calibration
 collapsed; the default's NEES is inside 0.5-2 (the paper's filter is
 overconfident, north 3.4, vertical 11) at the same RMSE. On ideal vehicles the default is

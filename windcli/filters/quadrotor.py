@@ -312,7 +312,8 @@ class Config:
 #: 0.401 m/s, NEES 1.36 / 0.76, vertical NEES 0.77 (the paper preset 0.637 / 0.378, NEES
 #: 3.42 / 1.53, vertical 10.9); ideal vehicles 0.249 / 0.178, NEES 0.25 (conservative).
 #: On turning hovers (``--yaw-sweep 1,6``; the bias then estimated, :attr:`Config.
-#: accel_bias_yaw_span`) the same seeds give 0.473 / 0.385, NEES 1.61 / 1.11.
+#: accel_bias_yaw_span`; the calibration's d0 read as the accelerometer's offset,
+#: :attr:`Config.drag_offset`) the same seeds give 0.266 / 0.291, NEES 0.52 / 0.64.
 QUAD_PRESETS: dict[str, dict] = {
     "paper": {
         "freeze_biases": True, "p0_std": (1.0, 1.0, 0.05, 1.0, 0.01, 0.1),
