@@ -168,7 +168,7 @@ def test_simulate_and_estimate_commands(tmp_path):
     assert "accelerometer bias estimated: the heading spans" in r.output
 
 
-def test_drag_offset_read_as_the_accelerometer_offset_after_a_turning_calibration():
+def test_drag_offset_read_as_the_accelerometer_offset_after_a_turning_calibration(tmp_path):
     """``drag_offset = "auto"``: after a calibration hover that turned, d0 starts the bias
     state (d0 / m) and leaves the dynamics; after a one-heading one it stays a force; the
     paper preset keeps the force."""
@@ -201,5 +201,18 @@ def test_drag_offset_read_as_the_accelerometer_offset_after_a_turning_calibratio
         else:
             np.testing.assert_array_equal(p_d0, d0)
             np.testing.assert_array_equal(b0, 0.0)
-    with pytest.raises(ValueError, match="drag_offset"):
+    with pytest.raises(runner.FilterError, match="drag_offset"):
         quadrotor.prepare(flight, one, quadrotor.Config(drag_offset="x"), quadrotor.MODE_INVARIANT)
+    # the same mistake in a user's --config: one line and exit 2, not an internal error
+    from click.testing import CliRunner
+
+    from windcli.cli import main
+
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text('[iekf]\ndrag_offset = "x"\n')
+    r = CliRunner().invoke(main, ["estimate", str(ROOT / "sample_logs" / "quad_hover.bin"),
+                                  "--calibration", str(ROOT / "calibration" / "sk8_paper.toml"),
+                                  "--filter", "iekf", "--config", str(cfg),
+                                  "-o", str(tmp_path / "est")])  # fmt: skip
+    assert r.exit_code == 2 and "drag_offset must be auto, accel or force" in r.output, r.output
+    assert "internal error" not in r.output

@@ -384,7 +384,7 @@ def offset_is_accel(config: Config, calibration) -> bool:
         span = (getattr(calibration, "validation", None) or {}).get("heading_span_deg")
         return span is not None and span >= HEADING_SPAN
     if mode not in ("accel", "force"):
-        raise ValueError(f"drag_offset must be auto, accel or force, not {mode!r}")
+        raise FilterError(f"drag_offset must be auto, accel or force, not {mode!r}")
     return mode == "accel"
 
 
