@@ -319,14 +319,15 @@ def _job(args):
     from windcli.sim.scenarios import run, run_many
 
     cal_rate, test_rate = yaw
-    turn = {"yaw_rate_deg_s": test_rate} if test_rate else {}
-    flights = run_many("quad-hover", seeds, duration=duration, sensor_errors=errs, **turn)
+    flights = run_many(
+        "quad-hover", seeds, duration=duration, sensor_errors=errs, yaw_rate_deg_s=test_rate
+    )
     out = []
     for s, r in zip(seeds, flights, strict=True):
         c, trusted = cals, True  # bundled: one calibration for every run, nothing to select
         if c is None:  # per seed: the same true vehicle's calibration flight
-            turn = {"yaw_rate_deg_s": cal_rate} if cal_rate else {}
-            c = seed_calibrations(run("quad-calibration", s, sensor_errors=errs, **turn), tables)
+            cal = run("quad-calibration", s, sensor_errors=errs, yaw_rate_deg_s=cal_rate)
+            c = seed_calibrations(cal, tables)
             trusted = all(_trusted(cal) for cal in c.values())
         health = {}
         res = run_flight(r.to_flight(), r.truth_stream(), c, s, attitude_init, attitude_std,
