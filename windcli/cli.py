@@ -1065,21 +1065,34 @@ if __name__ == "__main__":  # pragma: no cover
     help="Folder receiving the calibration, estimates, plots and report.txt.",
 )
 @click.option("--force", is_flag=True, help="Replace the outputs of an earlier demo.")
+@click.option(
+    "--all-filters",
+    is_flag=True,
+    help="Run every filter windcli has (the first run then compiles about 75 s more).",
+)
 @guarded
-def demo(samples, out_dir, force):
+def demo(samples, out_dir, force, all_filters):
     """Run the whole pipeline on the bundled sample logs.
 
     Calibrates the simulated quadcopter on its calibration hover, estimates the test hover
-    with every multirotor filter (and the fixed-wing survey with every fixed-wing filter),
-    compares each with its truth and prints the tables; progress goes to stderr.
+    (IEKF, EKF and static tilt map of paper 001) and the fixed-wing survey (MEKF-Wind of paper
+    000 and the model-free triangle), compares each with its truth and prints the tables;
+    progress goes to stderr. The first run also compiles the filters' kernels, once.
 
     \b
     Examples:
       windcli demo
+      windcli demo --all-filters -o /tmp/demo --force
       windcli demo --samples path/to/sample_logs -o /tmp/demo --force
     """
     from windcli.demo import demo as run_demo
 
-    text = run_demo(samples, out_dir, force=force, progress=lambda s: click.echo(s, err=True))
+    text = run_demo(
+        samples,
+        out_dir,
+        force=force,
+        progress=lambda s: click.echo(s, err=True),
+        all_filters=all_filters,
+    )
     click.echo(text)
     click.echo(f"wrote {out_dir}/report.txt")

@@ -1,11 +1,16 @@
 """The library behind ``windcli demo``: the whole pipeline on the bundled ``sample_logs/``.
 
 Calibrate the simulated SK8-like quadcopter on its calibration hover (TriSonica on a mast),
-estimate the wind of the test hover with every multirotor filter, estimate the fixed-wing
-survey with every fixed-wing filter windcli has, compare each with its truth (the
-anemometer / the simulator's truth file, and the 10 Hz tower as 30 s means), print the tables
-(each filter's summary with its healthy fraction, its warnings below it) and write the
-estimates, calibration and plots under one folder.
+estimate the wind of the test hover, estimate the fixed-wing survey, compare each with its
+truth (the anemometer / the simulator's truth file, and the 10 Hz tower as 30 s means), print
+the tables (each filter's summary with its healthy fraction, its warnings below it) and write
+the estimates, calibration and plots under one folder.
+
+By default the demo runs :data:`DEMO_FILTERS`, one or two filters per paper family, because on a
+first run most of the time is numba compiling each filter's kernel once (15-40 s of CPU per
+kernel; :data:`windcli.filters.runner.COMPILE_SECONDS`): the default set compiles about 45 s of
+CPU, split over two processes. ``all_filters`` runs every filter windcli has, as ``estimate``'s
+default does.
 """
 
 from __future__ import annotations
@@ -30,6 +35,9 @@ SURVEY_TOWER = "fixedwing_survey_tower.csv"
 NEEDED = (QUAD_CALIBRATION, QUAD_CALIBRATION_TRUTH, QUAD_HOVER, QUAD_HOVER_TRUTH)
 TRISONICA_CLOCK_AHEAD = 0.8  # s, the sample captures' logger clock (sample_logs/README.md)
 MASS = 7.91  # kg, the simulated SK8
+#: the default demo's filters: paper 001's IEKF and EKF (one kernel) and the static tilt map for
+#: the hover; paper 000's MEKF-Wind and the model-free triangle for the survey
+DEMO_FILTERS = {"multirotor": ("iekf", "ekf", "static"), "fixedwing": ("mekf", "triangle")}
 
 
 def fixedwing_filters() -> list[str]:
@@ -65,16 +73,19 @@ def _survey_configs(filters: list[str]) -> dict:
     return out
 
 
-def _estimate_survey(samples: str, filters: list[str]):
-    """Estimates of the survey with ``filters`` (dict name -> Stream), or an error message.
-    Runs in a worker process."""
+def _survey_job(samples: str, out: str | None, filters: list[str]):
+    """Estimates of the survey with ``filters`` (dict name -> Stream) and, when ``out`` is given,
+    its report lines (:func:`_survey_report`, which writes them under ``out``); or an error
+    message. Runs in a worker process."""
     from windcli.estimate import estimate
 
     try:
         cfg = _survey_configs(filters)
-        return estimate(Path(samples) / SURVEY, None, filters=filters, configs=cfg), None
+        est = estimate(Path(samples) / SURVEY, None, filters=filters, configs=cfg)
+        lines = _survey_report(Path(samples), Path(out), est) if out is not None else []
+        return est, lines, None
     except WindcliError as e:
-        return {}, str(e)
+        return {}, [], str(e)
 
 
 def _survey_report(S: Path, O: Path, est: dict) -> list[str]:
@@ -159,6 +170,7 @@ def demo(
     out: str | os.PathLike = "demo",
     force: bool = False,
     progress: Callable[[str], None] | None = None,
+    all_filters: bool = False,
 ) -> str:
     """Run the pipeline; returns the report text (also written to ``OUT/report.txt``).
 
@@ -172,6 +184,8 @@ def demo(
         ``plots/...`` and ``report.txt``. Existing outputs are replaced only with ``force``.
     progress
         Called with one line per step (default: silent).
+    all_filters
+        Run every filter windcli has instead of :data:`DEMO_FILTERS`.
     """
     from windcli.atomic import atomic_write
     from windcli.calibrate import calibrate, write_toml
@@ -192,22 +206,24 @@ def demo(
     def step(msg):
         say(f"[{time.perf_counter() - t_all:5.1f} s] {msg}")
 
-    # the paper-000 fixed-wing filters run in a second process meanwhile, the rest here after
-    # the quad (on a first run most of the time is numba compiling the kernels, which then
-    # sit in the on-disk cache; the split balances the two cores)
-    fw = fixedwing_filters()
-    survey = pool = None
-    fw_here = [f for f in fw if f.startswith("fw-")]
+    # On a first run most of the time is numba compiling the kernels (then cached on disk), so
+    # the survey runs in a second process meanwhile. The default set goes there whole, compare
+    # and plots included; with every filter the paper-000 ones go there and the fw-* ones run
+    # here after the quad (the split balances the two cores).
+    quad = None if all_filters else list(DEMO_FILTERS["multirotor"])
+    fw = fixedwing_filters() if all_filters else list(DEMO_FILTERS["fixedwing"])
+    if not (S / SURVEY).exists():
+        fw = []
+    fw_here = [f for f in fw if f.startswith("fw-")] if all_filters else []
     fw_there = [f for f in fw if f not in fw_here]
-    if fw and (S / SURVEY).exists():
+    survey = pool = None
+    if fw_there:
         from concurrent.futures import ProcessPoolExecutor
 
-        if fw_there:
-            step(f"estimate {SURVEY} with {', '.join(fw_there)} (in a second process)")
-            pool = ProcessPoolExecutor(max_workers=1)
-            survey = pool.submit(_estimate_survey, str(S), fw_there)
-    else:
-        fw = []
+        whole = "" if fw_here else " and compare it"
+        step(f"estimate {SURVEY} with {', '.join(fw_there)}{whole} (in a second process)")
+        pool = ProcessPoolExecutor(max_workers=1)
+        survey = pool.submit(_survey_job, str(S), None if fw_here else str(O), fw_there)
     step(f"calibrate on {S / QUAD_CALIBRATION} with {QUAD_CALIBRATION_TRUTH}")
     cal = calibrate(
         S / QUAD_CALIBRATION,
@@ -219,8 +235,11 @@ def demo(
     cal_path = write_toml(cal, O / "sk8_sim.toml")
     report += ["# Calibration (quad_calibration.bin)", cal.table(), f"wrote {cal_path}", ""]
 
-    step(f"estimate {QUAD_HOVER} with every multirotor filter")
-    est = estimate(S / QUAD_HOVER, cal, out=O / "quad_hover", force=True)
+    step(
+        f"estimate {QUAD_HOVER} with "
+        + ("every multirotor filter" if quad is None else ", ".join(quad))
+    )
+    est = estimate(S / QUAD_HOVER, cal, filters=quad, out=O / "quad_hover", force=True)
     report += ["# Estimates (quad_hover.bin)", format_summary(est)]
     report += [f"warning: {w}" for w in warnings_of(est)] + [""]
     step(f"compare with {QUAD_HOVER_TRUTH}")
@@ -239,21 +258,32 @@ def demo(
     report += [f"wrote {p}" for p in plots] + [""]
 
     if fw:
-        est = {}
+        est, lines = {}, []
         if fw_here:
             step(f"estimate {SURVEY} with {', '.join(fw_here)}")
             cfg = _survey_configs(fw_here)
             est.update(estimate(S / SURVEY, None, filters=fw_here, configs=cfg))
         if survey is not None:
-            more, err = survey.result()
+            if not survey.done():
+                step(f"wait for the second process ({SURVEY})")
+            more, lines, err = survey.result()
             pool.shutdown()
             if err:
                 raise WindcliError(err)
             est = {**more, **est}
-        step("compare the survey with its truth and the tower")
-        report += _survey_report(S, O, {n: est[n] for n in fw})
+        if fw_here:
+            step("compare the survey with its truth and the tower")
+            lines = _survey_report(S, O, {n: est[n] for n in fw})
+        report += lines
     else:
         report += ["(no fixed-wing filter: the survey is not estimated)", ""]
+    if not all_filters:
+        report += [
+            f"(the demo's filters: {', '.join(DEMO_FILTERS['multirotor'])} on the hover, "
+            f"{', '.join(DEMO_FILTERS['fixedwing'])} on the survey; windcli demo --all-filters "
+            "runs every filter, which the first time compiles about 75 s more)",
+            "",
+        ]
     step("done")
     text = "\n".join(report)
     atomic_write(O / "report.txt", text)

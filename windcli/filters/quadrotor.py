@@ -1065,7 +1065,8 @@ def kernel(t, kind, index, gyro, thrust, pos, acc, mag, x0, P0, params):
         [1.0, 2.0, 3.0, 1.3, -0.7, 0.4, 0.9, 0.1, 0.2, 0.3, 0.5, 0.2, -0.1]
         + [0.01, -0.02, 0.03, 0.1, 0.2, -0.3, 1.1, 0.95]
     )
-    generic[6:10] /= math.sqrt(0.95)
+    for i in range(6, 10):  # not generic[6:10] /= ...: a slice assignment compiles numba's
+        generic[i] /= math.sqrt(0.95)  # error-message code, 2 s of the first compile
     _pattern(generic, params, mode, ne, nzc, nnz)
     cur = -1
     tc = t[0]

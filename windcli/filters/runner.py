@@ -300,7 +300,7 @@ def flight_sha256(flight: Flight) -> str:
 #: about how long (s) the first compile of each kernel takes (the module that defines it; a
 #: cold cache, one core of a 2-core machine, numba 0.68): the figure of the notice
 COMPILE_SECONDS = {
-    "windcli.filters.quadrotor": 20,  # iekf, ekf
+    "windcli.filters.quadrotor": 18,  # iekf, ekf
     "windcli.filters.tekf": 7,
     "windcli.filters.mekf": 15,
     "windcli.filters.v_ukf": 35,

@@ -1054,7 +1054,8 @@ def _pattern(p, mode, nzc, nnz):
     xs = np.array(
         [1.0, 2.0, 3.0, 0.9, 0.1, 0.2, 0.3, 17.0, -2.0, 1.5, 0.3, -0.2, 0.1, 0.5, 0.2, -0.1]
     )
-    xs[3:7] /= math.sqrt(0.95)
+    for i in range(3, 7):  # not xs[3:7] /= ...: a slice assignment compiles numba's
+        xs[i] /= math.sqrt(0.95)  # error-message code, 2 s of the first compile
     F = np.zeros((NE, NE))
     M = np.empty((3, 3))
     _jacobian_into(F, xs, p, mode, quat_rot(xs[3:7]), M)
