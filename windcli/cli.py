@@ -1068,7 +1068,7 @@ if __name__ == "__main__":  # pragma: no cover
 @click.option(
     "--all-filters",
     is_flag=True,
-    help="Run every filter windcli has (the first run then compiles about 75 s more).",
+    help="Run every filter windcli has (its first run takes about 55 s longer: more kernels to compile).",
 )
 @guarded
 def demo(samples, out_dir, force, all_filters):

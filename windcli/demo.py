@@ -281,7 +281,7 @@ def demo(
         report += [
             f"(the demo's filters: {', '.join(DEMO_FILTERS['multirotor'])} on the hover, "
             f"{', '.join(DEMO_FILTERS['fixedwing'])} on the survey; windcli demo --all-filters "
-            "runs every filter, which the first time compiles about 75 s more)",
+            "runs every filter, whose first run takes about 55 s longer: more kernels to compile)",
             "",
         ]
     step("done")
