@@ -1068,7 +1068,8 @@ if __name__ == "__main__":  # pragma: no cover
 @click.option(
     "--all-filters",
     is_flag=True,
-    help="Run every filter windcli has (its first run takes about 55 s longer: more kernels to compile).",
+    help="Run every filter windcli has (its first run takes about 55 s longer: more kernels "
+    "to compile).",
 )
 @guarded
 def demo(samples, out_dir, force, all_filters):
