@@ -4,8 +4,8 @@
 :mod:`windcli.filters.runner` (NAME, DESCRIPTION, NEEDS, MEASUREMENTS, Config, prepare,
 kernel, or estimate for loop-free filters). Run one with :func:`windcli.filters.runner.run`.
 
-The kernels compile on first use (numba, ``cache=True``: once per machine, 15-35 s each
-for mekf and the UKFs, 7-20 s for the others). An installed copy (in ``site-packages``) keeps the
+The kernels compile on first use (numba, ``cache=True``: once per machine, 15-40 s each
+for mekf and the UKFs, 7-18 s for the others). An installed copy (in ``site-packages``) keeps the
 compiled code in a user cache folder, ``$XDG_CACHE_HOME/windcli/numba`` (``~/.cache/...``;
 ``~/Library/Caches`` on macOS, ``%LOCALAPPDATA%`` on Windows), which a reinstall of the same
 version leaves valid (numba 0.68 stamps a source by its content; older releases by its

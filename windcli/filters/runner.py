@@ -303,10 +303,10 @@ COMPILE_SECONDS = {
     "windcli.filters.quadrotor": 18,  # iekf, ekf
     "windcli.filters.tekf": 7,
     "windcli.filters.mekf": 15,
-    "windcli.filters.v_ukf": 35,
-    "windcli.filters.va_ukf": 20,  # 15 after v-ukf (the helpers they share compiled once)
-    "windcli.filters.se3wind": 11,  # fw-iekf, fw-ekf
-    "windcli.filters.fw_ekf_euler": 8,
+    "windcli.filters.v_ukf": 38,
+    "windcli.filters.va_ukf": 20,  # after v-ukf (the helpers they share compiled once)
+    "windcli.filters.se3wind": 15,  # fw-iekf, fw-ekf
+    "windcli.filters.fw_ekf_euler": 12,
 }
 
 
