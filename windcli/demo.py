@@ -8,7 +8,7 @@ the estimates, calibration and plots under one folder.
 
 By default the demo runs :data:`DEMO_FILTERS`, one or two filters per paper family, because on a
 first run most of the time is numba compiling each filter's kernel once (15-40 s of CPU per
-kernel; :data:`windcli.filters.runner.COMPILE_SECONDS`): the default set compiles about 45 s of
+kernel; :data:`windcli.filters.runner.COMPILE_SECONDS`): the default set compiles about 35 s of
 CPU, split over two processes. ``all_filters`` runs every filter windcli has, as ``estimate``'s
 default does.
 """
