@@ -106,3 +106,18 @@ def test_rotation_matrices_agree_and_are_orthonormal():
     assert np.allclose(np.einsum("nji,njk->nik", R, R), np.eye(3), atol=1e-12)
     # body x of a vehicle yawed 90 deg points east
     assert np.allclose(g.euler_to_rotmat(0, 0, np.pi / 2)[0][:, 0], [0, 1, 0], atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "angles, unwrap, deg",
+    [
+        ([3.0, -3.0], True, np.degrees(2 * np.pi - 6.0)),  # across +-pi: the short way round
+        ([3.0, -3.0], False, np.degrees(6.0)),  # taken as already unwrapped
+        (np.linspace(0.0, 4 * np.pi, 400) % (2 * np.pi), True, 720.0),  # two turns
+        ([0.1, np.nan, 0.5], True, np.degrees(0.4)),  # NaN left out
+        ([np.nan], True, 0.0),
+        ([], True, 0.0),
+    ],
+)
+def test_angle_span_deg(angles, unwrap, deg):
+    assert g.angle_span_deg(angles, unwrap=unwrap) == pytest.approx(deg, abs=1e-9)

@@ -43,6 +43,7 @@ from windcli.atomic import atomic_write
 from windcli.compare.align import AlignedTruth, align_truth, estimate_lag, interpolate
 from windcli.errors import WindcliError
 from windcli.flight import Flight
+from windcli.geometry import angle_span_deg
 from windcli.models.drag import (
     DragModel,
     _labels,
@@ -679,9 +680,7 @@ def calibrate(
     lo, hi = np.percentile(vh, [5, 95])
     validation = _validation(fits, cv_sets, v_r[use], thrust_target if pwm is not None else None)
     validation["accel_bias_sensitivity"] = _bias_sensitivity(drag_model, mass, v_r[use])
-    hy = yaw[use]
-    hy = hy[np.isfinite(hy)]
-    validation["heading_span_deg"] = float(np.degrees(np.ptp(hy))) if hy.size else 0.0
+    validation["heading_span_deg"] = angle_span_deg(yaw[use], unwrap=False)  # yaw unwrapped
     spans = validation["airspeed"]["span_xy"]
     if min(spans) < MIN_SEPARABLE_RANGE and not allow_narrow:
         ax = "xy"[int(np.argmin(spans))]
@@ -1065,9 +1064,7 @@ def heading_warning(cal: Calibration, est) -> str | None:
     span = (getattr(cal, "validation", None) or {}).get("heading_span_deg")
     if span is None or span >= HEADING_SPAN or "yaw" not in est:
         return None
-    yaw = np.asarray(est["yaw"], float)
-    yaw = yaw[np.isfinite(yaw)]
-    turned = float(np.degrees(np.ptp(np.unwrap(yaw)))) if yaw.size else 0.0
+    turned = angle_span_deg(est["yaw"])
     if turned < HEADING_SPAN:
         return None
     return (

@@ -74,16 +74,18 @@ def _survey_configs(filters: list[str]) -> dict:
 
 
 def _survey_job(samples: str, out: str | None, filters: list[str]):
-    """Estimates of the survey with ``filters`` (dict name -> Stream) and, when ``out`` is given,
-    its report lines (:func:`_survey_report`, which writes them under ``out``); or an error
-    message. Runs in a worker process."""
+    """The survey with ``filters``: without ``out``, its estimates (dict name -> Stream) for
+    the caller to report; with ``out``, its report lines (:func:`_survey_report`, which writes
+    under ``out``) and no estimates to send back; or an error message. Runs in a worker
+    process."""
     from windcli.estimate import estimate
 
     try:
         cfg = _survey_configs(filters)
         est = estimate(Path(samples) / SURVEY, None, filters=filters, configs=cfg)
-        lines = _survey_report(Path(samples), Path(out), est) if out is not None else []
-        return est, lines, None
+        if out is None:
+            return est, [], None
+        return {}, _survey_report(Path(samples), Path(out), est), None
     except WindcliError as e:
         return {}, [], str(e)
 

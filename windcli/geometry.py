@@ -232,6 +232,17 @@ def direction_from(wind_n, wind_e):
 
 
 # ----------------------------------------------------------------------------- SO(3), 3-vectors
+def angle_span_deg(angles, unwrap: bool = True) -> float:
+    """Degrees a sequence of angles (rad) covers: the range of its finite samples, unwrapped
+    first (``unwrap=False``: already unwrapped over the series they were taken from); 0 when
+    none is finite. A heading's or a course's span."""
+    a = np.asarray(angles, dtype=np.float64)
+    a = a[np.isfinite(a)]
+    if a.size == 0:
+        return 0.0
+    return float(np.degrees(np.ptp(np.unwrap(a) if unwrap else a)))
+
+
 def skew(a) -> np.ndarray:
     """S(a), the cross-product matrix: S(a) b = a x b."""
     return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])

@@ -42,6 +42,7 @@ from windcli.filters.common import apply_preset, gate_threshold, gps_ned
 from windcli.filters.runner import FilterError, Prepared
 
 # SO(3) helpers, re-exported for mekf and the UKFs (``x as x``: an explicit re-export)
+from windcli.geometry import angle_span_deg
 from windcli.geometry import rotmat_to_quat as rot_to_quat  # noqa: F401
 from windcli.geometry import rotmat_to_rotvec as rotmat_to_rotvec
 from windcli.geometry import rotvec_to_rotmat as rotvec_to_rotmat
@@ -618,9 +619,9 @@ def estimate_airspeed_factor(
     use = np.isfinite(y) & (y > airspeed_min) & np.all(np.isfinite(v), axis=1)
     tg, v, y = tg[use], v[use], (y * np.sqrt(c))[use]
     course = np.degrees(np.arctan2(v[:, 1], v[:, 0]))
-    span = float(np.ptp(np.unwrap(np.radians(course)))) if len(course) else 0.0
-    out["heading_span"] = math.degrees(span)
-    if len(tg) < 20 or math.degrees(span) < 90.0:
+    span = angle_span_deg(np.radians(course))
+    out["heading_span"] = span
+    if len(tg) < 20 or span < 90.0:
         out["warning"] = (
             "airspeed_scale0 auto: the flight turns through under 90 deg of course, the scale "
             "is not observable; scale 1"

@@ -80,6 +80,7 @@ from windcli.filters.common import (
 )
 from windcli.filters.runner import FilterError, Prepared
 from windcli.geometry import (  # noqa: F401 (rotvec helpers re-exported for the tests)
+    angle_span_deg,
     rotmat_to_quat,
     rotmat_to_rotvec,
     rotvec_to_rotmat,
@@ -360,9 +361,7 @@ def heading_span(yaw, thrust) -> float:
     fly = np.isfinite(y) & np.isfinite(f)
     if fly.any():
         fly &= f > 0.5 * np.percentile(f[fly], 90)
-    if not fly.any():
-        return 0.0
-    return float(np.degrees(np.ptp(y[fly])))
+    return angle_span_deg(y[fly], unwrap=False)  # yaw unwrapped over the whole log
 
 
 def _bias_estimated(config: Config, span: float) -> bool:
